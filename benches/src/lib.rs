@@ -1,0 +1,1 @@
+//! Criterion benches and bench binaries of sccn.

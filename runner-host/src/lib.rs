@@ -1,0 +1,1 @@
+//! Host runner of sccn: tract backend and the sccn CLI.

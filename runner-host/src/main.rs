@@ -1,0 +1,5 @@
+//! `sccn`: the host command-line tool.
+fn main() {
+    eprintln!("sccn: the pipeline is not wired yet");
+    std::process::exit(2);
+}

@@ -1,0 +1,1 @@
+//! Jetson runner of sccn: ONNX Runtime (TensorRT, CUDA, CPU execution providers) backend.
