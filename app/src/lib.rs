@@ -1,1 +1,27 @@
-//! std half shared by the sccn runners: model packages, cameras, BOP datasets, images, meshes, pictures, CLI.
+//! `sccn-app`: the std half shared by the sccn runners.
+//!
+//! Model packages ([`package`]), cameras ([`camera`]), image files ([`imageio`]), BOP datasets
+//! and results ([`bop`]), PLY meshes ([`mesh`]), pictures ([`draw`]), the backend seam
+//! ([`backend`]) and, generic over it, the one-frame session ([`session`]) and the shared CLI
+//! subcommands ([`cli`]).
+#![deny(missing_docs)]
+
+/// `println!` that ignores write errors (a closed pipe, e.g. `sccn ... | head`, must not panic).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
+pub mod backend;
+pub mod bop;
+pub mod camera;
+pub mod cli;
+pub mod commands;
+pub mod draw;
+pub mod imageio;
+pub mod mesh;
+pub mod metrics;
+pub mod package;
+pub mod session;

@@ -1,1 +1,3 @@
 //! Criterion benches and bench binaries of sccn.
+
+pub mod pnp_cases;

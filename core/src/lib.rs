@@ -13,6 +13,7 @@
 pub mod colorcode;
 pub mod contour;
 pub mod crop;
+pub mod estimator;
 pub mod image;
 pub mod mask;
 pub mod metrics;

@@ -1,1 +1,9 @@
-//! Host runner of sccn: tract backend and the sccn CLI.
+//! `sccn-host`: the host runner of sccn. [`tract_backend`] implements the core's backend trait
+//! with tract; the `sccn` binary is the shared CLI of `sccn-app` over it.
+#![deny(missing_docs)]
+
+pub mod tract_backend;
+
+pub use tract_backend::{
+    KernelSet, Precision, TractBackend, TractBackendError, TractOptions, TractProvider,
+};

@@ -1,0 +1,187 @@
+//! Pinhole cameras (SPEC conventions): BOP `camera.json` and `scene_camera.json` `cam_K`.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// Why a camera could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum CameraError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// The file is not a BOP camera.
+    #[error("{path}: not a BOP camera file: {source}")]
+    Json {
+        /// File.
+        path: PathBuf,
+        /// Parser error.
+        source: serde_json::Error,
+    },
+    /// A value is unusable (non-finite or non-positive focal length, K not pinhole).
+    #[error("{path}: {what}")]
+    Invalid {
+        /// File.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+}
+
+/// Pinhole intrinsics, px; pixel (u, v) has its centre at (u + 0.5, v + 0.5) (SPEC conventions).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    /// Focal length x, px (> 0).
+    pub fx: f64,
+    /// Focal length y, px (> 0).
+    pub fy: f64,
+    /// Principal point x, px.
+    pub cx: f64,
+    /// Principal point y, px.
+    pub cy: f64,
+    /// Image width, px, when the file gives it.
+    pub width: Option<usize>,
+    /// Image height, px, when the file gives it.
+    pub height: Option<usize>,
+}
+
+impl Camera {
+    /// LM-O's Kinect intrinsics (640 x 480), the default when no camera is given.
+    pub const LMO: Camera = Camera {
+        fx: 572.4114,
+        fy: 573.57043,
+        cx: 325.2611,
+        cy: 242.04899,
+        width: Some(640),
+        height: Some(480),
+    };
+
+    /// From a row-major 3x3 `cam_K`; rejects skew, a non-unit last row and bad focal lengths.
+    pub fn from_k(k: &[f64; 9]) -> Result<Self, String> {
+        if k.iter().any(|v| !v.is_finite()) {
+            return Err("cam_K has a non-finite entry".into());
+        }
+        if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+            return Err(format!("cam_K {k:?} is not [fx 0 cx; 0 fy cy; 0 0 1]"));
+        }
+        if k[0] <= 0.0 || k[4] <= 0.0 {
+            return Err(format!("focal lengths {} and {} must be > 0", k[0], k[4]));
+        }
+        Ok(Self {
+            fx: k[0],
+            fy: k[4],
+            cx: k[2],
+            cy: k[5],
+            width: None,
+            height: None,
+        })
+    }
+
+    /// Row-major 3x3 K.
+    pub fn k(&self) -> [f64; 9] {
+        [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
+    }
+
+    /// Projects a camera-frame point (mm) to pixel coordinates (continuous, centre convention of
+    /// K). `None` behind or on the camera plane.
+    pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
+        if p[2].is_nan() || p[2] <= 1e-9 {
+            return None;
+        }
+        Some([
+            self.fx * p[0] / p[2] + self.cx,
+            self.fy * p[1] / p[2] + self.cy,
+        ])
+    }
+
+    /// Reads a BOP `camera.json` (`fx`, `fy`, `cx`, `cy`, `width`, `height`), or a file with a
+    /// `cam_K` entry (one entry of `scene_camera.json`).
+    pub fn from_file(path: &Path) -> Result<Self, CameraError> {
+        let text = std::fs::read_to_string(path).map_err(|source| CameraError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_json(path, &text)
+    }
+
+    /// Parses the text of [`Camera::from_file`]; `path` names the file in errors.
+    pub fn from_json(path: &Path, text: &str) -> Result<Self, CameraError> {
+        #[derive(Deserialize)]
+        struct Raw {
+            fx: Option<f64>,
+            fy: Option<f64>,
+            cx: Option<f64>,
+            cy: Option<f64>,
+            width: Option<usize>,
+            height: Option<usize>,
+            #[serde(rename = "cam_K")]
+            cam_k: Option<[f64; 9]>,
+        }
+        let raw: Raw = serde_json::from_str(text).map_err(|source| CameraError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let invalid = |what: String| CameraError::Invalid {
+            path: path.to_path_buf(),
+            what,
+        };
+        let k = match (raw.cam_k, raw.fx, raw.fy, raw.cx, raw.cy) {
+            (Some(k), ..) => k,
+            (None, Some(fx), Some(fy), Some(cx), Some(cy)) => {
+                [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+            }
+            _ => return Err(invalid("neither cam_K nor fx, fy, cx, cy are given".into())),
+        };
+        let mut cam = Self::from_k(&k).map_err(invalid)?;
+        cam.width = raw.width;
+        cam.height = raw.height;
+        Ok(cam)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::expect_used, clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_bop_camera_json() {
+        let c = Camera::from_json(
+            Path::new("camera.json"),
+            r#"{"cx": 325.2611, "cy": 242.04899, "depth_scale": 1.0, "fx": 572.4114,
+               "fy": 573.57043, "height": 480, "width": 640}"#,
+        )
+        .expect("valid");
+        assert_eq!(c, Camera::LMO);
+    }
+
+    #[test]
+    fn reads_cam_k_and_rejects_skew() {
+        let c = Camera::from_json(
+            Path::new("c.json"),
+            r#"{"cam_K": [500, 0, 320, 0, 510, 240, 0, 0, 1]}"#,
+        )
+        .expect("valid");
+        assert_eq!((c.fx, c.fy, c.cx, c.cy), (500.0, 510.0, 320.0, 240.0));
+        let e = Camera::from_json(
+            Path::new("c.json"),
+            r#"{"cam_K": [500, 1, 320, 0, 510, 240, 0, 0, 1]}"#,
+        )
+        .expect_err("skew");
+        assert!(e.to_string().contains("c.json"));
+    }
+
+    #[test]
+    fn projects_principal_point() {
+        let c = Camera::LMO;
+        assert_eq!(c.project([0.0, 0.0, 1000.0]), Some([c.cx, c.cy]));
+        assert_eq!(c.project([0.0, 0.0, -1.0]), None);
+        let p = c.project([100.0, -50.0, 1000.0]).expect("in front");
+        assert!((p[0] - (c.cx + 57.24114)).abs() < 1e-9);
+    }
+}

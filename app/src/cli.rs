@@ -1,0 +1,251 @@
+//! The shared subcommands of the sccn runners (estimate, eval, stages, contours, bench), written
+//! once and generic over a [`BackendProvider`]. A runner binary adds its backend flags and calls
+//! [`run`] (see /work/notes/APP-CLI.md).
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use sccn_core::contour::{ContourParams, DEFAULT_CONTOUR_THRESHOLD, contour_map};
+use sccn_core::image::GrayViewMut;
+
+use crate::backend::BackendProvider;
+use crate::imageio;
+
+/// Examples for the top-level `--help` of a runner binary.
+pub const EXAMPLES: &str = "\
+Examples:
+  # The demo: poses of the LM-O objects in the shipped sample frame, with an overlay picture
+  sccn estimate --model models/lmo --image fixtures/lmo-sample/rgb/000038.png \\
+       --camera fixtures/lmo-sample/camera.json --overlay overlay.png
+  # Poses as JSON, only the ape (1) and the can (5)
+  sccn estimate --model models/lmo --image frame.png --objects 1,5 --json poses.json
+  # ADD(-S) table and BOP results CSV on a BOP scene
+  sccn eval --model models/lmo --bop /data/lmo --split test --scene 2 --results sccn_lmo-test.csv
+  # One picture per stage, to debug a new object
+  sccn stages --model models/lmo --image frame.png --out stages/
+  # The contour map of SPEC 1 (0/255 PNG)
+  sccn contours --image frame.png --threshold 5760 --out contours.png
+  # Per-stage latency table over 200 frames
+  sccn bench --model models/lmo --image frame.png --frames 200";
+
+/// The shared subcommands.
+#[derive(clap::Subcommand, Debug, Clone)]
+pub enum Command {
+    /// Estimate 6D poses in one or more images: table on stdout, optional JSON and overlay.
+    Estimate(EstimateArgs),
+    /// Run a BOP scene: ADD(-S) per object and mean, ADD-S' for symmetric objects, FPS; write
+    /// the BOP results CSV.
+    Eval(EvalArgs),
+    /// Write one PNG per pipeline stage of one image (contours, probability, cells and box,
+    /// crop, colour code, symmetry code, sampled points, overlay).
+    Stages(StagesArgs),
+    /// Write the contour map (SPEC 1) of an image as a 0/255 PNG.
+    Contours(ContoursArgs),
+    /// Per-stage latency (p50, p99, max) over repeated runs of one image.
+    Bench(BenchArgs),
+}
+
+/// `estimate` arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EstimateArgs {
+    /// Model package directory (holds manifest.json).
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Input images (PNG or JPEG, the package's image size).
+    #[arg(long, value_name = "FILE", num_args = 1.., required = true)]
+    pub image: Vec<PathBuf>,
+    /// Camera: BOP camera.json or a file with cam_K (default: LM-O's Kinect intrinsics).
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// Objects to report, BOP ids, comma-separated (default: every object of the package).
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub objects: Option<Vec<u32>>,
+    /// Write the poses as JSON (one object per image, in an array; `-` for stdout).
+    #[arg(long, value_name = "OUT")]
+    pub json: Option<PathBuf>,
+    /// Write the overlay picture (projected model box and axes); with several images, the
+    /// image's index is added before the extension.
+    #[arg(long, value_name = "OUT.png")]
+    pub overlay: Option<PathBuf>,
+}
+
+/// `eval` arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EvalArgs {
+    /// Model package directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// BOP dataset root (camera.json, models/, SPLIT/SCENE/...).
+    #[arg(long, value_name = "DATASET")]
+    pub bop: PathBuf,
+    /// Split directory name.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Scene id.
+    #[arg(long, value_name = "ID")]
+    pub scene: u32,
+    /// BOP'19 targets file (default: every ground-truth object of every image of the scene).
+    #[arg(long, value_name = "FILE")]
+    pub targets: Option<PathBuf>,
+    /// Write the BOP results CSV here.
+    #[arg(long, value_name = "OUT.csv")]
+    pub results: Option<PathBuf>,
+    /// Stop after this many images (0 = all).
+    #[arg(long, default_value_t = 0)]
+    pub limit: usize,
+}
+
+/// `stages` arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct StagesArgs {
+    /// Model package directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Input image.
+    #[arg(long, value_name = "FILE")]
+    pub image: PathBuf,
+    /// Output directory (created).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Camera (default: LM-O's).
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// Objects to picture (default: all).
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub objects: Option<Vec<u32>>,
+}
+
+/// `contours` arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ContoursArgs {
+    /// Input image.
+    #[arg(long, value_name = "FILE")]
+    pub image: PathBuf,
+    /// Threshold T of SPEC 1 (contour = score > T).
+    #[arg(long, default_value_t = DEFAULT_CONTOUR_THRESHOLD)]
+    pub threshold: u32,
+    /// Output PNG (8-bit, 0 or 255).
+    #[arg(long, value_name = "FILE.png")]
+    pub out: PathBuf,
+}
+
+/// `bench` arguments.
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// Model package directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Input image.
+    #[arg(long, value_name = "FILE")]
+    pub image: PathBuf,
+    /// Timed frames.
+    #[arg(long, default_value_t = 100)]
+    pub frames: usize,
+    /// Untimed warm-up frames.
+    #[arg(long, default_value_t = 3)]
+    pub warmup: usize,
+    /// Camera (default: LM-O's).
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// Objects to run (default: all).
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub objects: Option<Vec<u32>>,
+}
+
+/// Runs one shared subcommand with `provider`'s backend.
+pub fn run<P: BackendProvider>(provider: &P, command: &Command) -> anyhow::Result<()> {
+    match command {
+        Command::Contours(a) => contours(a),
+        Command::Estimate(a) => crate::commands::estimate(provider, a),
+        Command::Eval(a) => crate::commands::eval(provider, a),
+        Command::Stages(a) => crate::commands::stages(provider, a),
+        Command::Bench(a) => crate::commands::bench(provider, a),
+    }
+}
+
+/// Prints an error and its causes to stderr (`error: ...`, `  caused by: ...`) and returns exit
+/// code 1; success is 0.
+pub fn report<T>(result: anyhow::Result<T>) -> ExitCode {
+    match result {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// The contour map of `image` at `threshold` as a 0/1 buffer (width x height).
+pub fn contour_buffer(image: &imageio::RgbImage, threshold: u32) -> anyhow::Result<Vec<u8>> {
+    let view = image.view().context("image buffer")?;
+    let mut map = vec![0u8; image.width * image.height];
+    let mut out = GrayViewMut::packed(&mut map, image.width, image.height)
+        .map_err(|e| anyhow::anyhow!("contour buffer: {e}"))?;
+    contour_map(&view, &ContourParams { threshold }, &mut out)
+        .map_err(|e| anyhow::anyhow!("contour stage: {e}"))?;
+    Ok(map)
+}
+
+fn contours(a: &ContoursArgs) -> anyhow::Result<()> {
+    let img = imageio::load_rgb(&a.image)?;
+    let mut map = contour_buffer(&img, a.threshold)?;
+    let count = map.iter().filter(|&&v| v != 0).count();
+    for v in &mut map {
+        *v = if *v != 0 { 255 } else { 0 };
+    }
+    ensure_parent(&a.out)?;
+    imageio::save_png(&a.out, &map, img.width, img.height, 1)?;
+    say!(
+        "{}: {}x{}, threshold {}, {} contour pixels ({:.2} %) -> {}",
+        a.image.display(),
+        img.width,
+        img.height,
+        a.threshold,
+        count,
+        100.0 * count as f64 / (img.width * img.height) as f64,
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// Creates the parent directory of `path` when it has one.
+pub fn ensure_parent(path: &Path) -> anyhow::Result<()> {
+    if let Some(p) = path.parent()
+        && !p.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(p).with_context(|| format!("cannot create {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Parses nothing: checks the `--objects` list against the package (unknown id: error listing
+/// the known ones).
+pub fn check_objects(
+    package: &crate::package::ModelPackage,
+    objects: Option<&[u32]>,
+) -> anyhow::Result<()> {
+    if let Some(ids) = objects {
+        if ids.is_empty() {
+            bail!("--objects is empty");
+        }
+        for id in ids {
+            if package.object(*id).is_none() {
+                let known: Vec<String> = package
+                    .objects
+                    .iter()
+                    .map(|o| format!("{} ({})", o.obj_id, o.name))
+                    .collect();
+                bail!(
+                    "unknown object id {id}: package {} has {}",
+                    package.name,
+                    known.join(", ")
+                );
+            }
+        }
+    }
+    Ok(())
+}

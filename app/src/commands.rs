@@ -1,0 +1,537 @@
+//! The bodies of the shared subcommands (see [`crate::cli`]).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use sccn_core::estimator::{CropObservation, Stage, StageObserver};
+use sccn_core::image::PlanarF32View;
+use sccn_core::mask::CellGrid;
+
+use crate::backend::BackendProvider;
+use crate::bop::{self, BopDataset, ResultRow};
+use crate::camera::Camera;
+use crate::cli::{BenchArgs, EstimateArgs, EvalArgs, StagesArgs, ensure_parent};
+use crate::draw::{self, Pose};
+use crate::imageio::{self, RgbImage};
+use crate::mesh;
+use crate::metrics::{self, ObjectTally};
+use crate::session::{FrameReport, Session};
+
+fn camera_or_default(path: Option<&Path>) -> anyhow::Result<Camera> {
+    match path {
+        Some(p) => Ok(Camera::from_file(p)?),
+        None => Ok(Camera::LMO),
+    }
+}
+
+/// Draws every pose of a report on a copy of the frame.
+pub fn overlay<P: BackendProvider>(
+    session: &Session<P>,
+    rgb: &RgbImage,
+    camera: &Camera,
+    report: &FrameReport,
+) -> RgbImage {
+    let mut img = rgb.clone();
+    for (i, o) in report.objects.iter().enumerate() {
+        let Some(obj) = session.package().object(o.obj_id) else {
+            continue;
+        };
+        for f in &o.failed {
+            let [x, y, w, h] = f.box_xywh.map(i64::from);
+            draw::draw_rect(&mut img, x, y, x + w, y + h, [128, 128, 128]);
+        }
+        for p in &o.poses {
+            let pose = Pose { r: p.r, t: p.t };
+            let colour = draw::object_colour(i);
+            draw::draw_pose(
+                &mut img,
+                camera,
+                &pose,
+                obj.model_box_min,
+                obj.model_box_size,
+                colour,
+            );
+        }
+    }
+    img
+}
+
+fn indexed_path(path: &Path, index: usize, count: usize) -> PathBuf {
+    if count <= 1 {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("out");
+    let ext = path.extension().and_then(|s| s.to_str()).unwrap_or("png");
+    path.with_file_name(format!("{stem}_{index:03}.{ext}"))
+}
+
+fn print_report(report: &FrameReport) {
+    say!(
+        "{}  ({:.1} ms, {})",
+        report.image.as_deref().unwrap_or("frame"),
+        report.total_ms,
+        report.backend
+    );
+    for o in &report.objects {
+        if !o.present {
+            say!("  obj {:>3} {:<12} absent", o.obj_id, o.name);
+            continue;
+        }
+        for p in &o.poses {
+            say!(
+                "  obj {:>3} {:<12} score {:.3}  inliers {:>4}/{:<4}  t [{:8.1} {:8.1} {:8.1}] mm  rms {:.2} px",
+                o.obj_id,
+                o.name,
+                p.score,
+                p.inliers,
+                p.points,
+                p.t[0],
+                p.t[1],
+                p.t[2],
+                p.rms_px
+            );
+        }
+        for f in &o.failed {
+            say!(
+                "  obj {:>3} {:<12} detected at {:?}, no pose: {} ({} points)",
+                o.obj_id,
+                o.name,
+                f.box_xywh,
+                f.reason,
+                f.points
+            );
+        }
+    }
+}
+
+/// `estimate`.
+pub fn estimate<P: BackendProvider>(provider: &P, a: &EstimateArgs) -> anyhow::Result<()> {
+    let camera = camera_or_default(a.camera.as_deref())?;
+    let mut session = Session::open(provider, &a.model)?;
+    crate::cli::check_objects(session.package(), a.objects.as_deref())?;
+    let mut reports = Vec::new();
+    for (i, path) in a.image.iter().enumerate() {
+        let rgb = imageio::load_rgb(path)?;
+        let mut report = session
+            .estimate(&rgb, &camera, a.objects.as_deref())
+            .with_context(|| format!("{}", path.display()))?;
+        report.image = Some(path.display().to_string());
+        print_report(&report);
+        if let Some(out) = &a.overlay {
+            let out = indexed_path(out, i, a.image.len());
+            ensure_parent(&out)?;
+            overlay(&session, &rgb, &camera, &report).save_png(&out)?;
+            say!("  overlay -> {}", out.display());
+        }
+        reports.push(report);
+    }
+    if let Some(json) = &a.json {
+        let text = serde_json::to_string_pretty(&reports)?;
+        if json.as_os_str() == "-" {
+            say!("{text}");
+        } else {
+            ensure_parent(json)?;
+            std::fs::write(json, text + "\n")
+                .with_context(|| format!("cannot write {}", json.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Pictures collected by `stages`.
+#[derive(Default)]
+struct StagePictures {
+    probabilities: Option<(Vec<f32>, usize, usize, usize)>,
+    grids: Vec<(u32, RgbImage)>,
+    crops: Vec<(u32, usize, RgbImage, RgbImage, RgbImage, RgbImage)>,
+}
+
+impl StageObserver for StagePictures {
+    fn segmentation(&mut self, probabilities: &PlanarF32View<'_>) {
+        let (w, h, c) = (
+            probabilities.width(),
+            probabilities.height(),
+            probabilities.channels(),
+        );
+        let mut v = Vec::with_capacity(w * h * c);
+        for ch in 0..c {
+            for y in 0..h {
+                v.extend_from_slice(probabilities.plane_row(ch, y));
+            }
+        }
+        self.probabilities = Some((v, w, h, c));
+    }
+
+    fn mask(&mut self, obj_id: u32, grid: &CellGrid<'_>) {
+        // One pixel per cell: grey G_0.5, yellow G_0.7, red G_0.9 seeds, white mask; blue frame
+        // = cells inside the box.
+        let mut img = RgbImage::new(grid.cols(), grid.rows());
+        for r in 0..grid.rows() {
+            for c in 0..grid.cols() {
+                let rgb = if grid.mask(c, r) {
+                    [255, 255, 255]
+                } else if grid.high(c, r) {
+                    [255, 0, 0]
+                } else if grid.mid(c, r) {
+                    [200, 200, 0]
+                } else if grid.low(c, r) {
+                    [110, 110, 110]
+                } else if grid.boxed(c, r) {
+                    [0, 0, 160]
+                } else {
+                    [0, 0, 0]
+                };
+                img.put(c as i64, r as i64, rgb);
+            }
+        }
+        self.grids
+            .push((obj_id, draw::upscale(&img, grid.cell_image_px())));
+    }
+
+    fn crop(&mut self, c: &CropObservation<'_>) {
+        let s = c.cc_input.width();
+        let n = s * s;
+        let plane = |v: &PlanarF32View<'_>, ch: usize| -> Vec<f32> {
+            let mut out = Vec::with_capacity(n);
+            for y in 0..v.height() {
+                out.extend_from_slice(v.plane_row(ch, y));
+            }
+            out
+        };
+        // Crop RGB back from [-1, 1].
+        let mut rgb = Vec::with_capacity(3 * n);
+        for ch in 0..3 {
+            rgb.extend(plane(&c.cc_input, ch));
+        }
+        let crop = draw::planes_picture(&rgb, s, s, -1.0, 1.0);
+        let mut code = Vec::with_capacity(3 * n);
+        let mut sym = Vec::with_capacity(3 * n);
+        for ch in 0..3 {
+            code.extend(plane(&c.cc_output, ch));
+            sym.extend(plane(&c.cc_output, 3 + ch));
+        }
+        let code_img = draw::planes_picture(&code, s, s, 0.0, 1.0);
+        let sym_img = draw::planes_picture(&sym, s, s, -1.0, 1.0);
+        let mut pts = crop.clone();
+        for p in c.points_crop_px {
+            draw::draw_dot(&mut pts, *p, 0, [255, 0, 255]);
+        }
+        self.crops
+            .push((c.obj_id, c.instance, crop, code_img, sym_img, pts));
+    }
+}
+
+/// `stages`.
+pub fn stages<P: BackendProvider>(provider: &P, a: &StagesArgs) -> anyhow::Result<()> {
+    let camera = camera_or_default(a.camera.as_deref())?;
+    let mut session = Session::open(provider, &a.model)?;
+    crate::cli::check_objects(session.package(), a.objects.as_deref())?;
+    let rgb = imageio::load_rgb(&a.image)?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut pics = StagePictures::default();
+    let start = Instant::now();
+    let result = session.run_core(&rgb, &camera, a.objects.as_deref(), &mut pics)?;
+    let report = session.report(
+        &result,
+        a.objects.as_deref(),
+        start.elapsed().as_secs_f64() * 1e3,
+    );
+    let mut written = Vec::new();
+    let mut save = |name: String, img: &RgbImage| -> anyhow::Result<()> {
+        let p = a.out.join(name);
+        img.save_png(&p)?;
+        written.push(p);
+        Ok(())
+    };
+    save(
+        "01_contours.png".into(),
+        &draw::binary_picture(session.last_contours(), rgb.width, rgb.height),
+    )?;
+    if let Some((probs, w, h, c)) = &pics.probabilities {
+        for o in &session.package().objects {
+            if a.objects
+                .as_ref()
+                .is_some_and(|ids| !ids.contains(&o.obj_id))
+            {
+                continue;
+            }
+            if o.class_index < *c {
+                let plane = &probs[o.class_index * w * h..(o.class_index + 1) * w * h];
+                save(
+                    format!("02_probability_obj{:02}.png", o.obj_id),
+                    &draw::heat_picture(plane, *w, *h),
+                )?;
+            }
+        }
+    }
+    for (obj, img) in &pics.grids {
+        save(format!("03_cells_obj{obj:02}.png"), img)?;
+    }
+    for (obj, inst, crop, code, sym, pts) in &pics.crops {
+        save(format!("04_crop_obj{obj:02}_{inst}.png"), crop)?;
+        save(format!("05_colorcode_obj{obj:02}_{inst}.png"), code)?;
+        save(format!("06_symmetry_obj{obj:02}_{inst}.png"), sym)?;
+        save(format!("07_points_obj{obj:02}_{inst}.png"), pts)?;
+    }
+    let mut ov = overlay(&session, &rgb, &camera, &report);
+    for d in &result.detections {
+        let b = d.bbox;
+        draw::draw_rect(
+            &mut ov,
+            i64::from(b.x0),
+            i64::from(b.y0),
+            i64::from(b.x1),
+            i64::from(b.y1),
+            [0, 160, 255],
+        );
+    }
+    save("08_overlay.png".into(), &ov)?;
+    print_report(&report);
+    for p in &written {
+        say!("  -> {}", p.display());
+    }
+    Ok(())
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    // Nearest-rank percentile.
+    let rank = (q * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
+/// `bench`.
+pub fn bench<P: BackendProvider>(provider: &P, a: &BenchArgs) -> anyhow::Result<()> {
+    if a.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let camera = camera_or_default(a.camera.as_deref())?;
+    let mut session = Session::open(provider, &a.model)?;
+    crate::cli::check_objects(session.package(), a.objects.as_deref())?;
+    let rgb = imageio::load_rgb(&a.image)?;
+    let noop = &mut sccn_core::estimator::NoObserver;
+    for _ in 0..a.warmup {
+        session.run_core(&rgb, &camera, a.objects.as_deref(), noop)?;
+    }
+    let mut per_stage: Vec<Vec<f64>> = (0..Stage::COUNT)
+        .map(|_| Vec::with_capacity(a.frames))
+        .collect();
+    let mut total = Vec::with_capacity(a.frames);
+    let mut detections = 0usize;
+    for _ in 0..a.frames {
+        let t0 = Instant::now();
+        let r = session.run_core(&rgb, &camera, a.objects.as_deref(), noop)?;
+        total.push(t0.elapsed().as_secs_f64() * 1e3);
+        detections = r.detections.len();
+        for s in Stage::ALL {
+            per_stage[s as usize].push(r.timings.get(s) as f64 / 1e6);
+        }
+    }
+    say!(
+        "{} frames of {} ({}x{}), {} detections per frame, {}",
+        a.frames,
+        a.image.display(),
+        rgb.width,
+        rgb.height,
+        detections,
+        session.backend()
+    );
+    say!(
+        "{:<12} {:>9} {:>9} {:>9}",
+        "stage",
+        "p50 ms",
+        "p99 ms",
+        "max ms"
+    );
+    let row = |name: &str, v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        say!(
+            "{:<12} {:>9.3} {:>9.3} {:>9.3}",
+            name,
+            percentile(v, 0.5),
+            percentile(v, 0.99),
+            v.last().copied().unwrap_or(f64::NAN)
+        );
+    };
+    for s in Stage::ALL {
+        row(s.name(), &mut per_stage[s as usize]);
+    }
+    row("total", &mut total);
+    let p50 = percentile(&total, 0.5);
+    say!("FPS (1000 / p50 total): {:.1}", 1000.0 / p50);
+    Ok(())
+}
+
+/// `eval`.
+pub fn eval<P: BackendProvider>(provider: &P, a: &EvalArgs) -> anyhow::Result<()> {
+    let ds = BopDataset::new(&a.bop);
+    let scene = ds.scene(&a.split, a.scene)?;
+    let mut session = Session::open(provider, &a.model)?;
+    // Targets: image id -> objects.
+    let mut targets: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
+    match &a.targets {
+        Some(p) => {
+            for t in bop::read_targets(p)? {
+                if t.scene_id == a.scene {
+                    targets.entry(t.im_id).or_default().push(t.obj_id);
+                }
+            }
+        }
+        None => {
+            for (im, gts) in &scene.gt {
+                let e = targets.entry(*im).or_default();
+                for g in gts {
+                    if !e.contains(&g.obj_id) {
+                        e.push(g.obj_id);
+                    }
+                }
+            }
+        }
+    }
+    // Only the objects the package knows are scored; the others are listed once.
+    let mut unknown: Vec<u32> = targets
+        .values()
+        .flatten()
+        .copied()
+        .filter(|id| session.package().object(*id).is_none())
+        .collect();
+    unknown.sort_unstable();
+    unknown.dedup();
+    if !unknown.is_empty() {
+        eprintln!(
+            "note: objects {unknown:?} are not in package {}; not scored",
+            session.package().name
+        );
+    }
+    for objs in targets.values_mut() {
+        objs.retain(|id| session.package().object(*id).is_some());
+    }
+    targets.retain(|_, v| !v.is_empty());
+    if a.limit > 0 {
+        let keep: Vec<u32> = targets.keys().copied().take(a.limit).collect();
+        targets.retain(|k, _| keep.contains(k));
+    }
+    if targets.is_empty() {
+        bail!(
+            "{}: no target frame with an object of package {} in scene {}",
+            scene.dir.display(),
+            session.package().name,
+            a.scene
+        );
+    }
+    // Model points and infos for the metrics.
+    let infos = ds.models_info()?;
+    let mut models = BTreeMap::new();
+    for id in targets.values().flatten() {
+        if !models.contains_key(id) {
+            let path = ds.model_path(*id);
+            models.insert(*id, mesh::read_ply_points(&path)?);
+        }
+    }
+    let mut tallies: BTreeMap<u32, ObjectTally> = BTreeMap::new();
+    let mut rows = Vec::new();
+    let mut bad_frames = Vec::new();
+    let mut frames = 0usize;
+    let mut busy_s = 0.0f64;
+    let bar = indicatif::ProgressBar::new(targets.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} frames  {elapsed_precise} eta {eta}  {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    for (im_id, objs) in &targets {
+        bar.inc(1);
+        let path = scene.rgb_path(*im_id);
+        let frame = (|| -> anyhow::Result<(FrameReport, f64)> {
+            let rgb = imageio::load_rgb(&path)?;
+            let camera = scene.camera(*im_id)?;
+            let t0 = Instant::now();
+            let report = session.estimate(&rgb, &camera, Some(objs))?;
+            Ok((report, t0.elapsed().as_secs_f64()))
+        })();
+        let (report, secs) = match frame {
+            Ok(v) => v,
+            Err(e) => {
+                bar.println(format!("skipping image {im_id}: {e:#}"));
+                bad_frames.push(*im_id);
+                continue;
+            }
+        };
+        frames += 1;
+        busy_s += secs;
+        let gts = scene.gt.get(im_id).map(Vec::as_slice).unwrap_or(&[]);
+        for obj_id in objs {
+            let Some(obj) = session.package().object(*obj_id) else {
+                continue;
+            };
+            let (Some(info), Some(model)) = (infos.get(obj_id), models.get(obj_id)) else {
+                bail!("models_info or model missing for object {obj_id}");
+            };
+            let est = report
+                .objects
+                .iter()
+                .find(|o| o.obj_id == *obj_id)
+                .and_then(|o| o.poses.first());
+            let tally = tallies.entry(*obj_id).or_default();
+            let Some(gt) = gts.iter().find(|g| g.obj_id == *obj_id) else {
+                continue;
+            };
+            let scores = est.map(|p| {
+                metrics::score_pose(
+                    &Pose { r: p.r, t: p.t },
+                    &Pose { r: gt.r, t: gt.t },
+                    &model.points,
+                    info,
+                    obj,
+                )
+            });
+            tally.add(scores.as_ref());
+            if let Some(p) = est {
+                rows.push(ResultRow {
+                    scene_id: a.scene,
+                    im_id: *im_id,
+                    obj_id: *obj_id,
+                    score: p.score,
+                    r: p.r,
+                    t: p.t,
+                    time_s: secs,
+                });
+            }
+        }
+        bar.set_message(format!("{:.1} FPS", frames as f64 / busy_s.max(1e-9)));
+    }
+    bar.finish_and_clear();
+    let mut stdout = std::io::stdout().lock();
+    metrics::write_table(
+        &mut stdout,
+        session.package(),
+        &infos,
+        &tallies,
+        frames,
+        busy_s,
+    )?;
+    if !bad_frames.is_empty() {
+        writeln!(
+            stdout,
+            "{} frame(s) skipped (unreadable or failed): {:?}",
+            bad_frames.len(),
+            bad_frames
+        )?;
+    }
+    if let Some(out) = &a.results {
+        ensure_parent(out)?;
+        bop::write_results(out, &rows)?;
+        writeln!(stdout, "results ({} rows) -> {}", rows.len(), out.display())?;
+    }
+    if frames == 0 {
+        bail!("every frame failed");
+    }
+    Ok(())
+}

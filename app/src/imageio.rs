@@ -1,0 +1,259 @@
+//! Image files through the `image` crate: PNG and JPEG in as packed RGB8, PNG out.
+
+use std::path::{Path, PathBuf};
+
+/// Why an image could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageIoError {
+    /// The file could not be opened or read.
+    #[error("cannot read image {path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// The file is not a decodable PNG/JPEG (unknown format, truncated, corrupt).
+    #[error("cannot decode image {path}: {source}")]
+    Decode {
+        /// File.
+        path: PathBuf,
+        /// Decoder error.
+        source: image::ImageError,
+    },
+    /// The image has a zero side.
+    #[error("image {path} is empty ({width}x{height})")]
+    Empty {
+        /// File.
+        path: PathBuf,
+        /// Width, px.
+        width: u32,
+        /// Height, px.
+        height: u32,
+    },
+    /// Writing failed.
+    #[error("cannot write image {path}: {source}")]
+    Write {
+        /// File.
+        path: PathBuf,
+        /// Encoder / OS error.
+        source: image::ImageError,
+    },
+    /// The buffer does not hold width x height x channels bytes.
+    #[error("cannot write image {path}: buffer of {len} bytes for {width}x{height}x{channels}")]
+    BadBuffer {
+        /// File.
+        path: PathBuf,
+        /// Buffer length, bytes.
+        len: usize,
+        /// Width, px.
+        width: usize,
+        /// Height, px.
+        height: usize,
+        /// Channels (1 or 3).
+        channels: usize,
+    },
+}
+
+/// An owned, packed 8-bit RGB image (R, G, B per pixel, row-major, stride 3 x width).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbImage {
+    /// Width, px (>= 1).
+    pub width: usize,
+    /// Height, px (>= 1).
+    pub height: usize,
+    /// 3 x width x height bytes.
+    pub data: Vec<u8>,
+}
+
+impl RgbImage {
+    /// A black image.
+    pub fn new(width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![0; width * height * 3],
+        }
+    }
+
+    /// A core view of the pixels.
+    pub fn view(&self) -> Result<sccn_core::image::Rgb8View<'_>, sccn_core::image::ImageError> {
+        sccn_core::image::Rgb8View::packed(&self.data, self.width, self.height)
+    }
+
+    /// Sets pixel (x, y) when inside; ignores points outside (drawing clips).
+    #[inline]
+    pub fn put(&mut self, x: i64, y: i64, rgb: [u8; 3]) {
+        if x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height {
+            let i = (y as usize * self.width + x as usize) * 3;
+            self.data[i..i + 3].copy_from_slice(&rgb);
+        }
+    }
+
+    /// Pixel (x, y), or `None` outside.
+    pub fn get(&self, x: usize, y: usize) -> Option<[u8; 3]> {
+        if x < self.width && y < self.height {
+            let i = (y * self.width + x) * 3;
+            Some([self.data[i], self.data[i + 1], self.data[i + 2]])
+        } else {
+            None
+        }
+    }
+
+    /// Writes the image as an 8-bit RGB PNG.
+    pub fn save_png(&self, path: &Path) -> Result<(), ImageIoError> {
+        save_png(path, &self.data, self.width, self.height, 3)
+    }
+}
+
+/// Reads a PNG or JPEG (format from the content) as packed RGB8; grey, alpha and 16-bit images
+/// are converted.
+pub fn load_rgb(path: &Path) -> Result<RgbImage, ImageIoError> {
+    let bytes = std::fs::read(path).map_err(|source| ImageIoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    decode_rgb(path, &bytes)
+}
+
+/// Decodes image bytes (PNG or JPEG); `path` names the source in errors.
+pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageIoError> {
+    let decode = |source| ImageIoError::Decode {
+        path: path.to_path_buf(),
+        source,
+    };
+    let img = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| decode(image::ImageError::IoError(e)))?
+        .decode()
+        .map_err(decode)?;
+    let rgb = img.to_rgb8();
+    let (w, h) = rgb.dimensions();
+    if w == 0 || h == 0 {
+        return Err(ImageIoError::Empty {
+            path: path.to_path_buf(),
+            width: w,
+            height: h,
+        });
+    }
+    Ok(RgbImage {
+        width: w as usize,
+        height: h as usize,
+        data: rgb.into_raw(),
+    })
+}
+
+/// Writes a packed 8-bit PNG with 1 (grey) or 3 (RGB) channels.
+pub fn save_png(
+    path: &Path,
+    data: &[u8],
+    width: usize,
+    height: usize,
+    channels: usize,
+) -> Result<(), ImageIoError> {
+    let bad = || ImageIoError::BadBuffer {
+        path: path.to_path_buf(),
+        len: data.len(),
+        width,
+        height,
+        channels,
+    };
+    let color = match channels {
+        1 => image::ExtendedColorType::L8,
+        3 => image::ExtendedColorType::Rgb8,
+        _ => return Err(bad()),
+    };
+    if width
+        .checked_mul(height)
+        .and_then(|v| v.checked_mul(channels))
+        != Some(data.len())
+        || width == 0
+        || height == 0
+    {
+        return Err(bad());
+    }
+    let (w, h) = (
+        u32::try_from(width).map_err(|_| bad())?,
+        u32::try_from(height).map_err(|_| bad())?,
+    );
+    image::save_buffer_with_format(path, data, w, h, color, image::ImageFormat::Png).map_err(
+        |source| ImageIoError::Write {
+            path: path.to_path_buf(),
+            source,
+        },
+    )
+}
+
+#[cfg(test)]
+#[allow(clippy::expect_used, clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn png_bytes(w: u32, h: u32) -> Vec<u8> {
+        let mut img = image::RgbImage::new(w, h);
+        for (x, y, p) in img.enumerate_pixels_mut() {
+            *p = image::Rgb([x as u8, y as u8, 7]);
+        }
+        let mut out = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+            .expect("encode");
+        out
+    }
+
+    #[test]
+    fn png_roundtrip_pixels() {
+        let img = decode_rgb(Path::new("a.png"), &png_bytes(5, 4)).expect("decodes");
+        assert_eq!((img.width, img.height), (5, 4));
+        assert_eq!(img.get(3, 2), Some([3, 2, 7]));
+    }
+
+    #[test]
+    fn jpeg_decodes_to_rgb() {
+        let mut img = image::RgbImage::new(16, 8);
+        for p in img.pixels_mut() {
+            *p = image::Rgb([200, 100, 50]);
+        }
+        let mut out = Vec::new();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut out),
+            image::ImageFormat::Jpeg,
+        )
+        .expect("encode jpeg");
+        let d = decode_rgb(Path::new("a.jpg"), &out).expect("decodes");
+        assert_eq!((d.width, d.height), (16, 8));
+        let p = d.get(8, 4).expect("inside");
+        assert!(
+            (p[0] as i32 - 200).abs() < 8 && (p[2] as i32 - 50).abs() < 8,
+            "{p:?}"
+        );
+    }
+
+    #[test]
+    fn truncated_png_is_decode_error() {
+        let bytes = png_bytes(64, 64);
+        let e = decode_rgb(Path::new("cut.png"), &bytes[..bytes.len() / 2]).expect_err("truncated");
+        assert!(matches!(e, ImageIoError::Decode { .. }), "{e}");
+        assert!(e.to_string().contains("cut.png"));
+        let e = decode_rgb(Path::new("junk.png"), b"not an image at all").expect_err("junk");
+        assert!(matches!(e, ImageIoError::Decode { .. }));
+    }
+
+    #[test]
+    fn missing_file_is_io_error() {
+        let e = load_rgb(Path::new("/nonexistent/x.png")).expect_err("missing");
+        assert!(matches!(e, ImageIoError::Io { .. }));
+    }
+
+    #[test]
+    fn save_png_checks_buffer() {
+        let p = std::env::temp_dir().join(format!("sccn-io-{}.png", std::process::id()));
+        assert!(matches!(
+            save_png(&p, &[0; 5], 2, 2, 1),
+            Err(ImageIoError::BadBuffer { .. })
+        ));
+        save_png(&p, &[0, 255, 255, 0], 2, 2, 1).expect("writes");
+        let back = load_rgb(&p).expect("reads");
+        assert_eq!(back.get(1, 0), Some([255, 255, 255]));
+        std::fs::remove_file(&p).ok();
+    }
+}

@@ -1,0 +1,424 @@
+//! [`Session`]: a model package with its two nets loaded through a backend, ready to run frames.
+//! Runner binaries (and stream modes) call [`Session::estimate`] per frame.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec};
+use sccn_core::contour::ContourParams;
+use sccn_core::estimator::{
+    Clock, Detection, Estimator, EstimatorConfig, FrameResult, MAX_OBJECTS, ObjectConfig,
+    PointBuffers, Stage, StageObserver, Workspace, WorkspaceLayout,
+};
+use sccn_core::mask::MaskParams;
+use sccn_core::pnp::{CameraIntrinsics, RansacParams};
+use serde::Serialize;
+
+use crate::backend::{BackendProvider, NetRequest, NetRole};
+use crate::camera::Camera;
+use crate::imageio::RgbImage;
+use crate::package::{ColorCodeModeName, ModelPackage, NetFiles};
+
+/// Correspondence capacity of the pipeline (the core's const generic N, the sampler's budget);
+/// a package's `point_budget` must equal it.
+pub const POINT_CAPACITY: usize = 1000;
+
+/// `std::time::Instant` as the core's [`Clock`].
+#[derive(Debug, Clone, Copy)]
+pub struct StdClock {
+    origin: Instant,
+}
+
+impl Default for StdClock {
+    fn default() -> Self {
+        Self {
+            origin: Instant::now(),
+        }
+    }
+}
+
+impl Clock for StdClock {
+    fn now_ns(&mut self) -> u64 {
+        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
+
+/// One pose in a [`FrameReport`].
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct PoseReport {
+    /// Rotation model -> camera, row-major.
+    #[serde(rename = "R")]
+    pub r: [f64; 9],
+    /// Translation, mm.
+    pub t: [f64; 3],
+    /// Confidence in [0, 1]: inliers / sampled points.
+    pub score: f64,
+    /// RANSAC inliers.
+    pub inliers: usize,
+    /// Sampled correspondences.
+    pub points: usize,
+    /// RMS reprojection error over the inliers, px.
+    pub rms_px: f64,
+    /// Box of the instance, px: [x, y, width, height].
+    pub box_xywh: [u32; 4],
+}
+
+/// A detected instance whose pose could not be computed.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FailedInstance {
+    /// Box of the instance, px: [x, y, width, height].
+    pub box_xywh: [u32; 4],
+    /// Sampled correspondences.
+    pub points: usize,
+    /// Why no pose (PnP error).
+    pub reason: String,
+}
+
+/// One object in a [`FrameReport`].
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ObjectReport {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Name from the package.
+    pub name: String,
+    /// False when the segmentation found no cell at the seed threshold.
+    pub present: bool,
+    /// Poses, best score first.
+    pub poses: Vec<PoseReport>,
+    /// Instances found but without a pose.
+    pub failed: Vec<FailedInstance>,
+}
+
+/// Everything about one frame: what `estimate --json` writes, one line of a stream.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FrameReport {
+    /// Input image, when known.
+    pub image: Option<String>,
+    /// What ran the nets.
+    pub backend: String,
+    /// Objects asked for, in package order.
+    pub objects: Vec<ObjectReport>,
+    /// Milliseconds per stage, pipeline order.
+    pub timings_ms: Vec<(String, f64)>,
+    /// Wall time of the frame, ms.
+    pub total_ms: f64,
+}
+
+fn box_xywh(b: &sccn_core::mask::ObjectBox) -> [u32; 4] {
+    [b.x0, b.y0, b.width(), b.height()]
+}
+
+/// The owned buffers behind the core's borrowed [`Workspace`].
+struct Buffers {
+    contour: Vec<u8>,
+    seg_input: Vec<f32>,
+    seg_output: Vec<f32>,
+    probabilities: Vec<f32>,
+    mask_scratch: Vec<u8>,
+    cc_input: Vec<f32>,
+    crop_contour: Vec<u8>,
+    cc_output: Vec<f32>,
+    points: Box<PointBuffers<POINT_CAPACITY>>,
+}
+
+impl Buffers {
+    fn new(l: &WorkspaceLayout) -> Self {
+        Self {
+            contour: vec![0; l.contour],
+            seg_input: vec![0.0; l.seg_input],
+            seg_output: vec![0.0; l.seg_output],
+            probabilities: vec![0.0; l.probabilities],
+            mask_scratch: vec![0; l.mask_scratch],
+            cc_input: vec![0.0; l.cc_input],
+            crop_contour: vec![0; l.crop_contour],
+            cc_output: vec![0.0; l.cc_output],
+            points: Box::new(PointBuffers::new()),
+        }
+    }
+
+    fn workspace(&mut self) -> Workspace<'_, POINT_CAPACITY> {
+        Workspace {
+            contour: &mut self.contour,
+            seg_input: &mut self.seg_input,
+            seg_output: &mut self.seg_output,
+            probabilities: &mut self.probabilities,
+            mask_scratch: &mut self.mask_scratch,
+            cc_input: &mut self.cc_input,
+            crop_contour: &mut self.crop_contour,
+            cc_output: &mut self.cc_output,
+            points: &mut self.points,
+        }
+    }
+}
+
+/// A loaded package, ready to run frames with backend `P`.
+pub struct Session<P: BackendProvider> {
+    package: ModelPackage,
+    estimator: Estimator<P::Net, P::Net>,
+    buffers: Buffers,
+    backend: String,
+    clock: StdClock,
+}
+
+fn colorcode_spec(o: &crate::package::PackageObject) -> anyhow::Result<ColorCodeSpec> {
+    let cc = &o.colorcode;
+    let mode = match cc.mode {
+        ColorCodeModeName::Standard => ColorCodeMode::Standard,
+        ColorCodeModeName::Anisotropic => ColorCodeMode::Anisotropic,
+        ColorCodeModeName::SymmetricAnisotropic => ColorCodeMode::SymmetricAnisotropic,
+    };
+    Ok(ColorCodeSpec {
+        mode,
+        r_sym: cc.r_sym,
+        box_min: cc.box_min,
+        box_size: cc.box_size,
+        sym_axes: cc.sym_axes,
+    })
+}
+
+/// The core configuration of a package.
+pub fn estimator_config(package: &ModelPackage) -> anyhow::Result<EstimatorConfig> {
+    if package.objects.len() > MAX_OBJECTS {
+        bail!(
+            "package {} has {} objects; the core handles at most {MAX_OBJECTS}",
+            package.name,
+            package.objects.len()
+        );
+    }
+    if package.point_budget != POINT_CAPACITY {
+        bail!(
+            "package {}: point_budget {} differs from this runner's compiled budget {POINT_CAPACITY}",
+            package.name,
+            package.point_budget
+        );
+    }
+    let mut objects = heapless::Vec::new();
+    for o in &package.objects {
+        let obj = ObjectConfig {
+            obj_id: o.obj_id,
+            class_index: o.class_index,
+            colorcode: colorcode_spec(o)?,
+        };
+        if objects.push(obj).is_err() {
+            bail!("too many objects");
+        }
+    }
+    let r = &package.ransac;
+    let ransac = RansacParams {
+        threshold_px: r.threshold_px,
+        max_iterations: r.max_iterations,
+        confidence: r.confidence,
+        seed: r.seed,
+        ..RansacParams::default()
+    };
+    Ok(EstimatorConfig {
+        image_width: package.image_width,
+        image_height: package.image_height,
+        seg_downscale: package.seg_downscale,
+        crop_size: package.crop_size,
+        point_budget: package.point_budget,
+        contour: ContourParams {
+            threshold: package.contour_threshold,
+        },
+        mask: MaskParams::default(),
+        ransac,
+        objects,
+    })
+}
+
+fn load_net<P: BackendProvider>(
+    provider: &P,
+    role: NetRole,
+    files: &NetFiles,
+) -> anyhow::Result<P::Net> {
+    let req = NetRequest {
+        role,
+        onnx: &files.onnx,
+        onnx_int8: files.onnx_int8.as_deref(),
+        input: files.input,
+        output: files.output,
+    };
+    provider
+        .load(&req)
+        .with_context(|| format!("loading the {role} net"))
+}
+
+impl<P: BackendProvider> Session<P> {
+    /// Reads `package_dir/manifest.json`, validates it, loads both nets through `provider`.
+    pub fn open(provider: &P, package_dir: &Path) -> anyhow::Result<Self> {
+        let package = ModelPackage::load(package_dir)?;
+        Self::from_package(provider, package)
+    }
+
+    /// Loads the nets of an already read package.
+    pub fn from_package(provider: &P, package: ModelPackage) -> anyhow::Result<Self> {
+        let config = estimator_config(&package)?;
+        let seg = load_net(provider, NetRole::Segmentation, &package.segmentation)?;
+        let cc = load_net(provider, NetRole::ColorCode, &package.colorcode)?;
+        let backend = format!(
+            "{}; seg: {}; cc: {}",
+            provider.describe(),
+            provider.describe_net(&seg),
+            provider.describe_net(&cc)
+        );
+        let layout = WorkspaceLayout::for_config(&config);
+        let estimator = Estimator::new(seg, cc, config)
+            .map_err(|e| anyhow::anyhow!("package {}: {e}", package.dir.display()))?;
+        Ok(Self {
+            package,
+            estimator,
+            buffers: Buffers::new(&layout),
+            backend,
+            clock: StdClock::default(),
+        })
+    }
+
+    /// The package.
+    pub fn package(&self) -> &ModelPackage {
+        &self.package
+    }
+
+    /// What runs the nets.
+    pub fn backend(&self) -> &str {
+        &self.backend
+    }
+
+    /// Runs the full pipeline `n` times on a grey frame (engine builds, caches, page faults).
+    pub fn warm_up(&mut self, n: usize) -> anyhow::Result<()> {
+        let mut img = RgbImage::new(self.package.image_width, self.package.image_height);
+        img.data.fill(128);
+        for _ in 0..n {
+            self.run_core(
+                &img,
+                &Camera::LMO,
+                None,
+                &mut sccn_core::estimator::NoObserver,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Checks that the image has the package's size.
+    pub fn check_image(&self, rgb: &RgbImage) -> anyhow::Result<()> {
+        let (w, h) = (self.package.image_width, self.package.image_height);
+        if (rgb.width, rgb.height) != (w, h) {
+            bail!(
+                "image is {}x{}, package {} expects {w}x{h}",
+                rgb.width,
+                rgb.height,
+                self.package.name
+            );
+        }
+        Ok(())
+    }
+
+    /// Runs the core pipeline on one frame, with an observer of the intermediate stages.
+    pub fn run_core<O: StageObserver>(
+        &mut self,
+        rgb: &RgbImage,
+        camera: &Camera,
+        objects: Option<&[u32]>,
+        observer: &mut O,
+    ) -> anyhow::Result<FrameResult> {
+        self.check_image(rgb)?;
+        crate::cli::check_objects(&self.package, objects)?;
+        let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
+        let k = CameraIntrinsics::new(camera.fx, camera.fy, camera.cx, camera.cy);
+        let mut ws = self.buffers.workspace();
+        self.estimator
+            .frame_observed(&view, &k, objects, &mut ws, &mut self.clock, observer)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+    }
+
+    /// The contour map of the last frame (0/1, image size).
+    pub fn last_contours(&self) -> &[u8] {
+        &self.buffers.contour
+    }
+
+    /// The segmentation probabilities of the last frame ((K+1) planes at the seg size).
+    pub fn last_probabilities(&self) -> &[f32] {
+        &self.buffers.probabilities
+    }
+
+    /// One frame: runs the pipeline and turns the core's result into a [`FrameReport`].
+    pub fn estimate(
+        &mut self,
+        rgb: &RgbImage,
+        camera: &Camera,
+        objects: Option<&[u32]>,
+    ) -> anyhow::Result<FrameReport> {
+        let start = Instant::now();
+        let result = self.run_core(rgb, camera, objects, &mut sccn_core::estimator::NoObserver)?;
+        let total_ms = start.elapsed().as_secs_f64() * 1e3;
+        Ok(self.report(&result, objects, total_ms))
+    }
+
+    /// Builds the report of a core result.
+    pub fn report(
+        &self,
+        result: &FrameResult,
+        objects: Option<&[u32]>,
+        total_ms: f64,
+    ) -> FrameReport {
+        let mut out = Vec::new();
+        for o in &self.package.objects {
+            if objects.is_some_and(|ids| !ids.contains(&o.obj_id)) {
+                continue;
+            }
+            let dets: Vec<&Detection> = result
+                .detections
+                .iter()
+                .filter(|d| d.obj_id == o.obj_id)
+                .collect();
+            let mut poses = Vec::new();
+            let mut failed = Vec::new();
+            for d in &dets {
+                match &d.pose {
+                    Ok(p) => poses.push(PoseReport {
+                        r: [
+                            p.rotation[0][0],
+                            p.rotation[0][1],
+                            p.rotation[0][2],
+                            p.rotation[1][0],
+                            p.rotation[1][1],
+                            p.rotation[1][2],
+                            p.rotation[2][0],
+                            p.rotation[2][1],
+                            p.rotation[2][2],
+                        ],
+                        t: p.translation_mm,
+                        score: d.score(),
+                        inliers: p.inliers,
+                        points: d.points,
+                        rms_px: p.rms_px,
+                        box_xywh: box_xywh(&d.bbox),
+                    }),
+                    Err(e) => failed.push(FailedInstance {
+                        box_xywh: box_xywh(&d.bbox),
+                        points: d.points,
+                        reason: e.to_string(),
+                    }),
+                }
+            }
+            poses.sort_by(|a, b| b.score.total_cmp(&a.score));
+            out.push(ObjectReport {
+                obj_id: o.obj_id,
+                name: o.name.clone(),
+                present: !dets.is_empty(),
+                poses,
+                failed,
+            });
+        }
+        FrameReport {
+            image: None,
+            backend: self.backend.clone(),
+            objects: out,
+            timings_ms: Stage::ALL
+                .iter()
+                .map(|s| (s.name().to_string(), result.timings.get(*s) as f64 / 1e6))
+                .collect(),
+            total_ms,
+        }
+    }
+}

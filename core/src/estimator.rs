@@ -1,0 +1,1406 @@
+//! One frame through the whole pipeline (SPEC 1-8), generic over the backend trait.
+//!
+//! [`Estimator::frame`] is the one place that shows the order of the stages:
+//! contours (SPEC 1) -> segmentation input (downscale) -> segmentation net (SPEC 2) -> mask and
+//! box per object and instance (SPEC 3) -> crop (SPEC 4) -> colour-code net (SPEC 5) -> sparse
+//! sampling (SPEC 7) -> decode with every sign convention of the symmetric axes (SPEC 6) ->
+//! RANSAC-EPnP (SPEC 8).
+//!
+//! No allocation: every buffer lives in a caller-owned [`Workspace`] (slices sized by
+//! [`WorkspaceLayout`], plus fixed arrays for the N correspondences), and time comes from a
+//! caller-passed [`Clock`].
+
+use core::fmt;
+
+use crate::colorcode::{ColorCodeSpec, SignFlips};
+use crate::contour::{ContourError, ContourParams, contour_map};
+use crate::crop::{CropError, CropParams, CropSources, CropTransform, crop_for_colorcode};
+use crate::image::{GrayViewMut, ImageError, PlanarF32View, PlanarF32ViewMut, Rgb8View};
+use crate::mask::{
+    CellGeometry, CellGrid, ClassScores, MaskError, MaskParams, ObjectBox, mask_scratch_len,
+    object_mask, softmax_probabilities,
+};
+use crate::network::{Network, NetworkError, NetworkErrorKind, TensorShape};
+use crate::pnp::{CameraIntrinsics, PnpError, PoseEstimate, RansacParams, solve_pnp_ransac};
+use crate::sampling::{OnObjectParams, SamplingError, sample_sparse_symmetry};
+
+/// Most objects one package may hold.
+pub const MAX_OBJECTS: usize = 16;
+/// Most instances of one object per frame (components of its mask beyond this are dropped and
+/// counted).
+pub const MAX_INSTANCES: usize = 4;
+/// Most detections per frame (objects x instances).
+pub const MAX_DETECTIONS: usize = 32;
+
+/// A monotonic clock the caller provides (the core has no time source).
+pub trait Clock {
+    /// Monotonic time in nanoseconds (any origin).
+    fn now_ns(&mut self) -> u64;
+}
+
+/// A clock that always reads 0 (timings all zero), for callers that do not time.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NullClock;
+
+impl Clock for NullClock {
+    fn now_ns(&mut self) -> u64 {
+        0
+    }
+}
+
+/// The stages of a frame, in pipeline order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Stage {
+    /// SPEC 1: contour map of the full image.
+    Contours = 0,
+    /// Segmentation input tensor (RGB averaged, contour max-pooled at the downscale).
+    SegInput,
+    /// SPEC 2: the segmentation net.
+    Segmentation,
+    /// SPEC 3: softmax, mask and boxes of every object.
+    Mask,
+    /// SPEC 4: crop and the colour-code input tensor.
+    Crop,
+    /// SPEC 5: the colour-code net.
+    ColorCode,
+    /// SPEC 7: sparse sampling of 2D-3D correspondences.
+    Sampling,
+    /// SPEC 6 + 8: decode with every sign convention, RANSAC-EPnP.
+    Pose,
+}
+
+impl Stage {
+    /// Number of stages.
+    pub const COUNT: usize = 8;
+    /// Every stage, in pipeline order.
+    pub const ALL: [Stage; Stage::COUNT] = [
+        Stage::Contours,
+        Stage::SegInput,
+        Stage::Segmentation,
+        Stage::Mask,
+        Stage::Crop,
+        Stage::ColorCode,
+        Stage::Sampling,
+        Stage::Pose,
+    ];
+
+    /// Short name for tables (`contours`, `seg_input`, ...).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Stage::Contours => "contours",
+            Stage::SegInput => "seg_input",
+            Stage::Segmentation => "seg_net",
+            Stage::Mask => "mask",
+            Stage::Crop => "crop",
+            Stage::ColorCode => "cc_net",
+            Stage::Sampling => "sampling",
+            Stage::Pose => "pose",
+        }
+    }
+}
+
+/// Time spent per stage in one frame, ns (per-object stages summed over the detections).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct StageTimings {
+    /// Nanoseconds per stage, indexed by `Stage as usize`.
+    pub ns: [u64; Stage::COUNT],
+}
+
+impl StageTimings {
+    /// Time of one stage, ns.
+    pub fn get(&self, stage: Stage) -> u64 {
+        self.ns[stage as usize]
+    }
+    /// Sum over the stages, ns.
+    pub fn total_ns(&self) -> u64 {
+        self.ns.iter().fold(0u64, |a, b| a.saturating_add(*b))
+    }
+}
+
+struct Timer<'c, C: Clock> {
+    clock: &'c mut C,
+    last: u64,
+}
+
+impl<'c, C: Clock> Timer<'c, C> {
+    fn new(clock: &'c mut C) -> Self {
+        let last = clock.now_ns();
+        Self { clock, last }
+    }
+    /// Adds the time since the last mark to `stage`.
+    fn mark(&mut self, t: &mut StageTimings, stage: Stage) {
+        let now = self.clock.now_ns();
+        let i = stage as usize;
+        t.ns[i] = t.ns[i].saturating_add(now.saturating_sub(self.last));
+        self.last = now;
+    }
+}
+
+/// One object the estimator looks for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectConfig {
+    /// BOP object id (reported back).
+    pub obj_id: u32,
+    /// Segmentation channel, 1..=K.
+    pub class_index: usize,
+    /// Colour-code settings (SPEC 6).
+    pub colorcode: ColorCodeSpec,
+}
+
+/// What the estimator needs to know about a model package.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimatorConfig {
+    /// Image width, px.
+    pub image_width: usize,
+    /// Image height, px.
+    pub image_height: usize,
+    /// Downscale of the segmentation input (1, 2, 4 or 8).
+    pub seg_downscale: usize,
+    /// Crop side S, px.
+    pub crop_size: usize,
+    /// Sparse-sampling point budget (SPEC 7); must equal the workspace's capacity N.
+    pub point_budget: usize,
+    /// Contour threshold (SPEC 1).
+    pub contour: ContourParams,
+    /// Region-growing thresholds (SPEC 3).
+    pub mask: MaskParams,
+    /// RANSAC settings (SPEC 8).
+    pub ransac: RansacParams,
+    /// The objects, any order; class indices must be 1..=K, each once.
+    pub objects: heapless::Vec<ObjectConfig, MAX_OBJECTS>,
+}
+
+impl EstimatorConfig {
+    /// Number of objects K.
+    pub fn num_objects(&self) -> usize {
+        self.objects.len()
+    }
+
+    /// Segmentation net size (width, height) in net px.
+    pub fn seg_size(&self) -> (usize, usize) {
+        let d = self.seg_downscale.max(1);
+        (self.image_width / d, self.image_height / d)
+    }
+
+    /// Channels of the colour-code input: 5, plus K when K > 1.
+    pub fn cc_input_channels(&self) -> usize {
+        let k = self.num_objects();
+        if k > 1 { 5 + k } else { 5 }
+    }
+
+    /// Expected shapes (seg input, seg output, cc input, cc output).
+    pub fn shapes(&self) -> [TensorShape; 4] {
+        let (w, h) = self.seg_size();
+        let k = self.num_objects();
+        let s = self.crop_size;
+        [
+            TensorShape::nchw(1, 4, h, w),
+            TensorShape::nchw(1, k + 1, h, w),
+            TensorShape::nchw(1, self.cc_input_channels(), s, s),
+            TensorShape::nchw(1, 6, s, s),
+        ]
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let (w, h, d) = (self.image_width, self.image_height, self.seg_downscale);
+        if w == 0 || h == 0 {
+            return Err(ConfigError::ZeroImage);
+        }
+        if d == 0 || w % d != 0 || h % d != 0 || CellGeometry::new(w, h, d).is_err() {
+            return Err(ConfigError::Downscale(d));
+        }
+        if self.crop_size < 2 {
+            return Err(ConfigError::CropSize(self.crop_size));
+        }
+        if self.point_budget < 4 {
+            return Err(ConfigError::PointBudget(self.point_budget));
+        }
+        let k = self.objects.len();
+        if k == 0 {
+            return Err(ConfigError::NoObjects);
+        }
+        for (i, o) in self.objects.iter().enumerate() {
+            if o.class_index == 0 || o.class_index > k {
+                return Err(ConfigError::ClassIndex(o.class_index));
+            }
+            if self.objects[..i]
+                .iter()
+                .any(|p| p.class_index == o.class_index)
+            {
+                return Err(ConfigError::ClassIndex(o.class_index));
+            }
+        }
+        self.mask
+            .validate()
+            .map_err(|_| ConfigError::MaskThresholds)?;
+        Ok(())
+    }
+}
+
+/// Why a configuration cannot run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum ConfigError {
+    /// Image width or height is 0.
+    ZeroImage,
+    /// The downscale does not divide the image size or the 8 px cell.
+    Downscale(usize),
+    /// Crop side below 2 px.
+    CropSize(usize),
+    /// Point budget below 4, or not the workspace capacity N.
+    PointBudget(usize),
+    /// No object.
+    NoObjects,
+    /// A class index is 0, above K, or repeated.
+    ClassIndex(usize),
+    /// Mask thresholds are not descending in (0, 1).
+    MaskThresholds,
+}
+
+/// Buffer lengths a [`Workspace`] needs for a configuration (elements).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct WorkspaceLayout {
+    /// Contour map, u8, width x height.
+    pub contour: usize,
+    /// Segmentation input, f32, 4 x seg w x seg h.
+    pub seg_input: usize,
+    /// Segmentation output (logits), f32, (K+1) x seg w x seg h.
+    pub seg_output: usize,
+    /// Softmax probabilities, f32, (K+1) x seg w x seg h.
+    pub probabilities: usize,
+    /// Mask scratch, u8.
+    pub mask_scratch: usize,
+    /// Colour-code input, f32, (5[+K]) x S x S.
+    pub cc_input: usize,
+    /// Contour crop, u8, S x S.
+    pub crop_contour: usize,
+    /// Colour-code output, f32, 6 x S x S.
+    pub cc_output: usize,
+}
+
+impl WorkspaceLayout {
+    /// Lengths for `config`.
+    pub fn for_config(config: &EstimatorConfig) -> Self {
+        let (w, h) = (config.image_width, config.image_height);
+        let (sw, sh) = config.seg_size();
+        let k = config.num_objects();
+        let s = config.crop_size;
+        let (cols, rows) = CellGeometry::new(w, h, config.seg_downscale.max(1))
+            .map(|g| g.grid_size())
+            .unwrap_or((0, 0));
+        Self {
+            contour: w * h,
+            seg_input: 4 * sw * sh,
+            seg_output: (k + 1) * sw * sh,
+            probabilities: (k + 1) * sw * sh,
+            mask_scratch: mask_scratch_len(cols, rows),
+            cc_input: config.cc_input_channels() * s * s,
+            crop_contour: s * s,
+            cc_output: 6 * s * s,
+        }
+    }
+}
+
+/// Fixed-capacity correspondence buffers for up to `N` points (the point budget), part of the
+/// [`Workspace`]. About 96 x N bytes: allocate it once (e.g. boxed on the host).
+#[derive(Clone)]
+pub struct PointBuffers<const N: usize> {
+    /// Number of valid points.
+    pub len: usize,
+    /// Image points, px (SPEC conventions: pixel centres at +0.5).
+    pub image_px: [[f64; 2]; N],
+    /// The same points in crop px (for pictures).
+    pub crop_px: [[f64; 2]; N],
+    /// Colour code at each point, [0, 1].
+    pub code: [[f32; 3]; N],
+    /// Symmetry code at each point (the net's tanh channels), [-1, 1].
+    pub sym: [[f32; 3]; N],
+    /// Decoded model points, mm (of the decoding being scored).
+    pub model_mm: [[f64; 3]; N],
+}
+
+impl<const N: usize> PointBuffers<N> {
+    /// Empty buffers.
+    pub const fn new() -> Self {
+        Self {
+            len: 0,
+            image_px: [[0.0; 2]; N],
+            crop_px: [[0.0; 2]; N],
+            code: [[0.0; 3]; N],
+            sym: [[0.0; 3]; N],
+            model_mm: [[0.0; 3]; N],
+        }
+    }
+}
+
+impl<const N: usize> Default for PointBuffers<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The caller-owned buffers of one estimator: slices of [`WorkspaceLayout`] lengths (checked
+/// at each frame) and the correspondence buffers.
+pub struct Workspace<'a, const N: usize> {
+    /// Contour map of the frame (0/1), width x height.
+    pub contour: &'a mut [u8],
+    /// Segmentation input tensor.
+    pub seg_input: &'a mut [f32],
+    /// Segmentation logits.
+    pub seg_output: &'a mut [f32],
+    /// Softmax probabilities of the segmentation.
+    pub probabilities: &'a mut [f32],
+    /// Mask scratch.
+    pub mask_scratch: &'a mut [u8],
+    /// Colour-code input tensor (of the last crop).
+    pub cc_input: &'a mut [f32],
+    /// Contour crop (0/1) of the last crop.
+    pub crop_contour: &'a mut [u8],
+    /// Colour-code output tensor (of the last crop).
+    pub cc_output: &'a mut [f32],
+    /// Correspondences of the last detection.
+    pub points: &'a mut PointBuffers<N>,
+}
+
+impl<const N: usize> Workspace<'_, N> {
+    fn check(&self, l: &WorkspaceLayout) -> Result<(), WorkspaceError> {
+        let pairs: [(&'static str, usize, usize); 8] = [
+            ("contour", self.contour.len(), l.contour),
+            ("seg_input", self.seg_input.len(), l.seg_input),
+            ("seg_output", self.seg_output.len(), l.seg_output),
+            ("probabilities", self.probabilities.len(), l.probabilities),
+            ("mask_scratch", self.mask_scratch.len(), l.mask_scratch),
+            ("cc_input", self.cc_input.len(), l.cc_input),
+            ("crop_contour", self.crop_contour.len(), l.crop_contour),
+            ("cc_output", self.cc_output.len(), l.cc_output),
+        ];
+        for (buffer, len, needed) in pairs {
+            if len != needed {
+                return Err(WorkspaceError {
+                    buffer,
+                    len,
+                    needed,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A workspace buffer of the wrong length.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct WorkspaceError {
+    /// Which buffer.
+    pub buffer: &'static str,
+    /// Its length.
+    pub len: usize,
+    /// The length the layout needs.
+    pub needed: usize,
+}
+
+/// One detected instance of an object, with its pose or why it has none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Segmentation channel of the object.
+    pub class_index: usize,
+    /// Instance number within the object, 0-based (raster order of the mask components).
+    pub instance: usize,
+    /// Box of the instance, image px.
+    pub bbox: ObjectBox,
+    /// Sampled correspondences.
+    pub points: usize,
+    /// The pose (best of the 2^|A| sign conventions), or the PnP error.
+    pub pose: Result<PoseEstimate, PnpError>,
+    /// Sign flips of the winning decoding: bit i set = symmetry channel i negated.
+    pub sign_flips: u8,
+}
+
+impl Detection {
+    /// Confidence in [0, 1]: RANSAC inliers / sampled points (0 without a pose).
+    pub fn score(&self) -> f64 {
+        match &self.pose {
+            Ok(p) if self.points > 0 => p.inliers as f64 / self.points as f64,
+            _ => 0.0,
+        }
+    }
+}
+
+/// Everything one frame found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameResult {
+    /// Detections, in object (config) order then instance order.
+    pub detections: heapless::Vec<Detection, MAX_DETECTIONS>,
+    /// Objects asked for but absent (no cell at the seed threshold).
+    pub absent: heapless::Vec<u32, MAX_OBJECTS>,
+    /// Instances beyond [`MAX_INSTANCES`] per object or [`MAX_DETECTIONS`] per frame, dropped.
+    pub dropped_instances: usize,
+    /// Contour pixels of the frame.
+    pub contour_pixels: usize,
+    /// Time per stage.
+    pub timings: StageTimings,
+}
+
+/// Which net an error is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum NetKind {
+    /// The segmentation net.
+    Segmentation,
+    /// The colour-code net.
+    ColorCode,
+}
+
+/// Why a frame (or an estimator) could not run. Absent objects and failed poses are results,
+/// not errors.
+#[derive(Debug)]
+pub enum EstimatorError<SE, CE> {
+    /// The configuration is unusable.
+    Config(ConfigError),
+    /// A net's shape differs from what the configuration needs.
+    NetShape {
+        /// Which net.
+        net: NetKind,
+        /// `input` or `output`.
+        which: &'static str,
+        /// Needed shape.
+        expected: TensorShape,
+        /// The net's shape.
+        actual: TensorShape,
+    },
+    /// A workspace buffer has the wrong length.
+    Workspace(WorkspaceError),
+    /// The image is not the configured size.
+    ImageSize {
+        /// Configured (width, height), px.
+        expected: (usize, usize),
+        /// Given (width, height), px.
+        actual: (usize, usize),
+    },
+    /// An object id asked for is not configured.
+    UnknownObject(u32),
+    /// The contour stage failed.
+    Contour(ContourError),
+    /// The mask stage failed.
+    Mask(MaskError),
+    /// The crop stage failed.
+    Crop(CropError),
+    /// The sampling stage failed.
+    Sampling(SamplingError),
+    /// A buffer view could not be made.
+    Image(ImageError),
+    /// The segmentation net failed.
+    Segmentation(SE),
+    /// The colour-code net failed.
+    ColorCodeNet(CE),
+}
+
+impl<SE: NetworkError, CE: NetworkError> EstimatorError<SE, CE> {
+    /// The backend error kind when a net failed.
+    pub fn network_kind(&self) -> Option<NetworkErrorKind> {
+        match self {
+            Self::Segmentation(e) => Some(e.kind()),
+            Self::ColorCodeNet(e) => Some(e.kind()),
+            _ => None,
+        }
+    }
+}
+
+impl<SE: fmt::Display, CE: fmt::Display> fmt::Display for EstimatorError<SE, CE> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Config(e) => write!(f, "invalid estimator configuration: {e:?}"),
+            Self::NetShape {
+                net,
+                which,
+                expected,
+                actual,
+            } => write!(
+                f,
+                "{net:?} net {which} shape is {actual}, the configuration needs {expected}"
+            ),
+            Self::Workspace(e) => write!(
+                f,
+                "workspace buffer {} holds {} elements, needs {}",
+                e.buffer, e.len, e.needed
+            ),
+            Self::ImageSize { expected, actual } => write!(
+                f,
+                "image is {}x{}, the model expects {}x{}",
+                actual.0, actual.1, expected.0, expected.1
+            ),
+            Self::UnknownObject(id) => write!(f, "object {id} is not in the model"),
+            Self::Contour(e) => write!(f, "contour stage: {e}"),
+            Self::Mask(e) => write!(f, "mask stage: {e}"),
+            Self::Crop(e) => write!(f, "crop stage: {e}"),
+            Self::Sampling(e) => write!(f, "sampling stage: {e}"),
+            Self::Image(e) => write!(f, "buffer: {e}"),
+            Self::Segmentation(e) => write!(f, "segmentation net: {e}"),
+            Self::ColorCodeNet(e) => write!(f, "colour-code net: {e}"),
+        }
+    }
+}
+
+impl<SE: fmt::Debug + fmt::Display, CE: fmt::Debug + fmt::Display> core::error::Error
+    for EstimatorError<SE, CE>
+{
+}
+
+/// What [`StageObserver::crop`] sees of one detection.
+#[derive(Debug, Clone, Copy)]
+pub struct CropObservation<'a> {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Instance number.
+    pub instance: usize,
+    /// Box of the instance, image px.
+    pub bbox: ObjectBox,
+    /// The colour-code net's input (RGB in [-1, 1], contour, probabilities), S x S.
+    pub cc_input: PlanarF32View<'a>,
+    /// The colour-code net's output (3 colour code, 3 symmetry code), S x S.
+    pub cc_output: PlanarF32View<'a>,
+    /// Sampled points in crop px.
+    pub points_crop_px: &'a [[f64; 2]],
+    /// The same points in image px.
+    pub points_image_px: &'a [[f64; 2]],
+}
+
+/// Sees the intermediate results of a frame (for stage pictures and debugging); every method
+/// does nothing by default.
+pub trait StageObserver {
+    /// After the segmentation: softmax probabilities, K + 1 planes at the segmentation size.
+    fn segmentation(&mut self, _probabilities: &PlanarF32View<'_>) {}
+    /// After the mask stage of one object: the cell layers.
+    fn mask(&mut self, _obj_id: u32, _grid: &CellGrid<'_>) {}
+    /// After the colour-code net and the sampling of one detection.
+    fn crop(&mut self, _crop: &CropObservation<'_>) {}
+}
+
+/// An observer that looks at nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoObserver;
+
+impl StageObserver for NoObserver {}
+
+/// The whole pipeline over two backends (segmentation `Seg`, colour code `Cc`).
+pub struct Estimator<Seg: Network, Cc: Network> {
+    seg: Seg,
+    cc: Cc,
+    config: EstimatorConfig,
+    layout: WorkspaceLayout,
+}
+
+impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
+    /// Checks the configuration and the nets' shapes against it.
+    pub fn new(
+        seg: Seg,
+        cc: Cc,
+        config: EstimatorConfig,
+    ) -> Result<Self, EstimatorError<Seg::Error, Cc::Error>> {
+        config.validate().map_err(EstimatorError::Config)?;
+        let [si, so, ci, co] = config.shapes();
+        let checks = [
+            (NetKind::Segmentation, "input", si, seg.input_shape()),
+            (NetKind::Segmentation, "output", so, seg.output_shape()),
+            (NetKind::ColorCode, "input", ci, cc.input_shape()),
+            (NetKind::ColorCode, "output", co, cc.output_shape()),
+        ];
+        for (net, which, expected, actual) in checks {
+            if expected != actual {
+                return Err(EstimatorError::NetShape {
+                    net,
+                    which,
+                    expected,
+                    actual,
+                });
+            }
+        }
+        let layout = WorkspaceLayout::for_config(&config);
+        Ok(Self {
+            seg,
+            cc,
+            config,
+            layout,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.config
+    }
+
+    /// The buffer lengths a [`Workspace`] needs.
+    pub fn layout(&self) -> WorkspaceLayout {
+        self.layout
+    }
+
+    /// The two nets (e.g. to warm them up).
+    pub fn networks_mut(&mut self) -> (&mut Seg, &mut Cc) {
+        (&mut self.seg, &mut self.cc)
+    }
+
+    /// Runs one frame; `objects` selects BOP ids (`None`: all configured objects).
+    pub fn frame<const N: usize, C: Clock>(
+        &mut self,
+        rgb: &Rgb8View<'_>,
+        camera: &CameraIntrinsics,
+        objects: Option<&[u32]>,
+        ws: &mut Workspace<'_, N>,
+        clock: &mut C,
+    ) -> Result<FrameResult, EstimatorError<Seg::Error, Cc::Error>> {
+        self.frame_observed(rgb, camera, objects, ws, clock, &mut NoObserver)
+    }
+
+    /// [`Estimator::frame`] with an observer of the intermediate stages. The pipeline, in order.
+    pub fn frame_observed<const N: usize, C: Clock, O: StageObserver>(
+        &mut self,
+        rgb: &Rgb8View<'_>,
+        camera: &CameraIntrinsics,
+        objects: Option<&[u32]>,
+        ws: &mut Workspace<'_, N>,
+        clock: &mut C,
+        observer: &mut O,
+    ) -> Result<FrameResult, EstimatorError<Seg::Error, Cc::Error>> {
+        let cfg = &self.config;
+        let (w, h) = (cfg.image_width, cfg.image_height);
+        if rgb.size() != (w, h) {
+            return Err(EstimatorError::ImageSize {
+                expected: (w, h),
+                actual: rgb.size(),
+            });
+        }
+        // The sampler's budget is the workspace's compile-time N.
+        if cfg.point_budget != N {
+            return Err(EstimatorError::Config(ConfigError::PointBudget(
+                cfg.point_budget,
+            )));
+        }
+        ws.check(&self.layout).map_err(EstimatorError::Workspace)?;
+        if let Some(ids) = objects {
+            for id in ids {
+                if !cfg.objects.iter().any(|o| o.obj_id == *id) {
+                    return Err(EstimatorError::UnknownObject(*id));
+                }
+            }
+        }
+        let mut t = StageTimings::default();
+        let mut timer = Timer::new(clock);
+        let mut result = FrameResult {
+            detections: heapless::Vec::new(),
+            absent: heapless::Vec::new(),
+            dropped_instances: 0,
+            contour_pixels: 0,
+            timings: t,
+        };
+        let k = cfg.num_objects();
+        let (sw, sh) = cfg.seg_size();
+        let d = cfg.seg_downscale;
+
+        // 1. Contours of the full-resolution image (SPEC 1).
+        let mut contour = GrayViewMut::packed(ws.contour, w, h).map_err(EstimatorError::Image)?;
+        result.contour_pixels =
+            contour_map(rgb, &cfg.contour, &mut contour).map_err(EstimatorError::Contour)?;
+        timer.mark(&mut t, Stage::Contours);
+
+        // 2. Segmentation input: RGB averaged, contour max-pooled over d x d blocks.
+        segmentation_input(rgb, &contour.as_view(), d, ws.seg_input)?;
+        timer.mark(&mut t, Stage::SegInput);
+
+        // 3. Segmentation net (SPEC 2).
+        self.seg
+            .run(ws.seg_input, ws.seg_output)
+            .map_err(EstimatorError::Segmentation)?;
+        timer.mark(&mut t, Stage::Segmentation);
+
+        // 4. Probabilities, then mask and boxes per object (SPEC 3).
+        let logits =
+            PlanarF32View::packed(ws.seg_output, k + 1, sw, sh).map_err(EstimatorError::Image)?;
+        {
+            let mut probs = PlanarF32ViewMut::packed(ws.probabilities, k + 1, sw, sh)
+                .map_err(EstimatorError::Image)?;
+            softmax_probabilities(&logits, &mut probs).map_err(EstimatorError::Mask)?;
+        }
+        let probs = PlanarF32View::packed(ws.probabilities, k + 1, sw, sh)
+            .map_err(EstimatorError::Image)?;
+        observer.segmentation(&probs);
+        let geometry = CellGeometry::new(w, h, d).map_err(EstimatorError::Mask)?;
+        // Boxes of every selected object first (one mask pass each), then the per-detection
+        // stages, so the timings of the two phases stay apart.
+        let mut found: heapless::Vec<(usize, usize, ObjectBox), MAX_DETECTIONS> =
+            heapless::Vec::new();
+        for (oi, obj) in cfg.objects.iter().enumerate() {
+            if objects.is_some_and(|ids| !ids.contains(&obj.obj_id)) {
+                continue;
+            }
+            let scores = ClassScores::Logits {
+                logits,
+                class: obj.class_index,
+            };
+            let mask = object_mask::<MAX_INSTANCES>(&scores, &geometry, &cfg.mask, ws.mask_scratch)
+                .map_err(EstimatorError::Mask)?;
+            observer.mask(obj.obj_id, &mask.grid);
+            result.dropped_instances += mask.dropped_instances;
+            if mask.instances.is_empty() {
+                // Absent: a result. Capacity equals MAX_OBJECTS >= configured objects.
+                let _ = result.absent.push(obj.obj_id);
+                continue;
+            }
+            for (ii, inst) in mask.instances.iter().enumerate() {
+                if found.push((oi, ii, inst.bbox)).is_err() {
+                    result.dropped_instances += 1;
+                }
+            }
+        }
+        timer.mark(&mut t, Stage::Mask);
+
+        for &(oi, instance, bbox) in found.iter() {
+            let obj = cfg.objects[oi];
+            // 5. Crop RGB, contour and probabilities to S x S (SPEC 4): the cc net's input.
+            let transform = {
+                let sources = CropSources {
+                    rgb: *rgb,
+                    contour: contour.as_view(),
+                    probabilities: probs,
+                    prob_downscale: d,
+                    target: obj.class_index,
+                    objects: if k > 1 { &CLASS_PLANES[1..=k] } else { &[] },
+                };
+                let s = cfg.crop_size;
+                let mut tensor =
+                    PlanarF32ViewMut::packed(ws.cc_input, cfg.cc_input_channels(), s, s)
+                        .map_err(EstimatorError::Image)?;
+                let mut crop_contour =
+                    GrayViewMut::packed(ws.crop_contour, s, s).map_err(EstimatorError::Image)?;
+                crop_for_colorcode(
+                    &sources,
+                    &bbox,
+                    &CropParams { size: s },
+                    &mut tensor,
+                    Some(&mut crop_contour),
+                    None,
+                )
+                .map_err(EstimatorError::Crop)?
+            };
+            timer.mark(&mut t, Stage::Crop);
+
+            // 6. Colour-code net (SPEC 5).
+            self.cc
+                .run(ws.cc_input, ws.cc_output)
+                .map_err(EstimatorError::ColorCodeNet)?;
+            timer.mark(&mut t, Stage::ColorCode);
+
+            // 7. Sparse sampling of contour AND on-object pixels (SPEC 7), to image px.
+            let s = cfg.crop_size;
+            let cc_in = PlanarF32View::packed(ws.cc_input, cfg.cc_input_channels(), s, s)
+                .map_err(EstimatorError::Image)?;
+            let cc_out =
+                PlanarF32View::packed(ws.cc_output, 6, s, s).map_err(EstimatorError::Image)?;
+            let crop_contour = crate::image::GrayView::packed(ws.crop_contour, s, s)
+                .map_err(EstimatorError::Image)?;
+            let n = sample_stage(&cc_out, &crop_contour, &transform, ws.points)
+                .map_err(EstimatorError::Sampling)?;
+            timer.mark(&mut t, Stage::Sampling);
+            observer.crop(&CropObservation {
+                obj_id: obj.obj_id,
+                instance,
+                bbox,
+                cc_input: cc_in,
+                cc_output: cc_out,
+                points_crop_px: &ws.points.crop_px[..n],
+                points_image_px: &ws.points.image_px[..n],
+            });
+
+            // 8. Decode with each sign convention of the symmetric axes (SPEC 6), RANSAC-EPnP
+            // on each (SPEC 8), keep the best.
+            let (pose, sign_flips) = best_pose(&obj.colorcode, ws.points, n, camera, &cfg.ransac);
+            timer.mark(&mut t, Stage::Pose);
+
+            // Capacity: `found` has at most MAX_DETECTIONS entries.
+            let _ = result.detections.push(Detection {
+                obj_id: obj.obj_id,
+                class_index: obj.class_index,
+                instance,
+                bbox,
+                points: n,
+                pose,
+                sign_flips,
+            });
+        }
+        result.timings = t;
+        Ok(result)
+    }
+}
+
+/// The segmentation net's input (SPEC 2): planes R, G, B as `x / 127.5 - 1` averaged over
+/// `d x d` blocks, then the contour map max-pooled over the same blocks; `out` holds
+/// `4 x (h / d) x (w / d)` floats.
+pub fn segmentation_input<SE, CE>(
+    rgb: &Rgb8View<'_>,
+    contour: &crate::image::GrayView<'_>,
+    d: usize,
+    out: &mut [f32],
+) -> Result<(), EstimatorError<SE, CE>> {
+    let (w, h) = rgb.size();
+    crate::image::ensure_same_size((w, h), contour.size()).map_err(EstimatorError::Image)?;
+    if d == 0 || w % d != 0 || h % d != 0 {
+        return Err(EstimatorError::Config(ConfigError::Downscale(d)));
+    }
+    let (sw, sh) = (w / d, h / d);
+    let mut view = PlanarF32ViewMut::packed(out, 4, sw, sh).map_err(EstimatorError::Image)?;
+    // Sum of d x d bytes is exact in u32; one division per value keeps it deterministic.
+    let norm = 1.0 / (127.5 * (d * d) as f32);
+    for y in 0..sh {
+        for x in 0..sw {
+            let mut sum = [0u32; 3];
+            let mut edge = 0u8;
+            for yy in y * d..(y + 1) * d {
+                let row = rgb.row(yy);
+                let crow = contour.row(yy);
+                for xx in x * d..(x + 1) * d {
+                    sum[0] += u32::from(row[3 * xx]);
+                    sum[1] += u32::from(row[3 * xx + 1]);
+                    sum[2] += u32::from(row[3 * xx + 2]);
+                    edge = edge.max(crow[xx]);
+                }
+            }
+            for (c, s) in sum.iter().enumerate() {
+                view.plane_row_mut(c, y)[x] = *s as f32 * norm - 1.0;
+            }
+            view.plane_row_mut(3, y)[x] = f32::from(u8::from(edge != 0));
+        }
+    }
+    Ok(())
+}
+
+/// Probability planes of the classes 1..=K, in order (the multi-object colour-code input).
+const CLASS_PLANES: [usize; MAX_OBJECTS + 1] = {
+    let mut a = [0usize; MAX_OBJECTS + 1];
+    let mut i = 0;
+    while i <= MAX_OBJECTS {
+        a[i] = i;
+        i += 1;
+    }
+    a
+};
+
+/// Decodes the sampled codes with each of the 2^|A| sign conventions of the symmetric axes
+/// (SPEC 6), runs RANSAC-EPnP on each (SPEC 8) and keeps the pose with the most inliers (then
+/// the lower RMS; ties keep the earlier variant, variant 0 = the net's signs first).
+fn best_pose<const N: usize>(
+    spec: &ColorCodeSpec,
+    pts: &mut PointBuffers<N>,
+    n: usize,
+    camera: &CameraIntrinsics,
+    ransac: &RansacParams,
+) -> (Result<PoseEstimate, PnpError>, u8) {
+    let mut n = n;
+    let mut best: Option<(PoseEstimate, SignFlips)> = None;
+    let mut first_err = PnpError::TooFewPoints { needed: 4, got: n };
+    for (v, flips) in spec.sign_variants().enumerate() {
+        let mut m = 0usize;
+        for i in 0..n {
+            // Every sampled point is on the object, so the decode succeeds; a NaN code would
+            // drop the point (the image point is moved along to keep the pairs aligned).
+            if let Some(x) = spec.decode_prediction(pts.code[i], pts.sym[i], flips) {
+                pts.model_mm[m] = [f64::from(x[0]), f64::from(x[1]), f64::from(x[2])];
+                pts.crop_px[m] = pts.crop_px[i];
+                let ip = pts.image_px[i];
+                pts.image_px[m] = ip;
+                pts.code[m] = pts.code[i];
+                pts.sym[m] = pts.sym[i];
+                m += 1;
+            }
+        }
+        pts.len = m;
+        n = m;
+        let n_now = m;
+        match solve_pnp_ransac(
+            &pts.model_mm[..n_now],
+            &pts.image_px[..n_now],
+            camera,
+            ransac,
+            None,
+        ) {
+            Ok(p) => {
+                let better = match &best {
+                    None => true,
+                    Some((b, _)) => {
+                        p.inliers > b.inliers || (p.inliers == b.inliers && p.rms_px < b.rms_px)
+                    }
+                };
+                if better {
+                    best = Some((p, flips));
+                }
+            }
+            Err(e) => {
+                if v == 0 {
+                    first_err = e;
+                }
+            }
+        }
+    }
+    match best {
+        Some((p, f)) => (Ok(p), f.0),
+        None => (Err(first_err), 0),
+    }
+}
+
+/// Sparse sampling (SPEC 7) of the crop with [`sample_sparse_symmetry`] (candidates: contour
+/// AND on the object, `max_i |s_i| > 0.7`; budget N), then each sample's image position and its
+/// colour and symmetry codes into `pts`.
+fn sample_stage<const N: usize>(
+    cc_out: &PlanarF32View<'_>,
+    crop_contour: &crate::image::GrayView<'_>,
+    transform: &CropTransform,
+    pts: &mut PointBuffers<N>,
+) -> Result<usize, SamplingError> {
+    let samples = sample_sparse_symmetry::<N>(crop_contour, cc_out, &OnObjectParams::default())?;
+    let mut n = 0usize;
+    for px in samples.pixels() {
+        let (x, y) = (usize::from(px.x), usize::from(px.y));
+        let q = px.centre();
+        pts.crop_px[n] = q;
+        pts.image_px[n] = transform.crop_to_image(q);
+        pts.code[n] = [0, 1, 2].map(|c| cc_out.get(c, x, y).unwrap_or(f32::NAN));
+        pts.sym[n] = [0, 1, 2].map(|c| cc_out.get(3 + c, x, y).unwrap_or(f32::NAN));
+        n += 1;
+    }
+    pts.len = n;
+    Ok(n)
+}
+
+#[cfg(test)]
+#[allow(clippy::expect_used, clippy::unwrap_used)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::colorcode::{ColorCodeMode, IDENTITY};
+    use std::boxed::Box;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// Test scene: 128 x 96 image whose R and G encode the pixel's column and row (so a fake
+    /// net can tell, from its input alone, where a pixel came from), B a checkerboard of 8 px
+    /// squares (contours), and a textured plane (model z = 0, |x|, |y| <= 60 mm) at a known pose.
+    const W: usize = 128;
+    const H: usize = 96;
+    const CAM: CameraIntrinsics = CameraIntrinsics::new(200.0, 200.0, 64.0, 48.0);
+
+    fn pose_truth() -> ([[f64; 3]; 3], [f64; 3]) {
+        // Rotation about x by 20 degrees, then about y by -15 degrees.
+        let (a, b) = (20f64.to_radians(), (-15f64).to_radians());
+        let rx = [
+            [1.0, 0.0, 0.0],
+            [0.0, a.cos(), -a.sin()],
+            [0.0, a.sin(), a.cos()],
+        ];
+        let ry = [
+            [b.cos(), 0.0, b.sin()],
+            [0.0, 1.0, 0.0],
+            [-b.sin(), 0.0, b.cos()],
+        ];
+        let mut r = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                r[i][j] = (0..3).map(|k| ry[i][k] * rx[k][j]).sum();
+            }
+        }
+        (r, [5.0, -3.0, 500.0])
+    }
+
+    /// Model point (x, y, 0) of the plane seen at image point (u, v), if the ray hits it inside
+    /// the plane's extent.
+    fn plane_point(u: f64, v: f64) -> Option<[f64; 3]> {
+        let (r, t) = pose_truth();
+        // Ray d = K^-1 (u, v, 1); plane: n . X = n . t with n = R e_z (camera frame).
+        let d = [(u - CAM.cx) / CAM.fx, (v - CAM.cy) / CAM.fy, 1.0];
+        let n = [r[0][2], r[1][2], r[2][2]];
+        let nd: f64 = (0..3).map(|i| n[i] * d[i]).sum();
+        let nt: f64 = (0..3).map(|i| n[i] * t[i]).sum();
+        let s = nt / nd;
+        let x = [d[0] * s - t[0], d[1] * s - t[1], d[2] * s - t[2]];
+        // Model = R^T (X - t).
+        let m = [0, 1, 2].map(|j| (0..3).map(|i| r[i][j] * x[i]).sum::<f64>());
+        (m[0].abs() <= 60.0 && m[1].abs() <= 60.0).then_some(m)
+    }
+
+    fn image() -> Vec<u8> {
+        let mut img = vec![0u8; W * H * 3];
+        for y in 0..H {
+            for x in 0..W {
+                let i = (y * W + x) * 3;
+                img[i] = x as u8;
+                img[i + 1] = y as u8;
+                img[i + 2] = if (x / 8 + y / 8) % 2 == 0 { 0 } else { 255 };
+            }
+        }
+        img
+    }
+
+    fn spec() -> ColorCodeSpec {
+        ColorCodeSpec {
+            mode: ColorCodeMode::Anisotropic,
+            r_sym: IDENTITY,
+            box_min: [-60.0, -60.0, -1.0],
+            box_size: [120.0, 120.0, 2.0],
+            sym_axes: [false; 3],
+        }
+    }
+
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct FakeError(NetworkErrorKind);
+    impl fmt::Display for FakeError {
+        fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            write!(f, "fake net failed: {:?}", self.0)
+        }
+    }
+    impl NetworkError for FakeError {
+        fn kind(&self) -> NetworkErrorKind {
+            self.0
+        }
+    }
+
+    /// Segmentation stand-in: object logit +10 where the pixel (read back from R, G) sees the
+    /// plane, -10 elsewhere; extra classes always -10. `fail` makes it report an error.
+    struct FakeSeg {
+        k: usize,
+        fail: Option<NetworkErrorKind>,
+        calls: usize,
+    }
+    impl Network for FakeSeg {
+        type Error = FakeError;
+        fn input_shape(&self) -> TensorShape {
+            TensorShape::nchw(1, 4, H / 2, W / 2)
+        }
+        fn output_shape(&self) -> TensorShape {
+            TensorShape::nchw(1, self.k + 1, H / 2, W / 2)
+        }
+        fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), FakeError> {
+            self.calls += 1;
+            if let Some(k) = self.fail {
+                return Err(FakeError(k));
+            }
+            let n = (W / 2) * (H / 2);
+            for i in 0..n {
+                // The 2 x 2 mean of R (= column index) is the block centre's pixel index;
+                // + 0.5 gives its continuous coordinate (pixel centres at +0.5).
+                let u = (f64::from(input[i]) + 1.0) * 127.5 + 0.5;
+                let v = (f64::from(input[n + i]) + 1.0) * 127.5 + 0.5;
+                let on = plane_point(u, v).is_some();
+                output[i] = 0.0;
+                for c in 1..=self.k {
+                    output[c * n + i] = if c == 1 && on { 10.0 } else { -10.0 };
+                }
+            }
+            Ok(())
+        }
+    }
+
+    /// Colour-code stand-in: reads each crop pixel's image position from the cropped R, G and
+    /// answers the exact colour code of the plane point seen there (symmetry code 1 on the
+    /// plane, 0 off it).
+    struct FakeCc {
+        s: usize,
+        channels: usize,
+    }
+    impl Network for FakeCc {
+        type Error = FakeError;
+        fn input_shape(&self) -> TensorShape {
+            TensorShape::nchw(1, self.channels, self.s, self.s)
+        }
+        fn output_shape(&self) -> TensorShape {
+            TensorShape::nchw(1, 6, self.s, self.s)
+        }
+        fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), FakeError> {
+            let n = self.s * self.s;
+            let sp = spec();
+            for i in 0..n {
+                let r = f64::from(input[i]);
+                let g = f64::from(input[n + i]);
+                // Padding is 0 in every channel (RGB 0 = mid grey): treat exact zeros as off.
+                let hit = if r == 0.0 && g == 0.0 {
+                    None
+                } else {
+                    plane_point((r + 1.0) * 127.5 + 0.5, (g + 1.0) * 127.5 + 0.5)
+                };
+                match hit {
+                    Some(m) => {
+                        let c = sp.encode([m[0] as f32, m[1] as f32, m[2] as f32]);
+                        for a in 0..3 {
+                            output[a * n + i] = c.code[a];
+                            output[(3 + a) * n + i] = 1.0;
+                        }
+                    }
+                    None => {
+                        for a in 0..6 {
+                            output[a * n + i] = 0.0;
+                        }
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+
+    fn config(k: usize) -> EstimatorConfig {
+        let mut objects = heapless::Vec::new();
+        for c in 1..=k {
+            objects
+                .push(ObjectConfig {
+                    obj_id: 10 + c as u32,
+                    class_index: c,
+                    colorcode: spec(),
+                })
+                .unwrap();
+        }
+        EstimatorConfig {
+            image_width: W,
+            image_height: H,
+            seg_downscale: 2,
+            crop_size: 64,
+            point_budget: 512,
+            contour: ContourParams::default(),
+            mask: MaskParams::default(),
+            ransac: RansacParams::default(),
+            objects,
+        }
+    }
+
+    struct Bufs {
+        contour: Vec<u8>,
+        seg_input: Vec<f32>,
+        seg_output: Vec<f32>,
+        probabilities: Vec<f32>,
+        mask_scratch: Vec<u8>,
+        cc_input: Vec<f32>,
+        crop_contour: Vec<u8>,
+        cc_output: Vec<f32>,
+        points: Box<PointBuffers<512>>,
+    }
+
+    impl Bufs {
+        fn new(l: &WorkspaceLayout) -> Self {
+            Self {
+                contour: vec![0; l.contour],
+                seg_input: vec![0.0; l.seg_input],
+                seg_output: vec![0.0; l.seg_output],
+                probabilities: vec![0.0; l.probabilities],
+                mask_scratch: vec![0; l.mask_scratch],
+                cc_input: vec![0.0; l.cc_input],
+                crop_contour: vec![0; l.crop_contour],
+                cc_output: vec![0.0; l.cc_output],
+                points: Box::new(PointBuffers::new()),
+            }
+        }
+        fn ws(&mut self) -> Workspace<'_, 512> {
+            Workspace {
+                contour: &mut self.contour,
+                seg_input: &mut self.seg_input,
+                seg_output: &mut self.seg_output,
+                probabilities: &mut self.probabilities,
+                mask_scratch: &mut self.mask_scratch,
+                cc_input: &mut self.cc_input,
+                crop_contour: &mut self.crop_contour,
+                cc_output: &mut self.cc_output,
+                points: &mut self.points,
+            }
+        }
+    }
+
+    /// A clock that advances 1000 ns per reading.
+    struct TickClock(u64);
+    impl Clock for TickClock {
+        fn now_ns(&mut self) -> u64 {
+            self.0 += 1000;
+            self.0
+        }
+    }
+
+    fn estimator(k: usize) -> Estimator<FakeSeg, FakeCc> {
+        let cfg = config(k);
+        Estimator::new(
+            FakeSeg {
+                k,
+                fail: None,
+                calls: 0,
+            },
+            FakeCc {
+                s: 64,
+                channels: cfg.cc_input_channels(),
+            },
+            cfg,
+        )
+        .expect("valid configuration")
+    }
+
+    fn rot_err_deg(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> f64 {
+        // angle of A B^T
+        let mut tr = 0.0;
+        for i in 0..3 {
+            for k in 0..3 {
+                tr += a[i][k] * b[i][k];
+            }
+        }
+        (((tr - 1.0) / 2.0).clamp(-1.0, 1.0)).acos().to_degrees()
+    }
+
+    #[test]
+    fn synthetic_plane_pose_is_recovered() {
+        let img = image();
+        let rgb = Rgb8View::packed(&img, W, H).unwrap();
+        let mut est = estimator(2);
+        let mut bufs = Bufs::new(&est.layout());
+        let mut clock = TickClock(0);
+        let r = est
+            .frame(&rgb, &CAM, None, &mut bufs.ws(), &mut clock)
+            .expect("frame runs");
+        // Object 11 is the plane; object 12 (class 2) never reaches 0.9: absent.
+        assert_eq!(r.absent.as_slice(), &[12]);
+        assert_eq!(r.detections.len(), 1, "{:?}", r.detections);
+        let d = &r.detections[0];
+        assert_eq!(d.obj_id, 11);
+        assert!(d.points >= 50, "only {} points", d.points);
+        let p = d.pose.expect("a pose");
+        let (rt, tt) = pose_truth();
+        let re = rot_err_deg(&p.rotation, &rt);
+        let te = (0..3)
+            .map(|i| (p.translation_mm[i] - tt[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(re < 0.2, "rotation error {re} deg");
+        assert!(te < 1.0, "translation error {te} mm");
+        assert!(p.rms_px < 0.1, "rms {}", p.rms_px);
+        assert!(d.score() > 0.9);
+        // Every stage was timed by the caller's clock.
+        for s in Stage::ALL {
+            assert!(r.timings.get(s) > 0, "{:?} not timed", s);
+        }
+        // Same input, same bits.
+        let again = est
+            .frame(&rgb, &CAM, None, &mut bufs.ws(), &mut NullClock)
+            .expect("frame runs");
+        assert_eq!(again.detections[0].pose, d.pose);
+        assert_eq!(again.timings, StageTimings::default());
+    }
+
+    #[test]
+    fn selecting_objects_and_unknown_ids() {
+        let img = image();
+        let rgb = Rgb8View::packed(&img, W, H).unwrap();
+        let mut est = estimator(2);
+        let mut bufs = Bufs::new(&est.layout());
+        let r = est
+            .frame(&rgb, &CAM, Some(&[12]), &mut bufs.ws(), &mut NullClock)
+            .expect("runs");
+        assert!(r.detections.is_empty());
+        assert_eq!(r.absent.as_slice(), &[12]);
+        let e = est
+            .frame(&rgb, &CAM, Some(&[99]), &mut bufs.ws(), &mut NullClock)
+            .expect_err("unknown id");
+        assert!(matches!(e, EstimatorError::UnknownObject(99)));
+    }
+
+    #[test]
+    fn bad_inputs_are_typed_errors() {
+        let img = image();
+        let mut est = estimator(1);
+        let mut bufs = Bufs::new(&est.layout());
+        // Image of another size.
+        let small = Rgb8View::packed(&img[..64 * 48 * 3], 64, 48).unwrap();
+        let e = est
+            .frame(&small, &CAM, None, &mut bufs.ws(), &mut NullClock)
+            .expect_err("size");
+        assert!(matches!(
+            e,
+            EstimatorError::ImageSize {
+                expected: (128, 96),
+                actual: (64, 48)
+            }
+        ));
+        // Workspace buffer too short.
+        bufs.cc_output.pop();
+        let rgb = Rgb8View::packed(&img, W, H).unwrap();
+        let e = est
+            .frame(&rgb, &CAM, None, &mut bufs.ws(), &mut NullClock)
+            .expect_err("workspace");
+        assert!(matches!(
+            e,
+            EstimatorError::Workspace(WorkspaceError {
+                buffer: "cc_output",
+                ..
+            })
+        ));
+        // A net of the wrong shape is refused at construction.
+        let cfg = config(1);
+        let e = Estimator::new(
+            FakeSeg {
+                k: 2,
+                fail: None,
+                calls: 0,
+            },
+            FakeCc { s: 64, channels: 5 },
+            cfg,
+        )
+        .err()
+        .expect("seg output has 3 channels, config needs 2");
+        assert!(matches!(
+            e,
+            EstimatorError::NetShape {
+                net: NetKind::Segmentation,
+                which: "output",
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn net_errors_keep_their_kind() {
+        let img = image();
+        let rgb = Rgb8View::packed(&img, W, H).unwrap();
+        let cfg = config(1);
+        let mut est = Estimator::new(
+            FakeSeg {
+                k: 1,
+                fail: Some(NetworkErrorKind::NonFinite),
+                calls: 0,
+            },
+            FakeCc { s: 64, channels: 5 },
+            cfg,
+        )
+        .expect("valid");
+        let mut bufs = Bufs::new(&est.layout());
+        let e = est
+            .frame(&rgb, &CAM, None, &mut bufs.ws(), &mut NullClock)
+            .expect_err("seg fails");
+        assert_eq!(e.network_kind(), Some(NetworkErrorKind::NonFinite));
+        assert!(matches!(e, EstimatorError::Segmentation(_)));
+    }
+
+    #[test]
+    fn segmentation_input_averages_and_max_pools() {
+        // 4 x 2 image, d = 2: two blocks.
+        let rgb: [u8; 24] = [
+            0, 10, 255, 2, 10, 255, 100, 0, 0, 200, 0, 0, //
+            4, 10, 255, 6, 10, 255, 50, 0, 0, 150, 0, 0,
+        ];
+        let contour = [0u8, 0, 0, 1, 0, 0, 0, 0];
+        let rgb = Rgb8View::packed(&rgb, 4, 2).unwrap();
+        let contour = crate::image::GrayView::packed(&contour, 4, 2).unwrap();
+        let mut out = [0f32; 8];
+        segmentation_input::<(), ()>(&rgb, &contour, 2, &mut out).expect("valid");
+        // Block 0: R mean 3, G 10, B 255; block 1: R mean 125, G 0, B 0, contour 1.
+        let f = |m: f32| m / 127.5 - 1.0;
+        assert!((out[0] - f(3.0)).abs() < 1e-6);
+        assert!((out[1] - f(125.0)).abs() < 1e-6);
+        assert!((out[2] - f(10.0)).abs() < 1e-6);
+        assert!((out[4] - 1.0).abs() < 1e-6 && (out[5] + 1.0).abs() < 1e-6);
+        assert_eq!(&out[6..], &[0.0, 1.0]);
+        let mut short = [0f32; 7];
+        assert!(segmentation_input::<(), ()>(&rgb, &contour, 2, &mut short).is_err());
+    }
+}

@@ -1,0 +1,452 @@
+//! Small fixed-size f64 linear algebra for the PnP solvers: 3-vectors, 3x3 matrices, a cyclic
+//! Jacobi eigen solver for small symmetric matrices, a Householder least-squares solver and a
+//! 6x6 Cholesky solve. Everything is written out in plain f64 arithmetic in a fixed order (no FMA
+//! intrinsics, no platform maths), so the bits are the same on every machine.
+
+/// 3x3 matrix, row-major.
+pub type Mat3 = [[f64; 3]; 3];
+/// 3-vector.
+pub type Vec3 = [f64; 3];
+
+/// 3x3 identity matrix.
+pub const IDENTITY3: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+#[inline]
+pub fn sub(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline]
+pub fn add(a: Vec3, b: Vec3) -> Vec3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+#[inline]
+pub fn scale(a: Vec3, s: f64) -> Vec3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+
+#[inline]
+pub fn dot(a: Vec3, b: Vec3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+pub fn cross(a: Vec3, b: Vec3) -> Vec3 {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+#[inline]
+pub fn norm_sq(a: Vec3) -> f64 {
+    dot(a, a)
+}
+
+#[inline]
+pub fn norm(a: Vec3) -> f64 {
+    libm::sqrt(dot(a, a))
+}
+
+/// `m * v`.
+#[inline]
+pub fn mat_vec(m: &Mat3, v: Vec3) -> Vec3 {
+    [
+        m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2],
+        m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
+        m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2],
+    ]
+}
+
+/// `a * b`.
+pub fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
+    let mut c = [[0.0; 3]; 3];
+    for (i, row) in c.iter_mut().enumerate() {
+        for (j, cij) in row.iter_mut().enumerate() {
+            *cij = a[i][0] * b[0][j] + a[i][1] * b[1][j] + a[i][2] * b[2][j];
+        }
+    }
+    c
+}
+
+/// Transpose (used by the tests).
+#[allow(dead_code)]
+pub fn transpose(a: &Mat3) -> Mat3 {
+    [
+        [a[0][0], a[1][0], a[2][0]],
+        [a[0][1], a[1][1], a[2][1]],
+        [a[0][2], a[1][2], a[2][2]],
+    ]
+}
+
+/// Determinant (used by the tests).
+#[allow(dead_code)]
+pub fn det3(a: &Mat3) -> f64 {
+    dot(a[0], cross(a[1], a[2]))
+}
+
+/// Inverse of a 3x3 matrix by the adjugate; `None` when |det| is below `tiny`.
+pub fn inv3(a: &Mat3, tiny: f64) -> Option<Mat3> {
+    let c0 = cross(a[1], a[2]);
+    let c1 = cross(a[2], a[0]);
+    let c2 = cross(a[0], a[1]);
+    let det = dot(a[0], c0);
+    if !(libm::fabs(det) > tiny) {
+        return None;
+    }
+    let id = 1.0 / det;
+    // Columns of the inverse are the cross products divided by det.
+    Some([
+        [c0[0] * id, c1[0] * id, c2[0] * id],
+        [c0[1] * id, c1[1] * id, c2[1] * id],
+        [c0[2] * id, c1[2] * id, c2[2] * id],
+    ])
+}
+
+/// Rotation matrix of the rotation vector `w` (axis * angle, rad), by Rodrigues' formula.
+pub fn exp_so3(w: Vec3) -> Mat3 {
+    let th2 = norm_sq(w);
+    let (a, b) = if th2 < 1e-16 {
+        // Taylor series of sin(x)/x and (1-cos x)/x^2.
+        (1.0 - th2 / 6.0, 0.5 - th2 / 24.0)
+    } else {
+        let th = libm::sqrt(th2);
+        (libm::sin(th) / th, (1.0 - libm::cos(th)) / th2)
+    };
+    let (x, y, z) = (w[0], w[1], w[2]);
+    [
+        [
+            1.0 - b * (y * y + z * z),
+            b * x * y - a * z,
+            b * x * z + a * y,
+        ],
+        [
+            b * x * y + a * z,
+            1.0 - b * (x * x + z * z),
+            b * y * z - a * x,
+        ],
+        [
+            b * x * z - a * y,
+            b * y * z + a * x,
+            1.0 - b * (x * x + y * y),
+        ],
+    ]
+}
+
+/// Rotation matrix of a (not necessarily unit) quaternion `q = (w, x, y, z)`.
+pub fn quat_to_mat(q: [f64; 4]) -> Mat3 {
+    let n = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    let s = if n > 0.0 { 2.0 / n } else { 0.0 };
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    [
+        [
+            1.0 - s * (y * y + z * z),
+            s * (x * y - w * z),
+            s * (x * z + w * y),
+        ],
+        [
+            s * (x * y + w * z),
+            1.0 - s * (x * x + z * z),
+            s * (y * z - w * x),
+        ],
+        [
+            s * (x * z - w * y),
+            s * (y * z + w * x),
+            1.0 - s * (x * x + y * y),
+        ],
+    ]
+}
+
+/// Eigen decomposition of the leading `n x n` block of the symmetric matrix `a` by cyclic Jacobi
+/// rotations. Returns the eigenvalues in ascending order and the matching eigenvectors as the
+/// columns of the second matrix (only the leading `n x n` block is meaningful).
+///
+/// Jacobi is slower than tridiagonal QL but has excellent relative accuracy on the small
+/// eigenvalues, which are the ones EPnP needs, and its fixed sweep order keeps it deterministic.
+pub fn sym_eigen<const N: usize>(a: &[[f64; N]; N], n: usize) -> ([f64; N], [[f64; N]; N]) {
+    let n = if n > N { N } else { n };
+    let mut m = *a;
+    let mut v = [[0.0; N]; N];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _sweep in 0..50 {
+        let mut off = 0.0;
+        let mut diag = 0.0;
+        for i in 0..n {
+            diag += m[i][i] * m[i][i];
+            for j in (i + 1)..n {
+                off += m[i][j] * m[i][j];
+            }
+        }
+        if off <= 1e-32 * diag || off == 0.0 {
+            break;
+        }
+        for p in 0..n {
+            for q in (p + 1)..n {
+                let apq = m[p][q];
+                if apq == 0.0 {
+                    continue;
+                }
+                let app = m[p][p];
+                let aqq = m[q][q];
+                let theta = (aqq - app) / (2.0 * apq);
+                let t = {
+                    let at = libm::fabs(theta);
+                    let t = if at > 1e150 {
+                        0.5 / at
+                    } else {
+                        1.0 / (at + libm::sqrt(theta * theta + 1.0))
+                    };
+                    if theta < 0.0 { -t } else { t }
+                };
+                let c = 1.0 / libm::sqrt(t * t + 1.0);
+                let s = t * c;
+                // Rotate rows/columns p and q: A' = J^T A J.
+                for k in 0..n {
+                    let akp = m[k][p];
+                    let akq = m[k][q];
+                    m[k][p] = c * akp - s * akq;
+                    m[k][q] = s * akp + c * akq;
+                }
+                for k in 0..n {
+                    let apk = m[p][k];
+                    let aqk = m[q][k];
+                    m[p][k] = c * apk - s * aqk;
+                    m[q][k] = s * apk + c * aqk;
+                }
+                m[p][q] = 0.0;
+                m[q][p] = 0.0;
+                for row in v.iter_mut().take(n) {
+                    let vkp = row[p];
+                    let vkq = row[q];
+                    row[p] = c * vkp - s * vkq;
+                    row[q] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    let mut w = [0.0; N];
+    for i in 0..n {
+        w[i] = m[i][i];
+    }
+    // Selection sort, ascending; ties keep the lower index first (deterministic).
+    for i in 0..n {
+        let mut best = i;
+        for j in (i + 1)..n {
+            if w[j] < w[best] {
+                best = j;
+            }
+        }
+        if best != i {
+            w.swap(i, best);
+            for row in v.iter_mut().take(n) {
+                row.swap(i, best);
+            }
+        }
+    }
+    (w, v)
+}
+
+/// Least-squares solution of `A x = b` for an `m x n` system (m <= 6, n <= 5, m >= n) by
+/// Householder QR. `None` when A is rank deficient.
+pub fn lstsq(a: &[[f64; 5]; 6], b: &[f64; 6], m: usize, n: usize) -> Option<[f64; 5]> {
+    let mut a = *a;
+    let mut b = *b;
+    if m < n || m > 6 || n > 5 {
+        return None;
+    }
+    let mut scale_ref = 0.0;
+    for row in a.iter().take(m) {
+        for x in row.iter().take(n) {
+            scale_ref += x * x;
+        }
+    }
+    let tiny = 1e-24 * (scale_ref + 1e-300);
+    for k in 0..n {
+        let mut nrm = 0.0;
+        for row in a.iter().take(m).skip(k) {
+            nrm += row[k] * row[k];
+        }
+        if !(nrm > tiny) {
+            return None;
+        }
+        let nrm = libm::sqrt(nrm);
+        let alpha = if a[k][k] > 0.0 { -nrm } else { nrm };
+        // v = a[k..m][k] - alpha e_k
+        let mut v = [0.0; 6];
+        for i in k..m {
+            v[i] = a[i][k];
+        }
+        v[k] -= alpha;
+        let mut vv = 0.0;
+        for vi in v.iter().take(m).skip(k) {
+            vv += vi * vi;
+        }
+        if vv == 0.0 {
+            continue;
+        }
+        for j in k..n {
+            let mut s = 0.0;
+            for i in k..m {
+                s += v[i] * a[i][j];
+            }
+            let f = 2.0 * s / vv;
+            for i in k..m {
+                a[i][j] -= f * v[i];
+            }
+        }
+        let mut s = 0.0;
+        for i in k..m {
+            s += v[i] * b[i];
+        }
+        let f = 2.0 * s / vv;
+        for i in k..m {
+            b[i] -= f * v[i];
+        }
+    }
+    let mut x = [0.0; 5];
+    for k in (0..n).rev() {
+        let mut s = b[k];
+        for j in (k + 1)..n {
+            s -= a[k][j] * x[j];
+        }
+        if a[k][k] == 0.0 {
+            return None;
+        }
+        x[k] = s / a[k][k];
+    }
+    Some(x)
+}
+
+/// Solves `H x = g` for a symmetric positive definite 6x6 `H` by Cholesky; `None` if `H` is not
+/// positive definite.
+pub fn cholesky_solve6(h: &[[f64; 6]; 6], g: &[f64; 6]) -> Option<[f64; 6]> {
+    let mut l = [[0.0; 6]; 6];
+    for i in 0..6 {
+        for j in 0..=i {
+            let mut s = h[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 0.0) {
+                    return None;
+                }
+                l[i][i] = libm::sqrt(s);
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    let mut y = [0.0; 6];
+    for i in 0..6 {
+        let mut s = g[i];
+        for k in 0..i {
+            s -= l[i][k] * y[k];
+        }
+        y[i] = s / l[i][i];
+    }
+    let mut x = [0.0; 6];
+    for i in (0..6).rev() {
+        let mut s = y[i];
+        for k in (i + 1)..6 {
+            s -= l[k][i] * x[k];
+        }
+        x[i] = s / l[i][i];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jacobi_reconstructs_symmetric_matrix() {
+        let a = [
+            [4.0, 1.0, 0.5, 0.2],
+            [1.0, 3.0, 0.1, 0.7],
+            [0.5, 0.1, 2.0, 0.3],
+            [0.2, 0.7, 0.3, 1.0],
+        ];
+        let (w, v) = sym_eigen(&a, 4);
+        for i in 0..3 {
+            assert!(w[i] <= w[i + 1]);
+        }
+        for i in 0..4 {
+            for j in 0..4 {
+                let mut s = 0.0;
+                for k in 0..4 {
+                    s += v[i][k] * w[k] * v[j][k];
+                }
+                assert!((s - a[i][j]).abs() < 1e-12, "{i} {j} {s}");
+            }
+        }
+    }
+
+    #[test]
+    fn lstsq_solves_overdetermined_consistent_system() {
+        let mut a = [[0.0; 5]; 6];
+        let x_true = [1.0, -2.0, 0.5];
+        let mut b = [0.0; 6];
+        for i in 0..6 {
+            for j in 0..3 {
+                a[i][j] = ((i * 3 + j) as f64 * 0.37).sin() + if i == j { 2.0 } else { 0.0 };
+                b[i] += a[i][j] * x_true[j];
+            }
+        }
+        let x = lstsq(&a, &b, 6, 3).unwrap();
+        for j in 0..3 {
+            assert!((x[j] - x_true[j]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn exp_so3_is_a_rotation() {
+        let r = exp_so3([0.3, -0.2, 0.9]);
+        let rtr = mat_mul(&transpose(&r), &r);
+        for i in 0..3 {
+            for j in 0..3 {
+                let e = if i == j { 1.0 } else { 0.0 };
+                assert!((rtr[i][j] - e).abs() < 1e-14);
+            }
+        }
+        assert!((det3(&r) - 1.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn inverse_and_cholesky() {
+        let a = [[2.0, 0.5, 0.1], [0.3, 1.5, -0.2], [0.0, 0.4, 3.0]];
+        let ai = inv3(&a, 1e-12).unwrap();
+        let p = mat_mul(&a, &ai);
+        for i in 0..3 {
+            for j in 0..3 {
+                let e = if i == j { 1.0 } else { 0.0 };
+                assert!((p[i][j] - e).abs() < 1e-14);
+            }
+        }
+        let mut h = [[0.0; 6]; 6];
+        for i in 0..6 {
+            for j in 0..6 {
+                h[i][j] = if i == j {
+                    4.0
+                } else {
+                    1.0 / (1.0 + (i + j) as f64)
+                };
+            }
+        }
+        let g = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let x = cholesky_solve6(&h, &g).unwrap();
+        for i in 0..6 {
+            let mut s = 0.0;
+            for j in 0..6 {
+                s += h[i][j] * x[j];
+            }
+            assert!((s - g[i]).abs() < 1e-12);
+        }
+    }
+}

@@ -1,0 +1,308 @@
+//! LO-RANSAC with MSAC scoring (structure of PoseLib's `ransac_impl.h`, scoring of RansacLib).
+//!
+//! Per iteration: draw a sample (splitmix64, duplicates rejected), reject degenerate samples
+//! cheaply, solve (P3P: up to 4 poses; EPnP: 1), score each hypothesis with the MSAC cost
+//! (early exit once it exceeds the best minimal cost). A hypothesis that beats the best minimal
+//! cost is locally optimised (LM on the truncated cost over all points) and kept if it beats the
+//! best overall; the adaptive stop is updated from the best inlier count. At the end: optional
+//! EPnP refit on the inliers, LM refinement, final re-scoring.
+
+use heapless::Vec as HVec;
+
+use super::linalg;
+use super::refine::{self, msac_cost};
+use super::rng::SplitMix64;
+use super::{
+    CameraIntrinsics, MinimalSolver, PnpError, Pose, PoseEstimate, RansacParams, Subset, epnp, p3p,
+};
+
+/// Largest supported sample.
+const MAX_SAMPLE: usize = 8;
+/// Attempts to draw one sample of distinct indices before giving up on the iteration.
+const MAX_DRAW_ATTEMPTS: u32 = 100;
+
+/// Iterations the standard formula asks for: log(1 - p) / log(1 - w^s), capped.
+fn needed_iterations(inliers: usize, n: usize, s: usize, confidence: f64, cap: u32) -> u32 {
+    let w = inliers as f64 / n as f64;
+    if w >= 1.0 {
+        return 1;
+    }
+    let mut ws = 1.0;
+    for _ in 0..s {
+        ws *= w;
+    }
+    let denom = libm::log1p(-ws);
+    if !(denom < 0.0) {
+        return cap;
+    }
+    let k = libm::ceil(libm::log1p(-confidence) / denom);
+    if !(k < cap as f64) {
+        cap
+    } else if k < 1.0 {
+        1
+    } else {
+        k as u32
+    }
+}
+
+fn draw_sample(rng: &mut SplitMix64, n: usize, s: usize, idx: &mut [usize; MAX_SAMPLE]) -> bool {
+    let mut m = 0;
+    let mut attempts = 0;
+    while m < s {
+        let c = rng.below(n);
+        if idx[..m].contains(&c) {
+            attempts += 1;
+            if attempts > MAX_DRAW_ATTEMPTS {
+                return false;
+            }
+            continue;
+        }
+        idx[m] = c;
+        m += 1;
+    }
+    true
+}
+
+/// Robust pose from 2D-3D correspondences: LO-RANSAC (see the module docs of [`super`]).
+///
+/// `model_mm[i]` (mm, model frame) is seen at `image_px[i]` (px). With `inlier_mask`
+/// (length = number of points) the final inliers are written there (true = error under
+/// `params.threshold_px`). Needs at least 4 points (and at least the EPnP sample size with
+/// [`MinimalSolver::Epnp`]), not all collinear.
+///
+/// Deterministic: the same inputs and `params.seed` give the same bits. No heap allocation.
+pub fn solve_pnp_ransac(
+    model_mm: &[[f64; 3]],
+    image_px: &[[f64; 2]],
+    camera: &CameraIntrinsics,
+    params: &RansacParams,
+    inlier_mask: Option<&mut [bool]>,
+) -> Result<PoseEstimate, PnpError> {
+    super::validate(model_mm, image_px, camera)?;
+    let n = model_mm.len();
+    let p = params;
+    let params_ok = p.threshold_px > 0.0
+        && p.threshold_px.is_finite()
+        && p.confidence > 0.0
+        && p.confidence < 1.0
+        && p.max_iterations >= 1
+        && p.refine_cutoff_factor > 0.0
+        && p.refine_cutoff_factor.is_finite()
+        && p.refine_cauchy_factor >= 0.0
+        && p.refine_cauchy_factor.is_finite()
+        && (p.solver == MinimalSolver::P3p || (4..=MAX_SAMPLE).contains(&p.epnp_sample_size));
+    if !params_ok {
+        return Err(PnpError::InvalidParams);
+    }
+    if let Some(m) = &inlier_mask
+        && m.len() != n
+    {
+        return Err(PnpError::MaskLengthMismatch {
+            expected: n,
+            got: m.len(),
+        });
+    }
+    let s = p.sample_size();
+    let needed = if s > 4 { s } else { 4 };
+    if n < needed {
+        return Err(PnpError::TooFewPoints { needed, got: n });
+    }
+    if collinear(model_mm) {
+        return Err(PnpError::Degenerate);
+    }
+    let thr2 = p.threshold_px * p.threshold_px;
+
+    let mut rng = SplitMix64::new(p.seed);
+    let mut idx = [0usize; MAX_SAMPLE];
+    let mut hyps: HVec<Pose, 4> = HVec::new();
+    let mut best_min_cost = f64::INFINITY;
+    let mut best: Option<(Pose, f64, usize)> = None;
+    let mut budget = p.max_iterations;
+    let mut iterations = 0u32;
+    while iterations < p.max_iterations && (iterations < budget || iterations < p.min_iterations) {
+        iterations += 1;
+        if !draw_sample(&mut rng, n, s, &mut idx) {
+            continue;
+        }
+        hyps.clear();
+        match p.solver {
+            MinimalSolver::P3p => {
+                let x = [model_mm[idx[0]], model_mm[idx[1]], model_mm[idx[2]]];
+                if !triangle_ok(&x) {
+                    continue;
+                }
+                let y = [
+                    super::bearing(camera, image_px[idx[0]]),
+                    super::bearing(camera, image_px[idx[1]]),
+                    super::bearing(camera, image_px[idx[2]]),
+                ];
+                p3p::lambda_twist(&x, &y, &mut hyps);
+            }
+            MinimalSolver::Epnp => {
+                if has_duplicate(model_mm, &idx[..s]) {
+                    continue;
+                }
+                if let Ok(sol) = epnp::epnp(model_mm, image_px, camera, Subset::Indices(&idx[..s]))
+                {
+                    let _ = hyps.push(sol.pose);
+                }
+            }
+        }
+        for h in hyps.iter() {
+            let (cost, _inl) = msac_cost(model_mm, image_px, camera, h, thr2, best_min_cost);
+            if !(cost < best_min_cost) {
+                continue;
+            }
+            best_min_cost = cost;
+            let (cand, cand_cost, cand_inl) = if p.local_optimization_iterations > 0 {
+                let r = refine::lm_truncated(
+                    model_mm,
+                    image_px,
+                    camera,
+                    h,
+                    thr2,
+                    p.local_optimization_iterations,
+                );
+                (r.pose, r.cost, r.inliers)
+            } else {
+                let (c, i) = msac_cost(model_mm, image_px, camera, h, thr2, f64::INFINITY);
+                (*h, c, i)
+            };
+            let better = match &best {
+                Some((_, c, _)) => cand_cost < *c,
+                None => true,
+            };
+            if better {
+                best = Some((cand, cand_cost, cand_inl));
+                budget = needed_iterations(cand_inl, n, s, p.confidence, p.max_iterations);
+            }
+        }
+    }
+    let Some((mut pose, mut cost, _)) = best else {
+        return Err(PnpError::NoConsensus);
+    };
+    if p.epnp_refit
+        && let Ok(sol) = epnp::epnp(
+            model_mm,
+            image_px,
+            camera,
+            Subset::Inliers { pose: &pose, thr2 },
+        )
+    {
+        let (c, _) = msac_cost(model_mm, image_px, camera, &sol.pose, thr2, cost);
+        if c < cost {
+            pose = sol.pose;
+            cost = c;
+        }
+    }
+    let _ = cost;
+    if p.refine_iterations > 0 {
+        // A soft loss over a wider band than the threshold: the truncated quadratic keeps only
+        // the points the current pose already explains and so is biased toward it when σ is a
+        // large fraction of the threshold (measured in benches/README.md).
+        let cut = p.threshold_px * p.refine_cutoff_factor;
+        let cs = p.threshold_px * p.refine_cauchy_factor;
+        let loss = refine::Loss {
+            cutoff2: cut * cut,
+            cauchy_c2: if cs > 0.0 { Some(cs * cs) } else { None },
+        };
+        pose = refine::lm(
+            model_mm,
+            image_px,
+            camera,
+            &pose,
+            &loss,
+            p.refine_iterations,
+        )
+        .pose;
+    }
+    let est = finish(
+        model_mm,
+        image_px,
+        camera,
+        &pose,
+        thr2,
+        iterations,
+        inlier_mask,
+    );
+    if est.inliers < needed {
+        return Err(PnpError::NoConsensus);
+    }
+    Ok(est)
+}
+
+/// Final scoring: inlier count, RMS over the inliers, optional mask.
+pub(crate) fn finish(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    iterations: u32,
+    mut mask: Option<&mut [bool]>,
+) -> PoseEstimate {
+    let mut inl = 0usize;
+    let mut sum = 0.0;
+    for i in 0..model.len() {
+        let e = super::reprojection_sq(pose, k, model[i], image[i]);
+        let is_in = matches!(e, Some(e) if e < thr2);
+        if is_in {
+            inl += 1;
+            sum += e.unwrap_or(0.0);
+        }
+        if let Some(m) = mask.as_deref_mut() {
+            m[i] = is_in;
+        }
+    }
+    PoseEstimate {
+        rotation: pose.rotation,
+        translation_mm: pose.translation_mm,
+        inliers: inl,
+        rms_px: if inl > 0 {
+            libm::sqrt(sum / inl as f64)
+        } else {
+            0.0
+        },
+        iterations,
+    }
+}
+
+/// Whether three model points span a proper triangle (not collinear, no duplicates).
+fn triangle_ok(x: &[[f64; 3]; 3]) -> bool {
+    let a = linalg::sub(x[1], x[0]);
+    let b = linalg::sub(x[2], x[0]);
+    let c = linalg::cross(a, b);
+    linalg::norm_sq(c) > 1e-10 * linalg::norm_sq(a) * linalg::norm_sq(b)
+}
+
+fn has_duplicate(model: &[[f64; 3]], idx: &[usize]) -> bool {
+    for i in 0..idx.len() {
+        for j in (i + 1)..idx.len() {
+            if model[idx[i]] == model[idx[j]] {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// Whether all model points lie on one line (second principal variance ~0).
+fn collinear(model: &[[f64; 3]]) -> bool {
+    let n = model.len() as f64;
+    let mut c = [0.0; 3];
+    for x in model {
+        c = linalg::add(c, *x);
+    }
+    c = linalg::scale(c, 1.0 / n);
+    let mut cov = [[0.0; 3]; 3];
+    for x in model {
+        let d = linalg::sub(*x, c);
+        for a in 0..3 {
+            for b in 0..3 {
+                cov[a][b] += d[a] * d[b];
+            }
+        }
+    }
+    let (ev, _) = linalg::sym_eigen::<3>(&cov, 3);
+    !(ev[2] > 0.0) || !(ev[1] > 1e-12 * ev[2])
+}

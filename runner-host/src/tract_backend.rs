@@ -1,0 +1,444 @@
+//! [`TractBackend`]: the core's [`Network`] trait on tract (pure-Rust ONNX inference).
+//!
+//! A net is loaded once: the ONNX input fact is fixed to the manifest's shape, the graph is
+//! optimised (`into_optimized`) and turned into a runnable plan whose state is kept, so a frame
+//! only copies the input in, runs, and copies the output out.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use sccn_app::backend::{BackendProvider, NetRequest, NetRole};
+use sccn_core::network::{Network, NetworkError, NetworkErrorKind, TensorShape};
+use tract_onnx::prelude::*;
+
+/// tract's version this backend is built against (pinned in the root Cargo.toml).
+pub const TRACT_VERSION: &str = "0.23.10";
+
+/// Why a tract net could not be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum TractBackendError {
+    /// The ONNX file could not be read or parsed, or tract could not optimise it.
+    #[error("{path}: tract could not load the net: {message}")]
+    Load {
+        /// ONNX file.
+        path: PathBuf,
+        /// tract's error chain.
+        message: String,
+    },
+    /// The file's input or output shape differs from the manifest's.
+    #[error("{path}: the net's {which} shape is {found}, the package manifest declares {expected}")]
+    ModelShape {
+        /// ONNX file.
+        path: PathBuf,
+        /// `input` or `output`.
+        which: &'static str,
+        /// Shape in the manifest.
+        expected: TensorShape,
+        /// Shape in the file (as tract sees it).
+        found: String,
+    },
+    /// The file has not exactly one input and one output.
+    #[error("{path}: a sccn net has one input and one output, this one has {inputs} and {outputs}")]
+    Arity {
+        /// ONNX file.
+        path: PathBuf,
+        /// Number of inputs.
+        inputs: usize,
+        /// Number of outputs.
+        outputs: usize,
+    },
+    /// int8 was requested but the package has no int8 file for this net.
+    #[error("--precision int8: the package has no onnx_int8 file for the {role} net")]
+    NoInt8 {
+        /// Which net.
+        role: NetRole,
+    },
+    /// The caller's input or output slice has the wrong length.
+    #[error("{path}: {which} slice holds {got} floats, the net's shape {shape} needs {needed}")]
+    SliceLength {
+        /// ONNX file.
+        path: PathBuf,
+        /// `input` or `output`.
+        which: &'static str,
+        /// Slice length given.
+        got: usize,
+        /// Length needed.
+        needed: usize,
+        /// The shape.
+        shape: TensorShape,
+    },
+    /// tract failed while running the net.
+    #[error("{path}: tract failed to run the net: {message}")]
+    Run {
+        /// ONNX file.
+        path: PathBuf,
+        /// tract's error chain.
+        message: String,
+    },
+    /// The net produced NaN or infinity.
+    #[error("{path}: the net's output has a non-finite value ({value}) at index {index}")]
+    NonFinite {
+        /// ONNX file.
+        path: PathBuf,
+        /// First offending flat index (NCHW).
+        index: usize,
+        /// The value.
+        value: f32,
+    },
+}
+
+impl NetworkError for TractBackendError {
+    fn kind(&self) -> NetworkErrorKind {
+        match self {
+            Self::SliceLength { .. } | Self::ModelShape { .. } | Self::Arity { .. } => {
+                NetworkErrorKind::ShapeMismatch
+            }
+            Self::NonFinite { .. } => NetworkErrorKind::NonFinite,
+            Self::Load { .. } | Self::Run { .. } => NetworkErrorKind::Backend,
+            Self::NoInt8 { .. } => NetworkErrorKind::Other,
+        }
+    }
+}
+
+/// Numeric precision of the nets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    /// int8 where the CPU has int8 dot-product instructions (x86 AVX-512 VNNI / AVX-VNNI,
+    /// aarch64 dotprod) and the package has int8 files; else fp32.
+    Auto,
+    /// The fp32 ONNX files.
+    Fp32,
+    /// The int8 QDQ ONNX files (error when the package has none).
+    Int8,
+}
+
+/// tract's kernel set (its SIMD dispatch).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelSet {
+    /// What the CPU offers (fastest; last bits may differ between CPU generations).
+    Native,
+    /// x86_64: at most AVX2 + FMA (no AVX-512, VNNI, AMX), so any AVX2 machine gives the same
+    /// bits. Elsewhere the same as native.
+    Avx2,
+    /// x86_64: the portable Rust kernels only (every SIMD feature removed): the same bits on any
+    /// x86_64, slowest. aarch64: NEON baseline (no fp16, dotprod, SVE, SME).
+    Generic,
+}
+
+impl KernelSet {
+    /// The `TRACT_CPU_ISA` edit this set stands for (`None`: no edit).
+    pub fn isa_edit(self) -> Option<&'static str> {
+        let x86 = cfg!(target_arch = "x86_64");
+        match self {
+            Self::Native => None,
+            Self::Avx2 if x86 => {
+                Some("-avx512f,-avx512vnni,-avx512fp16,-avxvnni,-amx-int8,-amx-bf16")
+            }
+            Self::Avx2 => None,
+            Self::Generic if x86 => Some(
+                "-avx,-avx2,-fma,-f16c,-avx512f,-avx512vnni,-avx512fp16,-avxvnni,-amx-int8,-amx-bf16",
+            ),
+            Self::Generic if cfg!(target_arch = "aarch64") => {
+                Some("-fp16,-dotprod,-sve2,-sme,-sme2,-apple-amx")
+            }
+            Self::Generic => None,
+        }
+    }
+}
+
+/// Settings of the tract backend (the host runner's backend flags).
+#[derive(Debug, Clone, clap::Args)]
+pub struct TractOptions {
+    /// Net precision: auto (int8 only on CPUs with int8 dot products), fp32, int8.
+    #[arg(long, value_enum, default_value_t = Precision::Auto, global = true)]
+    pub precision: Precision,
+    /// Threads for tract's matrix products (1 = single-threaded, the default).
+    #[arg(long, default_value_t = 1, global = true, value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub threads: u16,
+    /// tract kernel set: native, avx2 or generic (generic gives the same bits on any x86_64).
+    /// The environment variable TRACT_CPU_ISA, when set, takes precedence.
+    #[arg(long, value_enum, default_value_t = KernelSet::Native, global = true)]
+    pub kernels: KernelSet,
+}
+
+impl Default for TractOptions {
+    fn default() -> Self {
+        Self {
+            precision: Precision::Auto,
+            threads: 1,
+            kernels: KernelSet::Native,
+        }
+    }
+}
+
+/// True when this CPU has int8 dot-product instructions tract uses.
+pub fn cpu_has_int8_dot() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512vnni")
+            || std::arch::is_x86_feature_detected!("avxvnni")
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        std::arch::is_aarch64_feature_detected!("dotprod")
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        false
+    }
+}
+
+/// One loaded tract net: fixed input and output shapes, optimised plan, kept state.
+pub struct TractBackend {
+    path: PathBuf,
+    int8: bool,
+    input: TensorShape,
+    output: TensorShape,
+    state: TypedSimpleState,
+}
+
+impl std::fmt::Debug for TractBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TractBackend")
+            .field("path", &self.path)
+            .field("input", &self.input)
+            .field("output", &self.output)
+            .finish_non_exhaustive()
+    }
+}
+
+fn dims(s: TensorShape) -> [usize; 4] {
+    [s.n, s.c, s.h, s.w]
+}
+
+impl TractBackend {
+    /// Loads `path`, fixes its input to `input`, optimises, and checks that the output is
+    /// `output`; `threads > 1` uses a private thread pool for the matrix products.
+    pub fn load(
+        path: &Path,
+        input: TensorShape,
+        output: TensorShape,
+        threads: usize,
+    ) -> Result<Self, TractBackendError> {
+        let load_err = |e: TractError| TractBackendError::Load {
+            path: path.to_path_buf(),
+            message: format!("{e:#}"),
+        };
+        let shape_err = |which, found: String, expected| TractBackendError::ModelShape {
+            path: path.to_path_buf(),
+            which,
+            expected,
+            found,
+        };
+        if input.is_empty() || output.is_empty() {
+            return Err(shape_err("input", "an empty shape".into(), input));
+        }
+        let mut model = tract_onnx::onnx().model_for_path(path).map_err(load_err)?;
+        let (ni, no) = (model.inputs.len(), model.outputs.len());
+        if ni != 1 || no != 1 {
+            return Err(TractBackendError::Arity {
+                path: path.to_path_buf(),
+                inputs: ni,
+                outputs: no,
+            });
+        }
+        // A file with a static input shape must agree with the manifest; dynamic dims are
+        // fixed to the manifest's.
+        let declared = model.input_fact(0).map_err(load_err)?.shape.clone();
+        if let Ok(Some(d)) = declared.as_concrete_finite()
+            && d.as_slice() != dims(input)
+        {
+            return Err(shape_err("input", format!("{d:?}"), input));
+        }
+        let fact =
+            InferenceFact::dt_shape(f32::datum_type(), tvec!(input.n, input.c, input.h, input.w));
+        model.set_input_fact(0, fact).map_err(load_err)?;
+        let typed = model.into_optimized().map_err(|e| {
+            // A static shape in the graph that disagrees with the fixed input fails here.
+            load_err(e)
+        })?;
+        let out_fact = typed.output_fact(0).map_err(load_err)?;
+        match out_fact.shape.as_concrete() {
+            Some(d) if d == dims(output) => {}
+            Some(d) => return Err(shape_err("output", format!("{d:?}"), output)),
+            None => return Err(shape_err("output", format!("{:?}", out_fact.shape), output)),
+        }
+        if out_fact.datum_type != f32::datum_type() {
+            return Err(shape_err(
+                "output",
+                format!("of type {:?}", out_fact.datum_type),
+                output,
+            ));
+        }
+        let mut options = RunOptions::default();
+        if threads > 1 {
+            options.executor = Some(tract_linalg::multithread::Executor::multithread(threads));
+        }
+        let plan: Arc<TypedRunnableModel> = typed
+            .into_runnable_with_options(&options)
+            .map_err(load_err)?;
+        let state = plan.spawn().map_err(load_err)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            int8: false,
+            input,
+            output,
+            state,
+        })
+    }
+
+    /// The ONNX file this net came from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// True when this net was loaded from the package's int8 file.
+    pub fn is_int8(&self) -> bool {
+        self.int8
+    }
+}
+
+impl Network for TractBackend {
+    type Error = TractBackendError;
+
+    fn input_shape(&self) -> TensorShape {
+        self.input
+    }
+
+    fn output_shape(&self) -> TensorShape {
+        self.output
+    }
+
+    fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), Self::Error> {
+        let len_err = |which, got, shape: TensorShape| TractBackendError::SliceLength {
+            path: self.path.clone(),
+            which,
+            got,
+            needed: shape.len().unwrap_or(usize::MAX),
+            shape,
+        };
+        if Some(input.len()) != self.input.len() {
+            return Err(len_err("input", input.len(), self.input));
+        }
+        if Some(output.len()) != self.output.len() {
+            return Err(len_err("output", output.len(), self.output));
+        }
+        let run_err = |e: TractError| TractBackendError::Run {
+            path: self.path.clone(),
+            message: format!("{e:#}"),
+        };
+        let tensor = Tensor::from_shape(&dims(self.input), input).map_err(run_err)?;
+        let result = self.state.run(tvec!(tensor.into())).map_err(run_err)?;
+        let out = result.first().ok_or_else(|| TractBackendError::Run {
+            path: self.path.clone(),
+            message: "the plan returned no output".into(),
+        })?;
+        if out.shape() != dims(self.output) {
+            return Err(TractBackendError::ModelShape {
+                path: self.path.clone(),
+                which: "output",
+                expected: self.output,
+                found: format!("{:?} at run time", out.shape()),
+            });
+        }
+        // Read in logical (NCHW) order, whatever the tensor's strides.
+        let view = out.to_plain_array_view::<f32>().map_err(run_err)?;
+        for (i, (o, v)) in output.iter_mut().zip(view.iter()).enumerate() {
+            if !v.is_finite() {
+                return Err(TractBackendError::NonFinite {
+                    path: self.path.clone(),
+                    index: i,
+                    value: *v,
+                });
+            }
+            *o = *v;
+        }
+        Ok(())
+    }
+}
+
+/// The host runner's [`BackendProvider`]: tract with [`TractOptions`].
+#[derive(Debug, Clone)]
+pub struct TractProvider {
+    options: TractOptions,
+    int8: bool,
+}
+
+impl TractProvider {
+    /// A provider; applies the kernel set (process-wide, before tract first probes the CPU).
+    pub fn new(options: &TractOptions) -> Self {
+        if let Some(edit) = options.kernels.isa_edit()
+            && std::env::var_os("TRACT_CPU_ISA").is_none()
+        {
+            tract_linalg::knobs::TRACT_CPU_ISA.set(Some(edit.to_string()));
+        }
+        let int8 = match options.precision {
+            Precision::Fp32 => false,
+            Precision::Int8 => true,
+            Precision::Auto => cpu_has_int8_dot(),
+        };
+        Self {
+            options: options.clone(),
+            int8,
+        }
+    }
+
+    /// True when this provider loads the int8 files.
+    pub fn uses_int8(&self) -> bool {
+        self.int8
+    }
+}
+
+impl BackendProvider for TractProvider {
+    type Net = TractBackend;
+    type LoadError = TractBackendError;
+
+    fn load(&self, request: &NetRequest<'_>) -> Result<TractBackend, TractBackendError> {
+        // auto falls back to fp32 when the package has no int8 file; int8 insists.
+        let (path, int8) = match (self.int8, request.onnx_int8, self.options.precision) {
+            (true, Some(p), _) => (p, true),
+            (true, None, Precision::Int8) => {
+                return Err(TractBackendError::NoInt8 { role: request.role });
+            }
+            _ => (request.onnx, false),
+        };
+        let mut net = TractBackend::load(
+            path,
+            request.input,
+            request.output,
+            usize::from(self.options.threads),
+        )?;
+        net.int8 = int8;
+        Ok(net)
+    }
+
+    fn describe(&self) -> String {
+        format!(
+            "tract {TRACT_VERSION}, precision {:?}{}, {} thread{}, kernels {:?} ({:?})",
+            self.options.precision,
+            if self.options.precision == Precision::Auto {
+                if self.int8 {
+                    " (int8 dot products: yes)"
+                } else {
+                    " (int8 dot products: no)"
+                }
+            } else {
+                ""
+            },
+            self.options.threads,
+            if self.options.threads == 1 { "" } else { "s" },
+            self.options.kernels,
+            tract_linalg::isa::native()
+        )
+    }
+
+    fn describe_net(&self, net: &TractBackend) -> String {
+        format!(
+            "tract {TRACT_VERSION} {} {}, {} thread{}",
+            if net.int8 { "int8" } else { "fp32" },
+            net.path.display(),
+            self.options.threads,
+            if self.options.threads == 1 { "" } else { "s" },
+        )
+    }
+}

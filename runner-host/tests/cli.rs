@@ -1,0 +1,377 @@
+//! The `sccn` binary end to end: the demo command on the LM-O sample frame with the test-only
+//! package (fixtures/test-package: hand-set nets, meaningless poses), and every kind of bad input
+//! the issue lists: a clear message, exit code 1, never a panic.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sccn-cli-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn sccn(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sccn"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("runs")
+}
+
+fn text(o: &Output) -> (String, String) {
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// Exit code 1, the message on stderr, no panic.
+fn assert_clean_failure(o: &Output, needle: &str) {
+    let (out, err) = text(o);
+    assert_eq!(o.status.code(), Some(1), "stdout {out}\nstderr {err}");
+    assert!(err.contains(needle), "stderr lacks {needle:?}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+const FRAME: &str = "fixtures/lmo-sample/rgb/000038.png";
+const PACKAGE: &str = "fixtures/test-package";
+
+#[test]
+fn help_has_examples() {
+    let o = sccn(&["--help"]);
+    let (out, _) = text(&o);
+    assert!(o.status.success());
+    assert!(out.contains("Examples:") && out.contains("sccn estimate --model models/lmo"));
+    for sub in ["estimate", "eval", "stages", "contours", "bench"] {
+        assert!(out.contains(sub), "{sub} missing from --help");
+    }
+}
+
+#[test]
+fn estimate_end_to_end_writes_json_and_overlay() {
+    let d = tmp("estimate");
+    let json = d.join("poses.json");
+    let overlay = d.join("overlay.png");
+    let o = sccn(&[
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--camera",
+        "fixtures/lmo-sample/camera.json",
+        "--json",
+        json.to_str().unwrap(),
+        "--overlay",
+        overlay.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}\n{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("json");
+    let frame = &v[0];
+    assert_eq!(frame["objects"][0]["obj_id"], 1);
+    assert_eq!(frame["objects"][0]["name"], "ape");
+    // The test nets mark contour cells as the object: it is present, with poses that are
+    // rotations (whatever they are worth).
+    assert_eq!(frame["objects"][0]["present"], true);
+    for p in frame["objects"][0]["poses"].as_array().expect("poses") {
+        let r: Vec<f64> = p["R"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let det = r[0] * (r[4] * r[8] - r[5] * r[7]) - r[1] * (r[3] * r[8] - r[5] * r[6])
+            + r[2] * (r[3] * r[7] - r[4] * r[6]);
+        assert!((det - 1.0).abs() < 1e-6, "det {det}");
+        assert!(p["score"].as_f64().unwrap() <= 1.0);
+    }
+    assert_eq!(frame["timings_ms"].as_array().unwrap().len(), 8);
+    let img = image::open(&overlay).expect("overlay png").to_rgb8();
+    assert_eq!(img.dimensions(), (640, 480));
+}
+
+#[test]
+fn contours_writes_a_binary_map() {
+    let d = tmp("contours");
+    let out = d.join("c.png");
+    let o = sccn(&[
+        "contours",
+        "--image",
+        FRAME,
+        "--threshold",
+        "5760",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let map = image::open(&out).expect("png").to_luma8();
+    let on = map.pixels().filter(|p| p.0[0] == 255).count();
+    assert!(map.pixels().all(|p| p.0[0] == 0 || p.0[0] == 255));
+    // A cluttered real frame has edges, but not everywhere.
+    assert!(on > 1000 && on < 640 * 480 / 2, "{on} contour pixels");
+    // A threshold above the largest score gives an empty map.
+    let o = sccn(&[
+        "contours",
+        "--image",
+        FRAME,
+        "--threshold",
+        "146880",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    let map = image::open(&out).expect("png").to_luma8();
+    assert!(map.pixels().all(|p| p.0[0] == 0));
+}
+
+#[test]
+fn stages_writes_one_picture_per_stage() {
+    let d = tmp("stages");
+    let o = sccn(&[
+        "stages",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    for prefix in [
+        "01_contours",
+        "02_probability",
+        "03_cells",
+        "04_crop",
+        "05_colorcode",
+        "06_symmetry",
+        "07_points",
+        "08_overlay",
+    ] {
+        let found = std::fs::read_dir(&d)
+            .unwrap()
+            .any(|e| e.unwrap().file_name().to_string_lossy().starts_with(prefix));
+        assert!(found, "no {prefix}*.png");
+    }
+}
+
+#[test]
+fn bench_prints_a_percentile_table() {
+    let o = sccn(&[
+        "bench", "--model", PACKAGE, "--image", FRAME, "--frames", "3", "--warmup", "1",
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}\n{err}");
+    for row in ["contours", "seg_net", "cc_net", "pose", "total", "p99 ms"] {
+        assert!(out.contains(row), "{row} missing: {out}");
+    }
+}
+
+#[test]
+fn truncated_and_unreadable_images_fail_cleanly() {
+    let d = tmp("badimg");
+    let bytes = std::fs::read(root().join(FRAME)).unwrap();
+    let cut = d.join("cut.png");
+    std::fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();
+    let o = sccn(&[
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        cut.to_str().unwrap(),
+    ]);
+    assert_clean_failure(&o, "cannot decode image");
+    let o = sccn(&[
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        "/nonexistent/x.png",
+    ]);
+    assert_clean_failure(&o, "cannot read image /nonexistent/x.png");
+}
+
+#[test]
+fn image_of_another_size_fails_cleanly() {
+    let d = tmp("size");
+    let small = d.join("small.png");
+    image::RgbImage::new(320, 240).save(&small).unwrap();
+    let o = sccn(&[
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        small.to_str().unwrap(),
+    ]);
+    assert_clean_failure(&o, "image is 320x240, package test-package expects 640x480");
+}
+
+#[test]
+fn unknown_object_id_fails_cleanly() {
+    let o = sccn(&[
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--objects",
+        "1,99",
+    ]);
+    assert_clean_failure(&o, "unknown object id 99");
+}
+
+/// A copy of the test package with `seg.onnx` replaced by `net`.
+fn package_with_seg(tag: &str, net: &Path) -> PathBuf {
+    let d = tmp(tag);
+    for f in ["manifest.json", "cc.onnx"] {
+        std::fs::copy(root().join(PACKAGE).join(f), d.join(f)).unwrap();
+    }
+    std::fs::copy(net, d.join("seg.onnx")).unwrap();
+    d
+}
+
+#[test]
+fn model_file_of_the_wrong_shape_fails_cleanly() {
+    let pkg = package_with_seg("shape", &root().join(PACKAGE).join("cc.onnx"));
+    let o = sccn(&[
+        "estimate",
+        "--model",
+        pkg.to_str().unwrap(),
+        "--image",
+        FRAME,
+    ]);
+    assert_clean_failure(&o, "seg.onnx");
+    let (_, err) = text(&o);
+    assert!(
+        err.contains("1x4x240x320") && err.contains("[1, 5, 128, 128]"),
+        "{err}"
+    );
+}
+
+#[test]
+fn nan_in_a_net_output_fails_cleanly() {
+    let pkg = package_with_seg(
+        "nan",
+        &root().join("runner-host/tests/fixtures/seg_nan.onnx"),
+    );
+    let o = sccn(&[
+        "estimate",
+        "--model",
+        pkg.to_str().unwrap(),
+        "--image",
+        FRAME,
+    ]);
+    assert_clean_failure(&o, "non-finite");
+}
+
+#[test]
+fn missing_package_fails_cleanly() {
+    let o = sccn(&["estimate", "--model", "/nonexistent/pkg", "--image", FRAME]);
+    assert_clean_failure(&o, "/nonexistent/pkg/manifest.json");
+}
+
+/// A BOP dataset of the sample frame (scene 2) plus `extra_broken` unreadable frames, with the
+/// LM-O models_info (the caller adds meshes).
+fn dataset(tag: &str, extra_broken: &[u32]) -> PathBuf {
+    let d = tmp(tag);
+    let scene = d.join("test/000002");
+    std::fs::create_dir_all(scene.join("rgb")).unwrap();
+    std::fs::create_dir_all(d.join("models")).unwrap();
+    let s = root().join("fixtures/lmo-sample");
+    std::fs::copy(s.join("rgb/000038.png"), scene.join("rgb/000038.png")).unwrap();
+    let mut gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s.join("scene_gt.json")).unwrap()).unwrap();
+    let mut cam: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s.join("scene_camera.json")).unwrap())
+            .unwrap();
+    // Broken frames reuse frame 38's ground truth and camera.
+    for id in extra_broken {
+        std::fs::write(scene.join(format!("rgb/{id:06}.png")), b"\x89PNG broken").unwrap();
+        gt[id.to_string()] = gt["38"].clone();
+        cam[id.to_string()] = cam["38"].clone();
+    }
+    std::fs::write(scene.join("scene_gt.json"), gt.to_string()).unwrap();
+    std::fs::write(scene.join("scene_camera.json"), cam.to_string()).unwrap();
+    std::fs::copy(
+        s.join("models_info.json"),
+        d.join("models/models_info.json"),
+    )
+    .unwrap();
+    d
+}
+
+#[test]
+fn eval_skips_and_counts_a_bad_frame() {
+    if !Path::new("/work/shared/data/lmo/models_eval/obj_000001.ply").is_file() {
+        eprintln!("LM-O meshes not available; skipping");
+        return;
+    }
+    let d = dataset("eval", &[40]);
+    std::fs::create_dir_all(d.join("models_eval")).unwrap();
+    std::fs::copy(
+        "/work/shared/data/lmo/models_eval/obj_000001.ply",
+        d.join("models_eval/obj_000001.ply"),
+    )
+    .unwrap();
+    let csv = d.join("res.csv");
+    let o = sccn(&[
+        "eval",
+        "--model",
+        PACKAGE,
+        "--bop",
+        d.to_str().unwrap(),
+        "--scene",
+        "2",
+        "--results",
+        csv.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}\n{err}");
+    assert!(out.contains("1 frame(s) skipped"), "{out}");
+    assert!(out.contains("ADD(-S) %") && out.contains("mean"), "{out}");
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(
+        rows.lines().next(),
+        Some("scene_id,im_id,obj_id,score,R,t,time")
+    );
+}
+
+#[test]
+fn empty_dataset_fails_cleanly() {
+    let d = tmp("empty");
+    let scene = d.join("test/000002");
+    std::fs::create_dir_all(&scene).unwrap();
+    std::fs::write(scene.join("scene_gt.json"), "{}").unwrap();
+    std::fs::write(scene.join("scene_camera.json"), "{}").unwrap();
+    let o = sccn(&[
+        "eval",
+        "--model",
+        PACKAGE,
+        "--bop",
+        d.to_str().unwrap(),
+        "--scene",
+        "2",
+    ]);
+    assert_clean_failure(&o, "no target frame");
+    let o = sccn(&[
+        "eval",
+        "--model",
+        PACKAGE,
+        "--bop",
+        "/nonexistent",
+        "--scene",
+        "2",
+    ]);
+    assert_clean_failure(&o, "scene directory does not exist");
+}

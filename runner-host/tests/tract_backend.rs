@@ -1,0 +1,176 @@
+//! TractBackend against hand-computed values of the tiny test nets (tests/fixtures, made by
+//! make_test_nets.py): a 1x1 conv, its dynamic-shape twin, a NaN-producing Sqrt, a two-output net.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use std::path::PathBuf;
+
+use sccn_core::network::{Network, NetworkError, NetworkErrorKind, TensorShape};
+use sccn_host::{TractBackend, TractBackendError};
+
+fn fixture(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
+}
+
+const W: [[f32; 2]; 3] = [[1.0, 2.0], [-1.0, 0.5], [0.0, 3.0]];
+const B: [f32; 3] = [0.5, -1.0, 2.0];
+
+/// The 1x1 conv by hand: out[o][p] = sum_i W[o][i] in[i][p] + B[o], NCHW planes of 12 pixels.
+fn conv_by_hand(input: &[f32], pixels: usize) -> Vec<f32> {
+    let mut out = vec![0.0; 3 * pixels];
+    for o in 0..3 {
+        for p in 0..pixels {
+            out[o * pixels + p] = W[o][0] * input[p] + W[o][1] * input[pixels + p] + B[o];
+        }
+    }
+    out
+}
+
+#[test]
+fn conv1x1_matches_hand_values() {
+    let mut net = TractBackend::load(
+        &fixture("conv1x1.onnx"),
+        TensorShape::nchw(1, 2, 3, 4),
+        TensorShape::nchw(1, 3, 3, 4),
+        1,
+    )
+    .expect("loads");
+    let input: Vec<f32> = (0..24).map(|i| i as f32 * 0.25 - 2.0).collect();
+    let mut out = vec![0.0; 36];
+    net.run(&input, &mut out).expect("runs");
+    let want = conv_by_hand(&input, 12);
+    for (a, b) in out.iter().zip(&want) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
+    // The kept state gives the same bits on a second run.
+    let mut again = vec![0.0; 36];
+    net.run(&input, &mut again).expect("runs twice");
+    assert_eq!(out, again);
+}
+
+#[test]
+fn dynamic_input_is_fixed_to_the_manifest_shape() {
+    let mut net = TractBackend::load(
+        &fixture("conv1x1_dyn.onnx"),
+        TensorShape::nchw(1, 2, 5, 2),
+        TensorShape::nchw(1, 3, 5, 2),
+        2,
+    )
+    .expect("loads with 2 threads");
+    let input: Vec<f32> = (0..20).map(|i| (i as f32).sin()).collect();
+    let mut out = vec![0.0; 30];
+    net.run(&input, &mut out).expect("runs");
+    let want = conv_by_hand(&input, 10);
+    for (a, b) in out.iter().zip(&want) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
+}
+
+#[test]
+fn wrong_model_shape_names_file_and_both_shapes() {
+    let e = TractBackend::load(
+        &fixture("conv1x1.onnx"),
+        TensorShape::nchw(1, 4, 240, 320),
+        TensorShape::nchw(1, 2, 240, 320),
+        1,
+    )
+    .expect_err("file is 1x2x3x4");
+    assert_eq!(e.kind(), NetworkErrorKind::ShapeMismatch);
+    let msg = e.to_string();
+    assert!(msg.contains("conv1x1.onnx"), "{msg}");
+    assert!(msg.contains("1x4x240x320"), "{msg}");
+    assert!(msg.contains("[1, 2, 3, 4]"), "{msg}");
+    // Right input, wrong output channels.
+    let e = TractBackend::load(
+        &fixture("conv1x1_dyn.onnx"),
+        TensorShape::nchw(1, 2, 3, 4),
+        TensorShape::nchw(1, 6, 3, 4),
+        1,
+    )
+    .expect_err("output has 3 channels");
+    assert!(
+        matches!(
+            e,
+            TractBackendError::ModelShape {
+                which: "output",
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn nan_output_is_non_finite_error() {
+    let mut net = TractBackend::load(
+        &fixture("nan.onnx"),
+        TensorShape::nchw(1, 1, 2, 2),
+        TensorShape::nchw(1, 1, 2, 2),
+        1,
+    )
+    .expect("loads");
+    let mut out = [0.0f32; 4];
+    net.run(&[4.0, 9.0, 16.0, 25.0], &mut out).expect("finite");
+    assert_eq!(out, [2.0, 3.0, 4.0, 5.0]);
+    let e = net
+        .run(&[4.0, -1.0, 16.0, 25.0], &mut out)
+        .expect_err("sqrt(-1)");
+    assert_eq!(e.kind(), NetworkErrorKind::NonFinite);
+    assert!(
+        matches!(e, TractBackendError::NonFinite { index: 1, .. }),
+        "{e}"
+    );
+}
+
+#[test]
+fn slice_lengths_are_checked() {
+    let mut net = TractBackend::load(
+        &fixture("nan.onnx"),
+        TensorShape::nchw(1, 1, 2, 2),
+        TensorShape::nchw(1, 1, 2, 2),
+        1,
+    )
+    .expect("loads");
+    let mut out = [0.0f32; 4];
+    let e = net.run(&[1.0; 3], &mut out).expect_err("short input");
+    assert_eq!(e.kind(), NetworkErrorKind::ShapeMismatch);
+    let mut short = [0.0f32; 5];
+    assert!(net.run(&[1.0; 4], &mut short).is_err());
+}
+
+#[test]
+fn bad_files_are_typed_errors() {
+    let e = TractBackend::load(
+        &fixture("two_outputs.onnx"),
+        TensorShape::nchw(1, 1, 2, 2),
+        TensorShape::nchw(1, 1, 2, 2),
+        1,
+    )
+    .expect_err("two outputs");
+    assert!(
+        matches!(e, TractBackendError::Arity { outputs: 2, .. }),
+        "{e}"
+    );
+    let e = TractBackend::load(
+        &fixture("no-such.onnx"),
+        TensorShape::nchw(1, 1, 2, 2),
+        TensorShape::nchw(1, 1, 2, 2),
+        1,
+    )
+    .expect_err("missing");
+    assert_eq!(e.kind(), NetworkErrorKind::Backend);
+    assert!(e.to_string().contains("no-such.onnx"));
+    let junk = std::env::temp_dir().join(format!("sccn-junk-{}.onnx", std::process::id()));
+    std::fs::write(&junk, b"definitely not protobuf \xff\xff\xff").expect("tmp");
+    assert!(
+        TractBackend::load(
+            &junk,
+            TensorShape::nchw(1, 1, 2, 2),
+            TensorShape::nchw(1, 1, 2, 2),
+            1
+        )
+        .is_err()
+    );
+}

@@ -1,0 +1,219 @@
+//! Stream mode: frames from a directory or from stdin, one JSON line per frame on stdout, for a
+//! robot process to consume.
+//!
+//! Sources:
+//! - `--dir DIR`: every `.png`/`.jpg`/`.jpeg` in DIR in name order; with `--follow` the directory
+//!   is then polled for new files (writers should write elsewhere and rename into DIR, so that
+//!   no half-written file is read).
+//! - `--stdin`: one image path per line; an empty line or end of input ends the stream.
+//!
+//! Each line is the shared [`FrameReport`](sccn_app::session::FrameReport) (its `backend` field
+//! says which execution provider ran each net), or `{"image": ..., "error": ...}` for a frame
+//! that could not be run; a bad frame never ends the stream.
+
+use std::collections::BTreeSet;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::Context;
+use sccn_app::backend::BackendProvider;
+use sccn_app::camera::Camera;
+use sccn_app::imageio;
+use sccn_app::session::Session;
+
+/// `stream` arguments.
+#[derive(clap::Args, Debug, Clone)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["dir", "stdin"])))]
+pub struct StreamArgs {
+    /// Model package directory (holds manifest.json).
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Read the images of this directory, in name order.
+    #[arg(long, value_name = "DIR")]
+    pub dir: Option<PathBuf>,
+    /// With --dir: keep polling the directory for new images (until killed).
+    #[arg(long, requires = "dir")]
+    pub follow: bool,
+    /// Poll interval of --follow, ms.
+    #[arg(long, value_name = "MS", default_value_t = 20)]
+    pub poll_ms: u64,
+    /// Read image paths from stdin, one per line.
+    #[arg(long)]
+    pub stdin: bool,
+    /// Camera: BOP camera.json or a file with cam_K (default: LM-O's Kinect intrinsics).
+    #[arg(long, value_name = "FILE")]
+    pub camera: Option<PathBuf>,
+    /// Objects to report, BOP ids, comma-separated (default: all).
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub objects: Option<Vec<u32>>,
+    /// Whole-pipeline warm-up frames before the first real frame.
+    #[arg(long, value_name = "N", default_value_t = 2)]
+    pub warm_up: usize,
+}
+
+/// True for the file names stream mode reads.
+pub fn is_image_file(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase())
+        .is_some_and(|e| e == "png" || e == "jpg" || e == "jpeg")
+}
+
+/// Image files of `dir` not in `seen`, in name order.
+pub fn new_images(dir: &Path, seen: &BTreeSet<PathBuf>) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))? {
+        let path = entry
+            .with_context(|| format!("cannot read {}", dir.display()))?
+            .path();
+        if path.is_file() && is_image_file(&path) && !seen.contains(&path) {
+            out.push(path);
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The error and its causes on one line, leaving out causes the text already holds (many
+/// errors print their source in their own message).
+pub fn error_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let cause = cause.to_string();
+        if text.contains(&cause) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&cause);
+    }
+    text
+}
+
+/// One JSON line for `image`: its frame report, or an error object.
+pub fn frame_line<P: BackendProvider>(
+    session: &mut Session<P>,
+    image: &Path,
+    camera: &Camera,
+    objects: Option<&[u32]>,
+) -> String {
+    let name = image.display().to_string();
+    let result = imageio::load_rgb(image)
+        .map_err(anyhow::Error::from)
+        .and_then(|rgb| session.estimate(&rgb, camera, objects));
+    let line = match result {
+        Ok(mut report) => {
+            report.image = Some(name.clone());
+            serde_json::to_string(&report).map_err(anyhow::Error::from)
+        }
+        Err(e) => Err(e),
+    };
+    match line {
+        Ok(line) => line,
+        Err(e) => serde_json::json!({ "image": name, "error": error_text(&e) }).to_string(),
+    }
+}
+
+/// Runs the stream: opens the package, warms up, then writes one line per frame to `out`.
+/// Returns the number of frames (good and bad) written.
+pub fn run<P: BackendProvider, W: Write>(
+    provider: &P,
+    args: &StreamArgs,
+    out: &mut W,
+) -> anyhow::Result<usize> {
+    let camera = match &args.camera {
+        Some(p) => Camera::from_file(p)?,
+        None => Camera::LMO,
+    };
+    let mut session = Session::open(provider, &args.model)?;
+    sccn_app::cli::check_objects(session.package(), args.objects.as_deref())?;
+    let start = std::time::Instant::now();
+    session.warm_up(args.warm_up).context("warm-up")?;
+    eprintln!(
+        "sccn-jetson stream: ready ({} warm-up frames in {:.1} ms); backend {}",
+        args.warm_up,
+        start.elapsed().as_secs_f64() * 1e3,
+        session.backend()
+    );
+    let objects = args.objects.as_deref();
+    let mut frames = 0usize;
+    let mut emit = |session: &mut Session<P>, image: &Path, out: &mut W| -> anyhow::Result<()> {
+        let line = frame_line(session, image, &camera, objects);
+        writeln!(out, "{line}").context("writing to stdout")?;
+        out.flush().context("writing to stdout")?;
+        frames += 1;
+        Ok(())
+    };
+    if let Some(dir) = &args.dir {
+        let mut seen = BTreeSet::new();
+        loop {
+            let batch = new_images(dir, &seen)?;
+            for image in &batch {
+                emit(&mut session, image, out)?;
+                seen.insert(image.clone());
+            }
+            if !args.follow {
+                break;
+            }
+            if batch.is_empty() {
+                std::thread::sleep(Duration::from_millis(args.poll_ms.max(1)));
+            }
+        }
+    } else {
+        let stdin = std::io::stdin();
+        for line in stdin.lock().lines() {
+            let line = line.context("reading stdin")?;
+            let path = line.trim();
+            if path.is_empty() {
+                break;
+            }
+            emit(&mut session, Path::new(path), out)?;
+        }
+    }
+    Ok(frames)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_text_drops_repeated_causes() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = anyhow::Error::new(io).context("cannot read a.png: no such file");
+        assert_eq!(error_text(&e), "cannot read a.png: no such file");
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(error_text(&e), "outer: inner");
+    }
+
+    #[test]
+    fn image_files_are_png_and_jpeg() {
+        assert!(is_image_file(Path::new("a/000038.png")));
+        assert!(is_image_file(Path::new("b.JPG")));
+        assert!(is_image_file(Path::new("c.jpeg")));
+        assert!(!is_image_file(Path::new("d.json")));
+        assert!(!is_image_file(Path::new("png")));
+    }
+
+    #[test]
+    fn new_images_are_sorted_and_skip_seen_ones() {
+        let dir = std::env::temp_dir().join(format!("sccn-stream-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for name in ["b.png", "a.png", "c.txt", "d.jpg"] {
+            std::fs::write(dir.join(name), b"x").unwrap();
+        }
+        let mut seen = BTreeSet::new();
+        let first = new_images(&dir, &seen).unwrap();
+        assert_eq!(
+            first,
+            vec![dir.join("a.png"), dir.join("b.png"), dir.join("d.jpg")]
+        );
+        seen.insert(dir.join("a.png"));
+        assert_eq!(new_images(&dir, &seen).unwrap().len(), 2);
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(new_images(&dir, &seen).is_err());
+    }
+}

@@ -1,0 +1,206 @@
+//! The `sccn-jetson` binary on the CPU provider: the fallback is reported in the output, a
+//! required missing provider is an error naming it, and stream mode writes one JSON line per
+//! frame. Needs ORT_DYLIB_PATH (prints SKIP and passes without it).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn have_ort(test: &str) -> bool {
+    if std::env::var_os("ORT_DYLIB_PATH").is_none_or(|v| v.is_empty()) {
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIP {test}: ORT_DYLIB_PATH is unset; run `export ORT_DYLIB_PATH=$(runner-jetson/setup_ort.sh)`"
+        );
+        return false;
+    }
+    true
+}
+
+fn sccn_jetson(args: &[&str], stdin: Option<&str>) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_sccn-jetson"));
+    cmd.current_dir(root())
+        .args(["--no-trt-cache"])
+        .args(args)
+        .stdin(if stdin.is_some() {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        })
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    let mut child = cmd.spawn().unwrap();
+    if let Some(text) = stdin {
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(text.as_bytes())
+            .unwrap();
+    }
+    child.wait_with_output().unwrap()
+}
+
+const PACKAGE: &str = "fixtures/test-package";
+const IMAGE: &str = "fixtures/lmo-sample/rgb/000038.png";
+const CAMERA: &str = "fixtures/lmo-sample/camera.json";
+
+#[test]
+fn estimate_reports_the_cpu_fallback_in_its_json() {
+    if !have_ort("estimate_reports_the_cpu_fallback_in_its_json") {
+        return;
+    }
+    let out = sccn_jetson(
+        &[
+            "estimate", "--model", PACKAGE, "--image", IMAGE, "--camera", CAMERA, "--json", "-",
+        ],
+        None,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("cpu (fallback; tensorrt unavailable: "),
+        "{stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let json_start = stdout.find('[').expect("a JSON array on stdout");
+    let frames: serde_json::Value = serde_json::from_str(&stdout[json_start..]).unwrap();
+    let backend = frames[0]["backend"].as_str().unwrap();
+    assert!(
+        backend.contains("seg: onnxruntime cpu fp32 (fallback; unavailable: tensorrt, cuda)"),
+        "{backend}"
+    );
+}
+
+#[test]
+fn required_tensorrt_on_a_cpu_library_fails_naming_it() {
+    if !have_ort("required_tensorrt_on_a_cpu_library_fails_naming_it") {
+        return;
+    }
+    for provider in ["tensorrt", "cuda"] {
+        let out = sccn_jetson(
+            &[
+                "--require-provider",
+                provider,
+                "estimate",
+                "--model",
+                PACKAGE,
+                "--image",
+                IMAGE,
+            ],
+            None,
+        );
+        assert_eq!(out.status.code(), Some(1));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(&format!(
+                "execution provider {provider} is required (--require-provider {provider})"
+            )),
+            "{stderr}"
+        );
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
+
+#[test]
+fn missing_library_is_a_clear_error() {
+    // Needs no ONNX Runtime: the path is checked before loading.
+    let out = sccn_jetson(
+        &[
+            "--ort-lib",
+            "/nonexistent/libonnxruntime.so",
+            "bench",
+            "--model",
+            PACKAGE,
+            "--image",
+            IMAGE,
+        ],
+        None,
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("ONNX Runtime library `/nonexistent/libonnxruntime.so` does not exist"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn stream_from_stdin_writes_one_line_per_frame() {
+    if !have_ort("stream_from_stdin_writes_one_line_per_frame") {
+        return;
+    }
+    let input = format!("{IMAGE}\nfixtures/lmo-sample/missing.png\n{IMAGE}\n");
+    let out = sccn_jetson(
+        &[
+            "--quiet-providers",
+            "stream",
+            "--model",
+            PACKAGE,
+            "--stdin",
+            "--camera",
+            CAMERA,
+            "--warm-up",
+            "1",
+        ],
+        Some(&input),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("ready"), "{stderr}");
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[0]["image"], IMAGE);
+    assert!(lines[0]["backend"].as_str().unwrap().contains("cpu"));
+    assert!(!lines[0]["objects"].as_array().unwrap().is_empty());
+    assert!(lines[1]["error"].as_str().unwrap().contains("missing.png"));
+    // Same frame, same bits: the third line's poses equal the first's.
+    assert_eq!(lines[0]["objects"], lines[2]["objects"]);
+}
+
+#[test]
+fn stream_from_a_directory_reads_images_in_name_order() {
+    if !have_ort("stream_from_a_directory_reads_images_in_name_order") {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("sccn-jetson-stream-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in ["b.png", "a.png"] {
+        std::fs::copy(root().join(IMAGE), dir.join(name)).unwrap();
+    }
+    std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
+    let out = sccn_jetson(
+        &[
+            "--quiet-providers",
+            "stream",
+            "--model",
+            PACKAGE,
+            "--dir",
+            dir.to_str().unwrap(),
+            "--warm-up",
+            "0",
+        ],
+        None,
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let images: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert!(v.get("error").is_none(), "{l}");
+            v["image"].as_str().unwrap().to_string()
+        })
+        .collect();
+    assert_eq!(images.len(), 2);
+    assert!(images[0].ends_with("a.png") && images[1].ends_with("b.png"));
+}

@@ -1,0 +1,692 @@
+//! Software rasteriser: pinhole projection with the BOP K, f32 z-buffer (1/z), per-pixel item
+//! index, triangle and barycentrics; full silhouettes (as if each object were rendered alone) on
+//! a canvas three times the image size, as the BOP toolkit's `calc_gt_info` does, so that
+//! truncated objects still get their whole pixel count.
+//!
+//! Screen positions are fixed point (1/256 px) and the edge functions are evaluated in `i64`, so
+//! coverage is exact: a shared edge is covered by both of its triangles (never a crack), and the
+//! result is the same on every machine. Pixel (u, v) is sampled at its centre (u + 0.5, v + 0.5).
+
+use crate::mesh::Mesh;
+
+/// Fixed-point sub-pixel bits of screen positions.
+const SUBPIXEL_BITS: u32 = 8;
+const SUBPIXEL: f64 = (1u32 << SUBPIXEL_BITS) as f64;
+const HALF: i64 = 1 << (SUBPIXEL_BITS - 1);
+/// Vertices closer than this to the camera plane (mm) drop their triangles (no near clipping).
+pub const NEAR_MM: f64 = 10.0;
+/// Projected positions beyond this many px from the origin drop their triangles (overflow guard).
+const MAX_SCREEN_PX: f64 = 1.0e6;
+/// Marks "no item" in [`Frame::item`].
+pub const NO_ITEM: u16 = u16::MAX;
+
+/// A pinhole camera (BOP `camera.json`): image size (px) and K (px).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    /// Image width, px.
+    pub width: usize,
+    /// Image height, px.
+    pub height: usize,
+    /// Focal length x, px.
+    pub fx: f64,
+    /// Focal length y, px.
+    pub fy: f64,
+    /// Principal point x, px (continuous coordinates: pixel u spans [u, u + 1)).
+    pub cx: f64,
+    /// Principal point y, px.
+    pub cy: f64,
+}
+
+impl Camera {
+    /// The LM-O (Kinect v1) camera, 640 x 480.
+    pub fn lmo() -> Self {
+        Self {
+            width: 640,
+            height: 480,
+            fx: 572.4114,
+            fy: 573.57043,
+            cx: 325.2611,
+            cy: 242.04899,
+        }
+    }
+
+    /// K, row-major 3x3 (as `cam_K` in `scene_camera.json`).
+    pub fn k(&self) -> [f64; 9] {
+        [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
+    }
+
+    /// Projects a camera-frame point (mm, z > 0) to continuous pixel coordinates.
+    pub fn project(&self, p: [f64; 3]) -> [f64; 2] {
+        [
+            self.fx * p[0] / p[2] + self.cx,
+            self.fy * p[1] / p[2] + self.cy,
+        ]
+    }
+}
+
+/// A rigid model-to-camera transform: x_cam = R x_model + t (BOP `cam_R_m2c`, `cam_t_m2c`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    /// Rotation, row-major rows.
+    pub r: [[f64; 3]; 3],
+    /// Translation, mm.
+    pub t: [f64; 3],
+}
+
+impl Pose {
+    /// Applies the pose to a model point (mm).
+    #[inline]
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = &self.r;
+        [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.t[0],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.t[1],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.t[2],
+        ]
+    }
+
+    /// R as 9 numbers, row-major (BOP `cam_R_m2c`).
+    pub fn r_flat(&self) -> [f64; 9] {
+        let r = &self.r;
+        [
+            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+        ]
+    }
+}
+
+/// Rounds half up to an integer, exactly, for |x| < 2^40 (as `floor(x + 0.5)`, without a call
+/// into a software `round`).
+#[inline]
+fn fixed_round(x: f64) -> i64 {
+    const OFF: f64 = (1u64 << 40) as f64;
+    (x + 0.5 + OFF) as i64 - (1i64 << 40)
+}
+
+/// One mesh at one pose in a render.
+#[derive(Clone, Copy, Debug)]
+pub struct RenderItem<'a> {
+    /// The mesh (model frame, mm).
+    pub mesh: &'a Mesh,
+    /// Model-to-camera pose.
+    pub pose: Pose,
+    /// Whether to compute the item's full silhouette (ground-truth objects; not distractors).
+    pub silhouette: bool,
+}
+
+/// The full silhouette of one item, as if rendered alone.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Silhouette {
+    /// In-image mask, `width * height`, 1 = covered.
+    pub mask: Vec<u8>,
+    /// Covered pixels on the 3x canvas (includes the part outside the image).
+    pub px_count_all: u64,
+    /// Covered pixels inside the image.
+    pub px_count_valid: u64,
+    /// BOP box of the whole silhouette [x, y, w, h] with w = max_x - min_x (as
+    /// `misc.calc_2d_bbox`), not clipped to the image; [-1, -1, -1, -1] when empty.
+    pub bbox_obj: [i64; 4],
+}
+
+/// The rasterised frame: per pixel the nearest item, its triangle and barycentrics.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Image width, px.
+    pub width: usize,
+    /// Image height, px.
+    pub height: usize,
+    /// 1/z of the nearest surface (1/mm), 0 where empty.
+    pub inv_z: Vec<f32>,
+    /// Index into the render items of the nearest surface, [`NO_ITEM`] where empty.
+    pub item: Vec<u16>,
+    /// Face index (into the item's mesh) of the nearest surface.
+    pub face: Vec<u32>,
+    /// Camera-frame vertex positions per item (mm).
+    pub cam_vertices: Vec<Vec<[f64; 3]>>,
+    /// Full silhouettes, for the items that asked for one.
+    pub silhouettes: Vec<Option<Silhouette>>,
+}
+
+/// A visible surface point of a frame, with perspective-correct vertex weights.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fragment {
+    /// Render item index.
+    pub item: usize,
+    /// The mesh face (vertex indices).
+    pub face: [u32; 3],
+    /// Perspective-correct weights of the face's vertices (sum 1).
+    pub weights: [f32; 3],
+    /// The same weights in f64 (for ground truth).
+    pub weights_f64: [f64; 3],
+}
+
+impl Frame {
+    /// The visible surface at pixel index `i = v * width + u`, or `None` for background.
+    ///
+    /// The weights come from intersecting the ray through the pixel centre with the face's plane
+    /// in f64 (so they are perspective-correct and as exact as the camera-frame vertices),
+    /// not from the fixed-point screen positions used for coverage.
+    #[inline]
+    pub fn fragment(
+        &self,
+        camera: &Camera,
+        items: &[RenderItem<'_>],
+        i: usize,
+    ) -> Option<Fragment> {
+        let it = *self.item.get(i)?;
+        if it == NO_ITEM {
+            return None;
+        }
+        let item = it as usize;
+        let face = *items.get(item)?.mesh.faces.get(self.face[i] as usize)?;
+        let cam = &self.cam_vertices[item];
+        let (u, v) = ((i % self.width) as f64 + 0.5, (i / self.width) as f64 + 0.5);
+        let d = [
+            (u - camera.cx) / camera.fx,
+            (v - camera.cy) / camera.fy,
+            1.0,
+        ];
+        let p0 = cam[face[0] as usize];
+        let p1 = cam[face[1] as usize];
+        let p2 = cam[face[2] as usize];
+        let e1 = sub(p1, p0);
+        let e2 = sub(p2, p0);
+        // Moller-Trumbore with the ray origin at the camera centre.
+        let pv = cross(d, e2);
+        let det = dot(e1, pv);
+        if det == 0.0 || !det.is_finite() {
+            return None;
+        }
+        let inv = 1.0 / det;
+        let tv = [-p0[0], -p0[1], -p0[2]];
+        let b1 = dot(tv, pv) * inv;
+        let qv = cross(tv, e1);
+        let b2 = dot(d, qv) * inv;
+        let b0 = 1.0 - b1 - b2;
+        Some(Fragment {
+            item,
+            face,
+            weights: [b0 as f32, b1 as f32, b2 as f32],
+            weights_f64: [b0, b1, b2],
+        })
+    }
+}
+
+#[inline]
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+#[inline]
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// Scratch silhouette canvas of 3W x 3H (offset W, H), reused between items.
+struct Canvas {
+    w3: usize,
+    h3: usize,
+    ox: i64,
+    oy: i64,
+    data: Vec<u8>,
+}
+
+/// Rasterises the items in order into one frame (nearest surface wins; ties keep the earlier
+/// item). Items drawn later never change earlier silhouettes.
+pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
+    let (w, h) = (camera.width, camera.height);
+    let n = w * h;
+    let mut frame = Frame {
+        width: w,
+        height: h,
+        inv_z: vec![0.0; n],
+        item: vec![NO_ITEM; n],
+        face: vec![0; n],
+        cam_vertices: Vec::with_capacity(items.len()),
+        silhouettes: Vec::with_capacity(items.len()),
+    };
+    let need_canvas = items.iter().any(|it| it.silhouette);
+    let mut canvas = Canvas {
+        w3: 3 * w,
+        h3: 3 * h,
+        ox: w as i64,
+        oy: h as i64,
+        data: if need_canvas {
+            vec![0u8; 9 * n]
+        } else {
+            Vec::new()
+        },
+    };
+    let mut sx: Vec<i64> = Vec::new();
+    let mut sy: Vec<i64> = Vec::new();
+    let mut wz: Vec<f32> = Vec::new();
+    for (index, it) in items.iter().enumerate().take(NO_ITEM as usize) {
+        let mesh = it.mesh;
+        let nv = mesh.positions.len();
+        let mut cam = Vec::with_capacity(nv);
+        sx.clear();
+        sy.clear();
+        wz.clear();
+        for p in &mesh.positions {
+            let c = it
+                .pose
+                .apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
+            cam.push(c);
+            if c[2] >= NEAR_MM {
+                let uv = camera.project(c);
+                if uv[0].abs() < MAX_SCREEN_PX && uv[1].abs() < MAX_SCREEN_PX {
+                    sx.push(fixed_round(uv[0] * SUBPIXEL));
+                    sy.push(fixed_round(uv[1] * SUBPIXEL));
+                    wz.push((1.0 / c[2]) as f32);
+                    continue;
+                }
+            }
+            sx.push(i64::MIN);
+            sy.push(i64::MIN);
+            wz.push(0.0);
+        }
+        // Region of pixels this item may touch: the 3x canvas for silhouettes, else the image.
+        let (rx0, ry0, rx1, ry1) = if it.silhouette {
+            (-(w as i64), -(h as i64), 2 * w as i64, 2 * h as i64)
+        } else {
+            (0, 0, w as i64, h as i64)
+        };
+        let mut touched = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for (fi, f) in mesh.faces.iter().enumerate() {
+            let mut idx = [f[0] as usize, f[1] as usize, f[2] as usize];
+            if idx.iter().any(|&k| sx[k] == i64::MIN) {
+                continue;
+            }
+            let (x0, y0) = (sx[idx[0]], sy[idx[0]]);
+            let (x1, y1) = (sx[idx[1]], sy[idx[1]]);
+            let (x2, y2) = (sx[idx[2]], sy[idx[2]]);
+            let area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0);
+            if area == 0 {
+                continue;
+            }
+            // With y down, a counter-clockwise (outward) face seen from the front has area < 0.
+            let swapped = area < 0;
+            if !swapped && mesh.cull_back_faces {
+                continue;
+            }
+            if swapped {
+                idx.swap(1, 2);
+            }
+            let area = area.abs();
+            let (x0, y0) = (sx[idx[0]], sy[idx[0]]);
+            let (x1, y1) = (sx[idx[1]], sy[idx[1]]);
+            let (x2, y2) = (sx[idx[2]], sy[idx[2]]);
+            let minx = x0.min(x1).min(x2);
+            let maxx = x0.max(x1).max(x2);
+            let miny = y0.min(y1).min(y2);
+            let maxy = y0.max(y1).max(y2);
+            // Pixels whose centre u*256+128 lies in [min, max].
+            let u0 = (minx - HALF + (1 << SUBPIXEL_BITS) - 1).div_euclid(1 << SUBPIXEL_BITS);
+            let u1 = (maxx - HALF).div_euclid(1 << SUBPIXEL_BITS);
+            let v0 = (miny - HALF + (1 << SUBPIXEL_BITS) - 1).div_euclid(1 << SUBPIXEL_BITS);
+            let v1 = (maxy - HALF).div_euclid(1 << SUBPIXEL_BITS);
+            let u0 = u0.max(rx0);
+            let u1 = u1.min(rx1 - 1);
+            let v0 = v0.max(ry0);
+            let v1 = v1.min(ry1 - 1);
+            if u0 > u1 || v0 > v1 {
+                continue;
+            }
+            let inv_area = 1.0 / area as f32;
+            let (w0, w1, w2) = (wz[idx[0]], wz[idx[1]], wz[idx[2]]);
+            // Edge functions E_ab(p) = (bx - ax)(py - ay) - (by - ay)(px - ax), at the centre of
+            // pixel (u0, v): all >= 0 inside (area > 0 after the swap).
+            let px0 = (u0 << SUBPIXEL_BITS) + HALF;
+            let step = 1i64 << SUBPIXEL_BITS;
+            let e12_dx = -(y2 - y1) * step;
+            let e20_dx = -(y0 - y2) * step;
+            let e01_dx = -(y1 - y0) * step;
+            let mut row_touched = false;
+            for v in v0..=v1 {
+                let py = (v << SUBPIXEL_BITS) + HALF;
+                let mut e12 = (x2 - x1) * (py - y1) - (y2 - y1) * (px0 - x1);
+                let mut e20 = (x0 - x2) * (py - y2) - (y0 - y2) * (px0 - x2);
+                let mut e01 = (x1 - x0) * (py - y0) - (y1 - y0) * (px0 - x0);
+                let in_rows = v >= 0 && v < h as i64;
+                for u in u0..=u1 {
+                    if e12 >= 0 && e20 >= 0 && e01 >= 0 {
+                        row_touched = true;
+                        if it.silhouette {
+                            let ci =
+                                (v + canvas.oy) as usize * canvas.w3 + (u + canvas.ox) as usize;
+                            canvas.data[ci] = 1;
+                        }
+                        if in_rows && u >= 0 && u < w as i64 {
+                            let l0 = e12 as f32 * inv_area;
+                            let l1 = e20 as f32 * inv_area;
+                            let l2 = e01 as f32 * inv_area;
+                            let iz = l0 * w0 + l1 * w1 + l2 * w2;
+                            let pi = v as usize * w + u as usize;
+                            if iz > frame.inv_z[pi] {
+                                frame.inv_z[pi] = iz;
+                                frame.item[pi] = index as u16;
+                                frame.face[pi] = fi as u32;
+                            }
+                        }
+                    }
+                    e12 += e12_dx;
+                    e20 += e20_dx;
+                    e01 += e01_dx;
+                }
+            }
+            if row_touched {
+                touched.0 = touched.0.min(u0);
+                touched.1 = touched.1.min(v0);
+                touched.2 = touched.2.max(u1);
+                touched.3 = touched.3.max(v1);
+            }
+        }
+        let sil = if it.silhouette {
+            Some(collect_silhouette(&mut canvas, touched, w, h))
+        } else {
+            None
+        };
+        frame.silhouettes.push(sil);
+        frame.cam_vertices.push(cam);
+    }
+    frame
+}
+
+/// Counts and clears the canvas region an item touched; returns its silhouette.
+fn collect_silhouette(
+    canvas: &mut Canvas,
+    touched: (i64, i64, i64, i64),
+    w: usize,
+    h: usize,
+) -> Silhouette {
+    let mut mask = vec![0u8; w * h];
+    let mut all = 0u64;
+    let mut valid = 0u64;
+    let (mut bx0, mut by0, mut bx1, mut by1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+    if touched.0 <= touched.2 {
+        for v in touched.1..=touched.3 {
+            let row = (v + canvas.oy) as usize * canvas.w3;
+            for u in touched.0..=touched.2 {
+                let ci = row + (u + canvas.ox) as usize;
+                if canvas.data[ci] != 0 {
+                    canvas.data[ci] = 0;
+                    all += 1;
+                    bx0 = bx0.min(u);
+                    by0 = by0.min(v);
+                    bx1 = bx1.max(u);
+                    by1 = by1.max(v);
+                    if u >= 0 && v >= 0 && (u as usize) < w && (v as usize) < h {
+                        valid += 1;
+                        mask[v as usize * w + u as usize] = 1;
+                    }
+                }
+            }
+        }
+    }
+    let _ = canvas.h3;
+    let bbox_obj = if all > 0 {
+        [bx0, by0, bx1 - bx0, by1 - by0]
+    } else {
+        [-1, -1, -1, -1]
+    };
+    Silhouette {
+        mask,
+        px_count_all: all,
+        px_count_valid: valid,
+        bbox_obj,
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// Rotation from Euler angles (radians, Z * Y * X), for test poses.
+    pub(crate) fn euler(ax: f64, ay: f64, az: f64) -> [[f64; 3]; 3] {
+        let (cx, sx) = (ax.cos(), ax.sin());
+        let (cy, sy) = (ay.cos(), ay.sin());
+        let (cz, sz) = (az.cos(), az.sin());
+        let rx = [[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]];
+        let ry = [[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]];
+        let rz = [[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]];
+        let mul = |a: [[f64; 3]; 3], b: [[f64; 3]; 3]| {
+            let mut m = [[0.0; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    m[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+                }
+            }
+            m
+        };
+        mul(rz, mul(ry, rx))
+    }
+
+    /// Convex hull (counter-clockwise in x-right / y-down pixel coordinates is irrelevant: the
+    /// distance test below uses |cross|) of 2D points, Andrew's monotone chain.
+    pub(crate) fn hull(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+        pts.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+        let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+            (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+        };
+        let mut lower: Vec<[f64; 2]> = Vec::new();
+        for &p in &pts {
+            while lower.len() >= 2
+                && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0
+            {
+                lower.pop();
+            }
+            lower.push(p);
+        }
+        let mut upper: Vec<[f64; 2]> = Vec::new();
+        for &p in pts.iter().rev() {
+            while upper.len() >= 2
+                && cross(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0.0
+            {
+                upper.pop();
+            }
+            upper.push(p);
+        }
+        lower.pop();
+        upper.pop();
+        lower.extend(upper);
+        lower
+    }
+
+    /// Signed distance (px) of a point to a counter-clockwise (math orientation) convex polygon:
+    /// > 0 inside.
+    pub(crate) fn hull_distance(h: &[[f64; 2]], p: [f64; 2]) -> f64 {
+        let mut d = f64::INFINITY;
+        for i in 0..h.len() {
+            let a = h[i];
+            let b = h[(i + 1) % h.len()];
+            let e = [b[0] - a[0], b[1] - a[1]];
+            let len = (e[0] * e[0] + e[1] * e[1]).sqrt();
+            let c = (e[0] * (p[1] - a[1]) - e[1] * (p[0] - a[0])) / len;
+            d = d.min(c);
+        }
+        d
+    }
+
+    /// The analytic silhouette of a cube: (hull of the projected corners).
+    pub(crate) fn cube_hull(cam: &Camera, pose: &Pose, side: f64) -> Vec<[f64; 2]> {
+        let h = 0.5 * side;
+        let mut pts = Vec::new();
+        for x in [-h, h] {
+            for y in [-h, h] {
+                for z in [-h, h] {
+                    pts.push(cam.project(pose.apply([x, y, z])));
+                }
+            }
+        }
+        hull(pts)
+    }
+
+    /// Ray / cube intersection in the model frame: the first surface point seen at a pixel.
+    pub(crate) fn cube_hit(
+        cam: &Camera,
+        pose: &Pose,
+        side: f64,
+        u: f64,
+        v: f64,
+    ) -> Option<[f64; 3]> {
+        let d = [(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0];
+        let r = pose.r;
+        // Model frame: o = R^T (-t), dir = R^T d.
+        let rt = |x: [f64; 3]| {
+            [
+                r[0][0] * x[0] + r[1][0] * x[1] + r[2][0] * x[2],
+                r[0][1] * x[0] + r[1][1] * x[1] + r[2][1] * x[2],
+                r[0][2] * x[0] + r[1][2] * x[1] + r[2][2] * x[2],
+            ]
+        };
+        let o = rt([-pose.t[0], -pose.t[1], -pose.t[2]]);
+        let dir = rt(d);
+        let h = 0.5 * side;
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..3 {
+            let a = (-h - o[i]) / dir[i];
+            let b = (h - o[i]) / dir[i];
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+        (t0 <= t1 && t0 > 0.0).then(|| [o[0] + t0 * dir[0], o[1] + t0 * dir[1], o[2] + t0 * dir[2]])
+    }
+
+    #[test]
+    fn cube_mask_box_and_surface_points_match_the_analytic_projection() {
+        let cam = Camera::lmo();
+        let side = 100.0;
+        let mesh = Mesh::cube(side as f32, [0.5; 3]);
+        let pose = Pose {
+            r: euler(0.4, -0.7, 0.3),
+            t: [30.0, -20.0, 700.0],
+        };
+        let items = [RenderItem {
+            mesh: &mesh,
+            pose,
+            silhouette: true,
+        }];
+        let frame = rasterize(&cam, &items);
+        let sil = frame.silhouettes[0].as_ref().unwrap();
+        let h = cube_hull(&cam, &pose, side);
+        let (w, hh) = (cam.width, cam.height);
+        let mut inside_count = 0u64;
+        let mut band = 0u64;
+        // Box of the pixel centres inside the analytic silhouette.
+        let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for v in 0..hh {
+            for u in 0..w {
+                let c = [u as f64 + 0.5, v as f64 + 0.5];
+                let d = hull_distance(&h, c);
+                let m = sil.mask[v * w + u] != 0;
+                let visible = frame.item[v * w + u] != NO_ITEM;
+                assert_eq!(m, visible, "full mask and z-buffer disagree at ({u}, {v})");
+                if d > 0.01 {
+                    assert!(
+                        m,
+                        "({u}, {v}) is {d} px inside the hull but not in the mask"
+                    );
+                } else if d < -0.01 {
+                    assert!(
+                        !m,
+                        "({u}, {v}) is {} px outside the hull but in the mask",
+                        -d
+                    );
+                } else {
+                    band += 1;
+                }
+                if d > 0.0 {
+                    inside_count += 1;
+                    x0 = x0.min(u as i64);
+                    y0 = y0.min(v as i64);
+                    x1 = x1.max(u as i64);
+                    y1 = y1.max(v as i64);
+                }
+                // Coord: the ray through the pixel centre hits the cube where the renderer says.
+                if m {
+                    let fr = frame.fragment(&cam, &items, v * w + u).unwrap();
+                    let f = fr.face;
+                    let mut p = [0.0f64; 3];
+                    for (k, wk) in fr.weights_f64.iter().enumerate() {
+                        for (i, pi) in p.iter_mut().enumerate() {
+                            *pi += wk * f64::from(mesh.positions[f[k] as usize][i]);
+                        }
+                    }
+                    let want = cube_hit(&cam, &pose, side, c[0], c[1]);
+                    if d > 0.01 {
+                        let want = want.unwrap();
+                        for i in 0..3 {
+                            // 16-bit quantisation of a 100 mm box is 0.0015 mm.
+                            assert!(
+                                (p[i] - want[i]).abs() < 1e-3,
+                                "({u}, {v}): surface point {p:?}, analytic {want:?}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // The mask area is the analytic count up to the pixels on the outline.
+        let diff = (sil.px_count_all as i64 - inside_count as i64).unsigned_abs();
+        assert!(
+            diff <= band,
+            "area {} vs analytic {inside_count}",
+            sil.px_count_all
+        );
+        assert_eq!(sil.px_count_all, sil.px_count_valid);
+        // BOP box: [min, min, max - min, max - min] of pixel indices.
+        let b = sil.bbox_obj;
+        assert!((b[0] - x0).abs() <= 1, "{b:?} vs x0 {x0}");
+        assert!((b[1] - y0).abs() <= 1, "{b:?} vs y0 {y0}");
+        assert!((b[0] + b[2] - x1).abs() <= 1, "{b:?} vs x1 {x1}");
+        assert!((b[1] + b[3] - y1).abs() <= 1, "{b:?} vs y1 {y1}");
+    }
+
+    #[test]
+    fn truncated_cube_counts_pixels_outside_the_image_and_near_cube_occludes() {
+        let cam = Camera::lmo();
+        let mesh = Mesh::cube(100.0, [0.5; 3]);
+        // Centre near the left border: half of it is outside.
+        let far = Pose {
+            r: euler(0.1, 0.2, 0.3),
+            t: [-(cam.cx / cam.fx) * 800.0, 0.0, 800.0],
+        };
+        let near = Pose {
+            r: euler(0.0, 0.0, 0.0),
+            t: [-(cam.cx / cam.fx) * 400.0 + 20.0, 10.0, 400.0],
+        };
+        let items = [
+            RenderItem {
+                mesh: &mesh,
+                pose: far,
+                silhouette: true,
+            },
+            RenderItem {
+                mesh: &mesh,
+                pose: near,
+                silhouette: true,
+            },
+        ];
+        let frame = rasterize(&cam, &items);
+        let s0 = frame.silhouettes[0].as_ref().unwrap();
+        assert!(s0.px_count_all > s0.px_count_valid + 1000, "{s0:?}");
+        assert!(s0.bbox_obj[0] < 0);
+        // The far cube alone would cover the whole in-image part of its silhouette; the near one
+        // hides some of it.
+        let visible0 = frame.item.iter().filter(|&&i| i == 0).count() as u64;
+        assert!(visible0 < s0.px_count_valid);
+        let hidden = (0..frame.item.len())
+            .filter(|&i| s0.mask[i] != 0 && frame.item[i] == 1)
+            .count() as u64;
+        assert_eq!(visible0 + hidden, s0.px_count_valid);
+    }
+}

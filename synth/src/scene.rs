@@ -1,0 +1,1197 @@
+//! One synthetic image: pose sampling, backgrounds, rasterisation, shading, cut-and-paste
+//! occluders, camera effects, and the per-instance ground truth (masks, coord image, BOP info,
+//! contour map).
+//!
+//! Everything random comes from one [`Rng`] seeded per image, drawn in a fixed order, so an image
+//! depends only on its seed (not on the thread that renders it).
+
+use crate::bop::{GtInfo, calc_2d_bbox};
+use crate::mesh::Mesh;
+use crate::raster::{Camera, NO_ITEM, Pose, RenderItem, rasterize};
+use crate::rng::Rng;
+
+/// Why an image could not be made.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SceneError {
+    /// No ground-truth object to place.
+    #[error("no objects to render")]
+    NoObjects,
+    /// More items than the renderer's item index holds.
+    #[error("too many objects in one image ({0})")]
+    TooManyItems(usize),
+    /// The contour stage of the core refused the image.
+    #[error("contour map failed: {0}")]
+    Contour(String),
+    /// JPEG encoding/decoding of the augmentation failed.
+    #[error("jpeg augmentation failed: {0}")]
+    Jpeg(String),
+}
+
+/// A ground-truth object: a BOP model with its id and the box its coord image spans.
+#[derive(Clone, Debug)]
+pub struct SceneObject {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// The mesh (model frame, mm).
+    pub mesh: Mesh,
+    /// models_info min_x, min_y, min_z (mm).
+    pub box_min: [f64; 3],
+    /// models_info size_x, size_y, size_z (mm, > 0).
+    pub box_size: [f64; 3],
+    /// Bounding-sphere radius about the model origin (mm), for placement.
+    pub radius: f64,
+}
+
+/// A distractor: an extra mesh without ground truth.
+#[derive(Clone, Debug)]
+pub struct Distractor {
+    /// Name (folder name).
+    pub name: String,
+    /// The mesh, already in mm.
+    pub mesh: Mesh,
+    /// Bounding-sphere radius (mm).
+    pub radius: f64,
+}
+
+/// An RGB photo used for backgrounds and occluder textures.
+#[derive(Clone, Debug)]
+pub struct Photo {
+    /// Width, px (> 1).
+    pub width: usize,
+    /// Height, px (> 1).
+    pub height: usize,
+    /// Interleaved RGB, row-major.
+    pub data: Vec<u8>,
+}
+
+/// What a scene draws from.
+#[derive(Clone, Debug)]
+pub struct SceneAssets {
+    /// Ground-truth objects (e.g. the 8 LM-O models).
+    pub objects: Vec<SceneObject>,
+    /// Distractor meshes (may be empty).
+    pub distractors: Vec<Distractor>,
+    /// Background photos (may be empty: procedural backgrounds only).
+    pub photos: Vec<Photo>,
+}
+
+/// Knobs of the image generator (defaults follow LM-O test statistics and the paper's
+/// augmentations).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneParams {
+    /// Object distance range from the camera centre, mm.
+    pub distance_mm: (f64, f64),
+    /// Probability that a view comes from below the horizon (elevation in
+    /// [`SceneParams::negative_elevation_deg`, 0)).
+    pub p_negative_elevation: f64,
+    /// Lowest elevation, degrees (negative).
+    pub negative_elevation_deg: f64,
+    /// Object centres project into [-m W, (1 + m) W] x [-m H, (1 + m) H]: partly outside allowed.
+    pub outside_margin: f64,
+    /// Probability of placing the objects in a cluster (more mutual occlusion, as in LM-O).
+    pub p_cluster: f64,
+    /// Per-axis spread of a cluster, mm.
+    pub cluster_sigma_mm: f64,
+    /// Probability that each ground-truth object appears in an image (at least one always does).
+    pub p_object: f64,
+    /// Largest number of distractors per image (uniform in 0..=max).
+    pub max_distractors: usize,
+    /// Probability of cut-and-paste occluders in an image.
+    pub p_occluder: f64,
+    /// Largest number of occluder patches in an image.
+    pub max_occluders: usize,
+    /// Probability of a photo background (else procedural) when photos exist.
+    pub p_photo_background: f64,
+    /// Probability of a Gaussian blur; sigma range (px).
+    pub p_blur: f64,
+    /// Blur sigma range, px.
+    pub blur_sigma: (f32, f32),
+    /// Probability of pixel noise.
+    pub p_noise: f64,
+    /// Noise standard deviation range (grey levels).
+    pub noise_sigma: (f32, f32),
+    /// Probability of JPEG artefacts.
+    pub p_jpeg: f64,
+    /// JPEG quality range (1..=100).
+    pub jpeg_quality: (u8, u8),
+    /// Contour threshold T (SPEC 1).
+    pub contour_threshold: u32,
+}
+
+impl Default for SceneParams {
+    fn default() -> Self {
+        Self {
+            distance_mm: (400.0, 1500.0),
+            p_negative_elevation: 0.1,
+            negative_elevation_deg: -15.0,
+            outside_margin: 0.1,
+            p_cluster: 0.5,
+            cluster_sigma_mm: 180.0,
+            p_object: 0.85,
+            max_distractors: 3,
+            p_occluder: 0.5,
+            max_occluders: 2,
+            p_photo_background: 0.6,
+            p_blur: 0.4,
+            blur_sigma: (0.4, 1.2),
+            p_noise: 0.8,
+            noise_sigma: (1.0, 7.0),
+            p_jpeg: 0.5,
+            jpeg_quality: (35, 95),
+            contour_threshold: sccn_core::contour::DEFAULT_CONTOUR_THRESHOLD,
+        }
+    }
+}
+
+/// Ground truth of one object instance.
+#[derive(Clone, Debug)]
+pub struct InstanceGt {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Model-to-camera pose.
+    pub pose: Pose,
+    /// Full silhouette, 0/255, width x height.
+    pub mask: Vec<u8>,
+    /// Visible part, 0/255.
+    pub mask_visib: Vec<u8>,
+    /// Coord image, 3 x u16 per pixel (INTERFACES.md), 0 outside mask_visib.
+    pub coord: Vec<u16>,
+    /// BOP `scene_gt_info` entry.
+    pub info: GtInfo,
+}
+
+/// One rendered image with its ground truth.
+#[derive(Clone, Debug)]
+pub struct RenderedImage {
+    /// Width, px.
+    pub width: usize,
+    /// Height, px.
+    pub height: usize,
+    /// Final RGB (after all camera effects), interleaved.
+    pub rgb: Vec<u8>,
+    /// Contour map of `rgb`, 0/255.
+    pub contour: Vec<u8>,
+    /// Ground-truth instances, sorted by object id.
+    pub instances: Vec<InstanceGt>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Small vector helpers (f64 for poses, f32 per pixel).
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn norm(a: [f64; 3]) -> f64 {
+    libm::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+}
+
+fn normalized(a: [f64; 3]) -> [f64; 3] {
+    let n = norm(a);
+    [a[0] / n, a[1] / n, a[2] / n]
+}
+
+/// The rotation of a camera looking at the model origin from azimuth `az`, elevation `el`
+/// (radians, model frame, Z up), turned by `inplane` about its optical axis.
+pub fn view_rotation(az: f64, el: f64, inplane: f64) -> [[f64; 3]; 3] {
+    let d = [
+        libm::cos(el) * libm::cos(az),
+        libm::cos(el) * libm::sin(az),
+        libm::sin(el),
+    ];
+    let z = [-d[0], -d[1], -d[2]];
+    let mut x = cross(z, [0.0, 0.0, 1.0]);
+    if norm(x) < 1e-6 {
+        x = cross(z, [0.0, 1.0, 0.0]);
+    }
+    let x = normalized(x);
+    let y = cross(z, x);
+    let (c, s) = (libm::cos(inplane), libm::sin(inplane));
+    let r0 = [x, y, z];
+    let mut r = [[0.0; 3]; 3];
+    for j in 0..3 {
+        r[0][j] = c * r0[0][j] - s * r0[1][j];
+        r[1][j] = s * r0[0][j] + c * r0[1][j];
+        r[2][j] = r0[2][j];
+    }
+    r
+}
+
+/// Samples a view like the LM/LM-O test data: azimuth uniform, elevation mostly in the upper
+/// hemisphere (uniform on the sphere), sometimes slightly below, any in-plane rotation.
+pub fn sample_rotation(rng: &mut Rng, params: &SceneParams) -> [[f64; 3]; 3] {
+    let az = rng.range(0.0, core::f64::consts::TAU);
+    let el = if rng.chance(params.p_negative_elevation) {
+        rng.range(params.negative_elevation_deg.to_radians(), 0.0)
+    } else {
+        libm::asin(rng.range(0.0, libm::sin(89f64.to_radians())))
+    };
+    let inplane = rng.range(-core::f64::consts::PI, core::f64::consts::PI);
+    view_rotation(az, el, inplane)
+}
+
+/// A translation whose centre projects to pixel (u, v) at distance `dist` (mm).
+fn translation_through(camera: &Camera, u: f64, v: f64, dist: f64) -> [f64; 3] {
+    let ray = normalized([
+        (u - camera.cx) / camera.fx,
+        (v - camera.cy) / camera.fy,
+        1.0,
+    ]);
+    [ray[0] * dist, ray[1] * dist, ray[2] * dist]
+}
+
+struct Placer<'a> {
+    camera: &'a Camera,
+    params: &'a SceneParams,
+    placed: Vec<([f64; 3], f64)>,
+    cluster: Option<[f64; 3]>,
+}
+
+impl Placer<'_> {
+    fn in_range(&self, t: [f64; 3]) -> bool {
+        let d = norm(t);
+        if t[2] <= 0.0 || d < self.params.distance_mm.0 || d > self.params.distance_mm.1 {
+            return false;
+        }
+        let [u, v] = self.camera.project(t);
+        let m = self.params.outside_margin;
+        let (w, h) = (self.camera.width as f64, self.camera.height as f64);
+        u >= -m * w && u <= (1.0 + m) * w && v >= -m * h && v <= (1.0 + m) * h
+    }
+
+    fn free(&self, t: [f64; 3], r: f64) -> bool {
+        self.placed.iter().all(|(c, rc)| {
+            let d = [t[0] - c[0], t[1] - c[1], t[2] - c[2]];
+            norm(d) >= r + rc
+        })
+    }
+
+    /// A translation for a sphere of radius r (mm) that overlaps no placed sphere, or None.
+    fn place(&mut self, rng: &mut Rng, r: f64) -> Option<[f64; 3]> {
+        let (w, h) = (self.camera.width as f64, self.camera.height as f64);
+        let m = self.params.outside_margin;
+        for attempt in 0..100 {
+            let t = match self.cluster {
+                Some(c) if attempt < 60 => {
+                    let s = self.params.cluster_sigma_mm;
+                    [
+                        c[0] + s * rng.gaussian(),
+                        c[1] + s * rng.gaussian(),
+                        c[2] + s * rng.gaussian(),
+                    ]
+                }
+                _ => {
+                    let u = rng.range(-m * w, (1.0 + m) * w);
+                    let v = rng.range(-m * h, (1.0 + m) * h);
+                    let d = rng.range(self.params.distance_mm.0, self.params.distance_mm.1);
+                    translation_through(self.camera, u, v, d)
+                }
+            };
+            if self.in_range(t) && self.free(t, r) {
+                self.placed.push((t, r));
+                return Some(t);
+            }
+        }
+        None
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Backgrounds (f32 RGB in [0, 255]).
+
+fn random_color(rng: &mut Rng) -> [f32; 3] {
+    [
+        rng.range_f32(0.0, 255.0),
+        rng.range_f32(0.0, 255.0),
+        rng.range_f32(0.0, 255.0),
+    ]
+}
+
+#[inline(never)]
+fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut [f32]) {
+    let (iw, ih) = (photo.width as f64, photo.height as f64);
+    let full = iw.min(ih * w as f64 / h as f64);
+    let cw = full * rng.range(0.35, 1.0);
+    let ch = cw * h as f64 / w as f64;
+    let x0 = rng.range(0.0, (iw - cw).max(0.0));
+    let y0 = rng.range(0.0, (ih - ch).max(0.0));
+    let flip = rng.chance(0.5);
+    let sx = (cw / w as f64) as f32;
+    let sy = (ch / h as f64) as f32;
+    let (x0, y0) = (x0 as f32, y0 as f32);
+    let maxx = (photo.width - 1) as f32;
+    let maxy = (photo.height - 1) as f32;
+    for v in 0..h {
+        let fy = (y0 + (v as f32 + 0.5) * sy - 0.5).clamp(0.0, maxy);
+        let yi = fy as usize;
+        let ay = fy - yi as f32;
+        let yj = (yi + 1).min(photo.height - 1);
+        for u in 0..w {
+            let uu = if flip { w - 1 - u } else { u };
+            let fx = (x0 + (uu as f32 + 0.5) * sx - 0.5).clamp(0.0, maxx);
+            let xi = fx as usize;
+            let ax = fx - xi as f32;
+            let xj = (xi + 1).min(photo.width - 1);
+            let p =
+                |x: usize, y: usize, c: usize| f32::from(photo.data[3 * (y * photo.width + x) + c]);
+            let o = 3 * (v * w + u);
+            for c in 0..3 {
+                let top = p(xi, yi, c) + (p(xj, yi, c) - p(xi, yi, c)) * ax;
+                let bot = p(xi, yj, c) + (p(xj, yj, c) - p(xi, yj, c)) * ax;
+                out[o + c] = top + (bot - top) * ay;
+            }
+        }
+    }
+}
+
+/// Smooth value noise: random colours on a coarse grid, bilinearly upsampled, added to `out`
+/// with weight `amp` (centred on 0 when `centred`).
+#[inline(never)]
+fn value_noise(
+    rng: &mut Rng,
+    cells: usize,
+    amp: f32,
+    centred: bool,
+    w: usize,
+    h: usize,
+    out: &mut [f32],
+) {
+    let gw = cells + 2;
+    let gh = cells * h / w + 3;
+    let grid: Vec<[f32; 3]> = (0..gw * gh).map(|_| random_color(rng)).collect();
+    let scale = cells as f32 / w as f32;
+    let off = if centred { 127.5 } else { 0.0 };
+    for v in 0..h {
+        let gy = v as f32 * scale;
+        let yi = (gy as usize).min(gh - 2);
+        let ay = gy - yi as f32;
+        for u in 0..w {
+            let gx = u as f32 * scale;
+            let xi = (gx as usize).min(gw - 2);
+            let ax = gx - xi as f32;
+            let o = 3 * (v * w + u);
+            for c in 0..3 {
+                let a = grid[yi * gw + xi][c];
+                let b = grid[yi * gw + xi + 1][c];
+                let d = grid[(yi + 1) * gw + xi][c];
+                let e = grid[(yi + 1) * gw + xi + 1][c];
+                let top = a + (b - a) * ax;
+                let bot = d + (e - d) * ax;
+                out[o + c] += amp * (top + (bot - top) * ay - off);
+            }
+        }
+    }
+}
+
+#[inline(never)]
+fn procedural_background(rng: &mut Rng, w: usize, h: usize, out: &mut [f32]) {
+    let kind = rng.below(5);
+    let c0 = random_color(rng);
+    let c1 = random_color(rng);
+    match kind {
+        0 => {
+            out.iter_mut().for_each(|x| *x = 0.0);
+            let cells = 2 + rng.below(40);
+            value_noise(rng, cells, 0.75, false, w, h, out);
+            let fine = (cells * 4).min(w / 2);
+            value_noise(rng, fine, 0.25, false, w, h, out);
+        }
+        1..=3 => {
+            let ang = rng.range_f32(0.0, core::f32::consts::TAU);
+            let (ca, sa) = (libm::cosf(ang), libm::sinf(ang));
+            let period = rng.range_f32(6.0, 90.0);
+            let span = (w as f32) * ca.abs() + (h as f32) * sa.abs();
+            for v in 0..h {
+                for u in 0..w {
+                    let p = u as f32 * ca + v as f32 * sa;
+                    let q = -(u as f32) * sa + v as f32 * ca;
+                    let t = match kind {
+                        1 => (p / span + 0.5).clamp(0.0, 1.0),
+                        2 => (libm::floorf(p / period) as i64).rem_euclid(2) as f32,
+                        _ => {
+                            ((libm::floorf(p / period) as i64 + libm::floorf(q / period) as i64)
+                                .rem_euclid(2)) as f32
+                        }
+                    };
+                    let o = 3 * (v * w + u);
+                    for c in 0..3 {
+                        out[o + c] = c0[c] + (c1[c] - c0[c]) * t;
+                    }
+                }
+            }
+            if rng.chance(0.5) {
+                let cells = 8 + rng.below(32);
+                value_noise(rng, cells, 0.3, true, w, h, out);
+            }
+        }
+        _ => {
+            for px in out.chunks_exact_mut(3) {
+                px.copy_from_slice(&c0);
+            }
+            let cells = 2 + rng.below(8);
+            value_noise(rng, cells, 0.2, true, w, h, out);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Occluders: random convex polygons filled with photo crops or flat/striped colour.
+
+struct Occluder {
+    /// Polygon vertices (px), counter-clockwise in image coordinates.
+    poly: Vec<[f32; 2]>,
+    /// Photo index and offset, or a colour pair with stripes.
+    fill: OccluderFill,
+}
+
+enum OccluderFill {
+    Photo {
+        index: usize,
+        dx: f32,
+        dy: f32,
+    },
+    Color {
+        c0: [f32; 3],
+        c1: [f32; 3],
+        period: f32,
+    },
+}
+
+fn inside_convex(poly: &[[f32; 2]], x: f32, y: f32) -> bool {
+    let n = poly.len();
+    (0..n).all(|i| {
+        let a = poly[i];
+        let b = poly[(i + 1) % n];
+        (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0]) >= 0.0
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Camera effects.
+
+#[inline(never)]
+fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
+    let radius = libm::ceilf(2.5 * sigma).max(1.0) as usize;
+    let mut k: Vec<f32> = (0..=2 * radius)
+        .map(|i| {
+            let d = i as f32 - radius as f32;
+            libm::expf(-d * d / (2.0 * sigma * sigma))
+        })
+        .collect();
+    let s: f32 = k.iter().sum();
+    k.iter_mut().for_each(|x| *x /= s);
+    let mut tmp = vec![0.0f32; img.len()];
+    let r = radius as isize;
+    for v in 0..h {
+        for u in 0..w {
+            let mut acc = [0.0f32; 3];
+            for (j, kj) in k.iter().enumerate() {
+                let uu = (u as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
+                let o = 3 * (v * w + uu);
+                acc[0] += kj * img[o];
+                acc[1] += kj * img[o + 1];
+                acc[2] += kj * img[o + 2];
+            }
+            tmp[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
+        }
+    }
+    for v in 0..h {
+        for u in 0..w {
+            let mut acc = [0.0f32; 3];
+            for (j, kj) in k.iter().enumerate() {
+                let vv = (v as isize + j as isize - r).clamp(0, h as isize - 1) as usize;
+                let o = 3 * (vv * w + u);
+                acc[0] += kj * tmp[o];
+                acc[1] += kj * tmp[o + 1];
+                acc[2] += kj * tmp[o + 2];
+            }
+            img[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
+        }
+    }
+}
+
+/// Approximately normal noise, unit variance: the sum of four uniforms (Irwin-Hall), one
+/// 64-bit draw per sample (cheap and exact in f32).
+#[inline]
+fn fast_normal(rng: &mut Rng) -> f32 {
+    let x = rng.next_u64();
+    let s = (x & 0xFFFF) + ((x >> 16) & 0xFFFF) + ((x >> 32) & 0xFFFF) + (x >> 48);
+    (s as f32 * (1.0 / 65536.0) - 2.0) * 1.732_050_8
+}
+
+#[inline(never)]
+fn jpeg_roundtrip(rgb: &[u8], w: usize, h: usize, quality: u8) -> Result<Vec<u8>, SceneError> {
+    let mut buf = Vec::new();
+    let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, quality);
+    image::ImageEncoder::write_image(enc, rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
+        .map_err(|e| SceneError::Jpeg(e.to_string()))?;
+    let img = image::load_from_memory_with_format(&buf, image::ImageFormat::Jpeg)
+        .map_err(|e| SceneError::Jpeg(e.to_string()))?;
+    let rgb = img.to_rgb8();
+    if rgb.width() as usize != w || rgb.height() as usize != h {
+        return Err(SceneError::Jpeg("decoded size differs".into()));
+    }
+    Ok(rgb.into_raw())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shading.
+
+#[derive(Clone, Copy, Debug)]
+struct Material {
+    tint: [f32; 3],
+    ambient: f32,
+    diffuse: f32,
+    specular: f32,
+    /// Specular exponent = 2^shininess_log2.
+    shininess_log2: u32,
+}
+
+fn sample_material(rng: &mut Rng, distractor: bool) -> Material {
+    let tint = if distractor {
+        // Distractors may take any colour (untextured ones would otherwise all be grey).
+        let base = rng.range_f32(0.5, 1.2);
+        [
+            base * rng.range_f32(0.3, 1.2),
+            base * rng.range_f32(0.3, 1.2),
+            base * rng.range_f32(0.3, 1.2),
+        ]
+    } else {
+        let b = rng.range_f32(0.85, 1.15);
+        [
+            b * rng.range_f32(0.95, 1.05),
+            b * rng.range_f32(0.95, 1.05),
+            b * rng.range_f32(0.95, 1.05),
+        ]
+    };
+    Material {
+        tint,
+        ambient: rng.range_f32(0.25, 0.6),
+        diffuse: rng.range_f32(0.4, 0.9),
+        specular: rng.range_f32(0.0, 0.4),
+        shininess_log2: 2 + rng.below(5) as u32,
+    }
+}
+
+#[inline]
+fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+fn normalize_f32(a: [f32; 3]) -> [f32; 3] {
+    let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    if n > 0.0 {
+        [a[0] / n, a[1] / n, a[2] / n]
+    } else {
+        [0.0, 0.0, -1.0]
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+
+/// Renders one image with its ground truth. Deterministic in `seed`.
+pub fn render_image(
+    assets: &SceneAssets,
+    camera: &Camera,
+    params: &SceneParams,
+    seed: u64,
+) -> Result<RenderedImage, SceneError> {
+    if assets.objects.is_empty() {
+        return Err(SceneError::NoObjects);
+    }
+    let mut rng = Rng::new(seed);
+    let (w, h) = (camera.width, camera.height);
+    let n = w * h;
+
+    // 1. Which objects, where.
+    let mut chosen: Vec<usize> = (0..assets.objects.len())
+        .filter(|_| rng.chance(params.p_object))
+        .collect();
+    if chosen.is_empty() {
+        chosen.push(rng.below(assets.objects.len()));
+    }
+    let mut placer = Placer {
+        camera,
+        params,
+        placed: Vec::new(),
+        cluster: None,
+    };
+    if rng.chance(params.p_cluster) {
+        let (w_f, h_f) = (w as f64, h as f64);
+        let u = rng.range(0.25 * w_f, 0.75 * w_f);
+        let v = rng.range(0.25 * h_f, 0.75 * h_f);
+        let d = rng.range(
+            params.distance_mm.0 + 250.0,
+            (params.distance_mm.1 - 250.0).max(params.distance_mm.0 + 250.0),
+        );
+        placer.cluster = Some(translation_through(camera, u, v, d));
+    }
+    // (object index or usize::MAX + distractor index, pose)
+    let mut gt_items: Vec<(usize, Pose)> = Vec::new();
+    for &oi in &chosen {
+        let obj = &assets.objects[oi];
+        let r = sample_rotation(&mut rng, params);
+        if let Some(t) = placer.place(&mut rng, obj.radius) {
+            gt_items.push((oi, Pose { r, t }));
+        }
+    }
+    let mut distractor_items: Vec<(usize, Pose)> = Vec::new();
+    if !assets.distractors.is_empty() {
+        let nd = rng.below(params.max_distractors + 1);
+        for _ in 0..nd {
+            let di = rng.below(assets.distractors.len());
+            let r = sample_rotation(&mut rng, params);
+            if let Some(t) = placer.place(&mut rng, assets.distractors[di].radius) {
+                distractor_items.push((di, Pose { r, t }));
+            }
+        }
+    }
+    let mut items: Vec<RenderItem<'_>> =
+        Vec::with_capacity(gt_items.len() + distractor_items.len());
+    for (oi, pose) in &gt_items {
+        items.push(RenderItem {
+            mesh: &assets.objects[*oi].mesh,
+            pose: *pose,
+            silhouette: true,
+        });
+    }
+    for (di, pose) in &distractor_items {
+        items.push(RenderItem {
+            mesh: &assets.distractors[*di].mesh,
+            pose: *pose,
+            silhouette: false,
+        });
+    }
+    if items.len() >= NO_ITEM as usize {
+        return Err(SceneError::TooManyItems(items.len()));
+    }
+    let materials: Vec<Material> = (0..items.len())
+        .map(|i| sample_material(&mut rng, i >= gt_items.len()))
+        .collect();
+
+    // 2. Light (camera frame, towards the light), colour x intensity.
+    let light_dir = normalize_f32([
+        rng.range_f32(-1.0, 1.0),
+        rng.range_f32(-1.0, 1.0),
+        rng.range_f32(-1.5, -0.2),
+    ]);
+    let intensity = rng.range_f32(0.7, 1.3);
+    let light_col = [
+        intensity * rng.range_f32(0.85, 1.15),
+        intensity * rng.range_f32(0.85, 1.15),
+        intensity * rng.range_f32(0.85, 1.15),
+    ];
+
+    // 3. Background.
+    let mut img = vec![0.0f32; 3 * n];
+    if !assets.photos.is_empty() && rng.chance(params.p_photo_background) {
+        let p = &assets.photos[rng.below(assets.photos.len())];
+        photo_background(&mut rng, p, w, h, &mut img);
+    } else {
+        procedural_background(&mut rng, w, h, &mut img);
+    }
+
+    // 4. Geometry.
+    let frame = rasterize(camera, &items);
+
+    // 5. Cut-and-paste occluders over ground-truth objects.
+    let mut occluders: Vec<Occluder> = Vec::new();
+    if rng.chance(params.p_occluder) && !gt_items.is_empty() {
+        let count = 1 + rng.below(params.max_occluders.max(1));
+        for _ in 0..count {
+            let k = rng.below(gt_items.len());
+            let Some(sil) = frame.silhouettes[k].as_ref() else {
+                continue;
+            };
+            let b = sil.bbox_obj;
+            if b[2] < 0 {
+                continue;
+            }
+            let size = (b[2].max(b[3]) as f32).max(8.0);
+            let cx = b[0] as f32 + rng.range_f32(0.0, b[2] as f32 + 1.0);
+            let cy = b[1] as f32 + rng.range_f32(0.0, b[3] as f32 + 1.0);
+            let rx = size * rng.range_f32(0.15, 0.45);
+            let ry = rx * rng.range_f32(0.4, 1.6);
+            let rot = rng.range_f32(0.0, core::f32::consts::TAU);
+            let nv = [3usize, 4, 5, 6, 8, 24][rng.below(6)];
+            let mut angles: Vec<f32> = if nv == 4 || nv == 24 {
+                (0..nv)
+                    .map(|i| i as f32 * core::f32::consts::TAU / nv as f32)
+                    .collect()
+            } else {
+                (0..nv)
+                    .map(|_| rng.range_f32(0.0, core::f32::consts::TAU))
+                    .collect()
+            };
+            angles.sort_by(|a, b| a.total_cmp(b));
+            let (cr, sr) = (libm::cosf(rot), libm::sinf(rot));
+            let poly: Vec<[f32; 2]> = angles
+                .iter()
+                .map(|&a| {
+                    let (x, y) = (rx * libm::cosf(a), ry * libm::sinf(a));
+                    [cx + cr * x - sr * y, cy + sr * x + cr * y]
+                })
+                .collect();
+            let fill = if !assets.photos.is_empty() && rng.chance(0.6) {
+                let index = rng.below(assets.photos.len());
+                let ph = &assets.photos[index];
+                OccluderFill::Photo {
+                    index,
+                    dx: rng.range_f32(0.0, ph.width as f32),
+                    dy: rng.range_f32(0.0, ph.height as f32),
+                }
+            } else {
+                OccluderFill::Color {
+                    c0: random_color(&mut rng),
+                    c1: random_color(&mut rng),
+                    period: rng.range_f32(3.0, 30.0),
+                }
+            };
+            occluders.push(Occluder { poly, fill });
+        }
+    }
+    let mut occluded = vec![false; n];
+    for occ in &occluders {
+        let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+        for p in &occ.poly {
+            x0 = x0.min(p[0]);
+            y0 = y0.min(p[1]);
+            x1 = x1.max(p[0]);
+            y1 = y1.max(p[1]);
+        }
+        let u0 = (libm::floorf(x0).max(0.0)) as usize;
+        let v0 = (libm::floorf(y0).max(0.0)) as usize;
+        let u1 = (libm::ceilf(x1).max(0.0) as usize).min(w);
+        let v1 = (libm::ceilf(y1).max(0.0) as usize).min(h);
+        for v in v0..v1 {
+            for u in u0..u1 {
+                let (x, y) = (u as f32 + 0.5, v as f32 + 0.5);
+                // Polygon winding: angles increase clockwise in image coordinates (y down), so
+                // test both orientations by using the absolute convexity check.
+                if !(inside_convex(&occ.poly, x, y) || inside_convex_rev(&occ.poly, x, y)) {
+                    continue;
+                }
+                let i = v * w + u;
+                occluded[i] = true;
+                let c = match occ.fill {
+                    OccluderFill::Photo { index, dx, dy } => {
+                        let ph = &assets.photos[index];
+                        let px = ((x + dx) as usize) % ph.width;
+                        let py = ((y + dy) as usize) % ph.height;
+                        let o = 3 * (py * ph.width + px);
+                        [
+                            f32::from(ph.data[o]),
+                            f32::from(ph.data[o + 1]),
+                            f32::from(ph.data[o + 2]),
+                        ]
+                    }
+                    OccluderFill::Color { c0, c1, period } => {
+                        if (libm::floorf((x + y) / period) as i64).rem_euclid(2) == 0 {
+                            c0
+                        } else {
+                            c1
+                        }
+                    }
+                };
+                img[3 * i..3 * i + 3].copy_from_slice(&c);
+            }
+        }
+    }
+
+    // 6. Shading and ground truth of visible pixels.
+    let n_gt = gt_items.len();
+    let mut mask_visib: Vec<Vec<u8>> = vec![vec![0u8; n]; n_gt];
+    let mut coord: Vec<Vec<u16>> = vec![vec![0u16; 3 * n]; n_gt];
+    let mut visib_box: Vec<(i64, i64, i64, i64, u64)> =
+        vec![(i64::MAX, i64::MAX, i64::MIN, i64::MIN, 0); n_gt];
+    let rot32: Vec<[[f32; 3]; 3]> = items
+        .iter()
+        .map(|it| {
+            let r = it.pose.r;
+            [
+                [r[0][0] as f32, r[0][1] as f32, r[0][2] as f32],
+                [r[1][0] as f32, r[1][1] as f32, r[1][2] as f32],
+                [r[2][0] as f32, r[2][1] as f32, r[2][2] as f32],
+            ]
+        })
+        .collect();
+    for i in 0..n {
+        if occluded[i] {
+            continue;
+        }
+        let Some(fr) = frame.fragment(camera, &items, i) else {
+            continue;
+        };
+        let it = &items[fr.item];
+        let mesh = it.mesh;
+        let [a, b, c] = [
+            fr.face[0] as usize,
+            fr.face[1] as usize,
+            fr.face[2] as usize,
+        ];
+        let [wa, wb, wc] = fr.weights;
+        let lerp3 = |p: &[[f32; 3]]| -> [f32; 3] {
+            [
+                wa * p[a][0] + wb * p[b][0] + wc * p[c][0],
+                wa * p[a][1] + wb * p[b][1] + wc * p[c][1],
+                wa * p[a][2] + wb * p[b][2] + wc * p[c][2],
+            ]
+        };
+        let mut albedo = lerp3(&mesh.colors);
+        if let (Some(tex), false) = (&mesh.texture, mesh.uvs.is_empty()) {
+            let uv = [
+                wa * mesh.uvs[a][0] + wb * mesh.uvs[b][0] + wc * mesh.uvs[c][0],
+                wa * mesh.uvs[a][1] + wb * mesh.uvs[b][1] + wc * mesh.uvs[c][1],
+            ];
+            let t = tex.sample(uv[0], uv[1]);
+            albedo = [albedo[0] * t[0], albedo[1] * t[1], albedo[2] * t[2]];
+        }
+        let nm = lerp3(&mesh.normals);
+        let r = &rot32[fr.item];
+        let mut nc = normalize_f32([dot3(r[0], nm), dot3(r[1], nm), dot3(r[2], nm)]);
+        let cv = &frame.cam_vertices[fr.item];
+        let pc = [
+            (fr.weights_f64[0] * cv[a][0]
+                + fr.weights_f64[1] * cv[b][0]
+                + fr.weights_f64[2] * cv[c][0]) as f32,
+            (fr.weights_f64[0] * cv[a][1]
+                + fr.weights_f64[1] * cv[b][1]
+                + fr.weights_f64[2] * cv[c][1]) as f32,
+            (fr.weights_f64[0] * cv[a][2]
+                + fr.weights_f64[1] * cv[b][2]
+                + fr.weights_f64[2] * cv[c][2]) as f32,
+        ];
+        let view = normalize_f32([-pc[0], -pc[1], -pc[2]]);
+        if !mesh.cull_back_faces && dot3(nc, view) < 0.0 {
+            nc = [-nc[0], -nc[1], -nc[2]];
+        }
+        let m = &materials[fr.item];
+        let diff = dot3(nc, light_dir).max(0.0);
+        let half = normalize_f32([
+            light_dir[0] + view[0],
+            light_dir[1] + view[1],
+            light_dir[2] + view[2],
+        ]);
+        let mut spec = dot3(nc, half).max(0.0);
+        for _ in 0..m.shininess_log2 {
+            spec *= spec;
+        }
+        let shade = m.ambient + m.diffuse * diff;
+        for ch in 0..3 {
+            img[3 * i + ch] =
+                255.0 * light_col[ch] * (albedo[ch] * m.tint[ch] * shade + m.specular * spec);
+        }
+        if fr.item < n_gt {
+            let k = fr.item;
+            mask_visib[k][i] = 255;
+            let obj = &assets.objects[gt_items[k].0];
+            let wf = fr.weights_f64;
+            for ch in 0..3 {
+                let pm = wf[0] * f64::from(mesh.positions[a][ch])
+                    + wf[1] * f64::from(mesh.positions[b][ch])
+                    + wf[2] * f64::from(mesh.positions[c][ch]);
+                let q = (pm - obj.box_min[ch]) / obj.box_size[ch] * 65535.0;
+                coord[k][3 * i + ch] = (q.clamp(0.0, 65535.0) + 0.5) as u16;
+            }
+            let (u, v) = ((i % w) as i64, (i / w) as i64);
+            let bx = &mut visib_box[k];
+            bx.0 = bx.0.min(u);
+            bx.1 = bx.1.min(v);
+            bx.2 = bx.2.max(u);
+            bx.3 = bx.3.max(v);
+            bx.4 += 1;
+        }
+    }
+
+    // 7. Camera effects: white balance and contrast, blur, noise, quantisation, JPEG.
+    let gains = [
+        rng.range_f32(0.85, 1.15),
+        rng.range_f32(0.85, 1.15),
+        rng.range_f32(0.85, 1.15),
+    ];
+    let contrast = rng.range_f32(0.8, 1.2);
+    let brightness = rng.range_f32(-20.0, 20.0);
+    let blur = rng
+        .chance(params.p_blur)
+        .then(|| rng.range_f32(params.blur_sigma.0, params.blur_sigma.1));
+    let noise = if rng.chance(params.p_noise) {
+        rng.range_f32(params.noise_sigma.0, params.noise_sigma.1)
+    } else {
+        0.0
+    };
+    let white_balance = |px: &mut [f32]| {
+        for ch in 0..3 {
+            px[ch] = (px[ch] * gains[ch] - 127.5) * contrast + 127.5 + brightness;
+        }
+    };
+    // Quantisation rounds half up; the `as` cast saturates.
+    let mut rgb = vec![0u8; 3 * n];
+    if let Some(sigma) = blur {
+        img.chunks_exact_mut(3).for_each(white_balance);
+        gaussian_blur(&mut img, w, h, sigma);
+        for (o, &x) in rgb.iter_mut().zip(&img) {
+            let nz = if noise > 0.0 {
+                noise * fast_normal(&mut rng)
+            } else {
+                0.0
+            };
+            *o = (x + nz + 0.5).clamp(0.0, 255.0) as u8;
+        }
+    } else {
+        for (o, px) in rgb.chunks_exact_mut(3).zip(img.chunks_exact_mut(3)) {
+            white_balance(px);
+            for ch in 0..3 {
+                let nz = if noise > 0.0 {
+                    noise * fast_normal(&mut rng)
+                } else {
+                    0.0
+                };
+                o[ch] = (px[ch] + nz + 0.5).clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    if rng.chance(params.p_jpeg) {
+        let (lo, hi) = params.jpeg_quality;
+        let q = lo.max(1) + rng.below(usize::from(hi.saturating_sub(lo)) + 1) as u8;
+        rgb = jpeg_roundtrip(&rgb, w, h, q.min(100))?;
+    }
+
+    // 8. Contour map of the final image (core, SPEC 1).
+    let mut contour = vec![0u8; n];
+    {
+        let view = sccn_core::image::Rgb8View::packed(&rgb, w, h)
+            .map_err(|e| SceneError::Contour(e.to_string()))?;
+        let mut out = sccn_core::image::GrayViewMut::packed(&mut contour, w, h)
+            .map_err(|e| SceneError::Contour(e.to_string()))?;
+        let cp = sccn_core::contour::ContourParams {
+            threshold: params.contour_threshold,
+        };
+        sccn_core::contour::contour_map(&view, &cp, &mut out)
+            .map_err(|e| SceneError::Contour(e.to_string()))?;
+    }
+    contour
+        .iter_mut()
+        .for_each(|c| *c = if *c != 0 { 255 } else { 0 });
+
+    // 9. Ground truth per instance, sorted by object id (stable).
+    let mut instances = Vec::with_capacity(n_gt);
+    for (k, (oi, pose)) in gt_items.iter().enumerate() {
+        let Some(sil) = frame.silhouettes[k].as_ref() else {
+            continue;
+        };
+        let bx = visib_box[k];
+        let info = GtInfo {
+            bbox_obj: sil.bbox_obj,
+            bbox_visib: calc_2d_bbox((bx.0, bx.1), (bx.2, bx.3), bx.4 > 0),
+            px_count_all: sil.px_count_all,
+            px_count_valid: sil.px_count_valid,
+            px_count_visib: bx.4,
+            visib_fract: if sil.px_count_all > 0 {
+                bx.4 as f64 / sil.px_count_all as f64
+            } else {
+                0.0
+            },
+        };
+        instances.push(InstanceGt {
+            obj_id: assets.objects[*oi].obj_id,
+            pose: *pose,
+            mask: sil
+                .mask
+                .iter()
+                .map(|&m| if m != 0 { 255 } else { 0 })
+                .collect(),
+            mask_visib: std::mem::take(&mut mask_visib[k]),
+            coord: std::mem::take(&mut coord[k]),
+            info,
+        });
+    }
+    instances.sort_by_key(|g| g.obj_id);
+    Ok(RenderedImage {
+        width: w,
+        height: h,
+        rgb,
+        contour,
+        instances,
+    })
+}
+
+fn inside_convex_rev(poly: &[[f32; 2]], x: f32, y: f32) -> bool {
+    let n = poly.len();
+    (0..n).all(|i| {
+        let a = poly[i];
+        let b = poly[(i + 1) % n];
+        (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0]) <= 0.0
+    })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::raster::tests::{cube_hit, cube_hull, hull_distance};
+
+    fn cube_assets() -> SceneAssets {
+        let objects = [(1u32, 80.0f32), (2, 120.0)]
+            .iter()
+            .map(|&(obj_id, side)| {
+                let mesh = Mesh::cube(side, [0.8, 0.5, 0.3]);
+                let h = f64::from(side) / 2.0;
+                SceneObject {
+                    obj_id,
+                    radius: f64::from(mesh.radius()),
+                    mesh,
+                    box_min: [-h; 3],
+                    box_size: [2.0 * h; 3],
+                }
+            })
+            .collect();
+        SceneAssets {
+            objects,
+            distractors: Vec::new(),
+            photos: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn gt_pose_reprojects_onto_the_mask_and_coord_holds_the_surface_points() {
+        let assets = cube_assets();
+        let cam = Camera::lmo();
+        let params = SceneParams {
+            p_object: 1.0,
+            p_occluder: 1.0,
+            ..SceneParams::default()
+        };
+        let mut checked = 0;
+        for seed in 0..6u64 {
+            let img = render_image(&assets, &cam, &params, seed).unwrap();
+            for inst in &img.instances {
+                let side = if inst.obj_id == 1 { 80.0 } else { 120.0 };
+                let hull = cube_hull(&cam, &inst.pose, side);
+                let (mut visib, mut all_in) = (0u64, 0u64);
+                for v in 0..cam.height {
+                    for u in 0..cam.width {
+                        let i = v * cam.width + u;
+                        let c = [u as f64 + 0.5, v as f64 + 0.5];
+                        let d = hull_distance(&hull, c);
+                        let m = inst.mask[i] == 255;
+                        all_in += u64::from(m);
+                        if d > 0.01 {
+                            assert!(
+                                m,
+                                "seed {seed} ({u}, {v}) inside the GT projection, not in mask"
+                            );
+                        } else if d < -0.01 {
+                            assert!(
+                                !m,
+                                "seed {seed} ({u}, {v}) outside the GT projection, in mask"
+                            );
+                        }
+                        if inst.mask_visib[i] == 255 {
+                            assert!(m, "mask_visib outside mask");
+                            visib += 1;
+                            let q = &inst.coord[3 * i..3 * i + 3];
+                            let p: Vec<f64> = (0..3)
+                                .map(|k| f64::from(q[k]) / 65535.0 * side - side / 2.0)
+                                .collect();
+                            if d > 0.01 {
+                                let want = cube_hit(&cam, &inst.pose, side, c[0], c[1]).unwrap();
+                                for k in 0..3 {
+                                    // Half a quantisation step plus rounding slack.
+                                    assert!(
+                                        (p[k] - want[k]).abs() <= side / 65535.0,
+                                        "seed {seed} ({u}, {v}): coord {p:?} vs {want:?}"
+                                    );
+                                }
+                            }
+                        } else {
+                            assert_eq!(&inst.coord[3 * i..3 * i + 3], &[0, 0, 0]);
+                        }
+                    }
+                }
+                assert_eq!(visib, inst.info.px_count_visib);
+                assert_eq!(all_in, inst.info.px_count_valid);
+                if inst.info.px_count_all > 0 {
+                    let f = visib as f64 / inst.info.px_count_all as f64;
+                    assert_eq!(f, inst.info.visib_fract);
+                }
+                checked += 1;
+            }
+        }
+        assert!(checked >= 8, "only {checked} instances checked");
+    }
+
+    #[test]
+    fn same_seed_same_image_other_seed_other_image() {
+        let assets = cube_assets();
+        let cam = Camera::lmo();
+        let params = SceneParams::default();
+        let a = render_image(&assets, &cam, &params, 11).unwrap();
+        let b = render_image(&assets, &cam, &params, 11).unwrap();
+        let c = render_image(&assets, &cam, &params, 12).unwrap();
+        assert_eq!(a.rgb, b.rgb);
+        assert_eq!(a.contour, b.contour);
+        assert_eq!(a.instances.len(), b.instances.len());
+        for (x, y) in a.instances.iter().zip(&b.instances) {
+            assert_eq!(x.coord, y.coord);
+            assert_eq!(x.mask_visib, y.mask_visib);
+            assert_eq!(x.pose, y.pose);
+        }
+        assert_ne!(a.rgb, c.rgb);
+    }
+
+    #[test]
+    fn sampled_poses_follow_the_lmo_ranges() {
+        let cam = Camera::lmo();
+        let params = SceneParams::default();
+        let mut rng = Rng::new(5);
+        let mut below = 0;
+        for _ in 0..2000 {
+            let r = sample_rotation(&mut rng, &params);
+            // Camera position in the model frame = -R^T t; its direction is -R^T z_cam, so the
+            // elevation is asin of the model z of -(third row of R).
+            let el = libm::asin(-r[2][2]).to_degrees();
+            assert!(
+                (params.negative_elevation_deg - 1e-9..=89.0 + 1e-9).contains(&el),
+                "{el}"
+            );
+            if el < 0.0 {
+                below += 1;
+            }
+            // Orthonormal.
+            for i in 0..3 {
+                for j in 0..3 {
+                    let d: f64 = (0..3).map(|k| r[i][k] * r[j][k]).sum();
+                    assert!((d - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12);
+                }
+            }
+        }
+        assert!(
+            (100..350).contains(&below),
+            "{below} of 2000 below the horizon"
+        );
+        let mut placer = Placer {
+            camera: &cam,
+            params: &params,
+            placed: Vec::new(),
+            cluster: None,
+        };
+        for _ in 0..8 {
+            let t = placer.place(&mut rng, 60.0).unwrap();
+            let d = norm(t);
+            assert!((400.0..=1500.0).contains(&d));
+        }
+        // No two bounding spheres overlap.
+        for (i, a) in placer.placed.iter().enumerate() {
+            for b in &placer.placed[i + 1..] {
+                let d = [a.0[0] - b.0[0], a.0[1] - b.0[1], a.0[2] - b.0[2]];
+                assert!(norm(d) >= a.1 + b.1);
+            }
+        }
+    }
+}

@@ -1,0 +1,181 @@
+//! Golden bits of the RANSAC pose (SPEC 8: same seed, same bits, on every machine).
+//!
+//! The case is generated with IEEE-exact operations only (+, −, ×, ÷, sqrt; integer PRNG), so
+//! its inputs are the same bits everywhere; the committed constants are `f64::to_bits` of R and
+//! t for seed 7. They were computed once by this code and checked for plausibility by the
+//! assertions below (rotation within 0.5° and translation within 5 mm of the truth, RMS under
+//! 1 px, inlier count near the true one). Any change of bits in the pose core fails here; if
+//! a change is intended, rerun with `SCCN_PRINT_GOLDEN=1` and update the constants, saying why.
+#![allow(clippy::expect_used, clippy::unwrap_used)]
+
+use sccn_core::pnp::{
+    CameraIntrinsics, MinimalSolver, Pose, PoseEstimate, RansacParams, SplitMix64, solve_pnp_ransac,
+};
+
+const K: CameraIntrinsics = CameraIntrinsics::new(572.4114, 573.57043, 325.2611, 242.04899);
+
+/// Rotation of the unit quaternion (1, 2, 3, 4)/√30: arithmetic and one sqrt only.
+fn truth() -> Pose {
+    let n = (1.0f64 + 4.0 + 9.0 + 16.0).sqrt();
+    let (w, x, y, z) = (1.0 / n, 2.0 / n, 3.0 / n, 4.0 / n);
+    Pose {
+        rotation: [
+            [
+                1.0 - 2.0 * (y * y + z * z),
+                2.0 * (x * y - w * z),
+                2.0 * (x * z + w * y),
+            ],
+            [
+                2.0 * (x * y + w * z),
+                1.0 - 2.0 * (x * x + z * z),
+                2.0 * (y * z - w * x),
+            ],
+            [
+                2.0 * (x * z - w * y),
+                2.0 * (y * z + w * x),
+                1.0 - 2.0 * (x * x + y * y),
+            ],
+        ],
+        translation_mm: [35.0, -20.0, 900.0],
+    }
+}
+
+/// 300 points in a 110 x 90 x 70 mm box, 45% outliers, noise = sum of two uniforms (±1.5 px).
+fn case() -> (Vec<[f64; 3]>, Vec<[f64; 2]>, usize) {
+    let pose = truth();
+    let mut g = SplitMix64::new(20261213);
+    let mut u = move || (g.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let mut model = Vec::new();
+    let mut image = Vec::new();
+    let mut n_in = 0;
+    for _ in 0..300 {
+        let x = [110.0 * u() - 55.0, 90.0 * u() - 45.0, 70.0 * u() - 35.0];
+        let p = K.project(pose.transform(x)).expect("in front");
+        let outlier = u() < 0.45;
+        let px = if outlier {
+            [p[0] + 160.0 * u() - 80.0, p[1] + 160.0 * u() - 80.0]
+        } else {
+            n_in += 1;
+            [
+                p[0] + 1.5 * (u() + u() - 1.0),
+                p[1] + 1.5 * (u() + u() - 1.0),
+            ]
+        };
+        model.push(x);
+        image.push(px);
+    }
+    (model, image, n_in)
+}
+
+fn bits(e: &PoseEstimate) -> [u64; 12] {
+    let mut b = [0u64; 12];
+    for i in 0..3 {
+        for j in 0..3 {
+            b[3 * i + j] = e.rotation[i][j].to_bits();
+        }
+        b[9 + i] = e.translation_mm[i].to_bits();
+    }
+    b
+}
+
+/// R row-major then t, seed 7, P3P samples (27 iterations).
+const GOLDEN_P3P: [u64; 12] = [
+    0xbfe55a103d9ae071,
+    0x3fc1512c85e7e259,
+    0x3fe770399980c777,
+    0x3fe552b8a64978ff,
+    0xbfd52ea37934d9df,
+    0x3fe561920a101f89,
+    0x3fd54cd803474cde,
+    0x3fede271bab66ae0,
+    0x3fc0ba69401d49d7,
+    0x404185b46136a633,
+    0xc033e31f3ca4c61b,
+    0x408c135c0e98d72b,
+];
+/// Same with EPnP samples (98 iterations).
+const GOLDEN_EPNP: [u64; 12] = [
+    0xbfe55a103d9ae01a,
+    0x3fc1512c85e7e5b3,
+    0x3fe770399980c6bb,
+    0x3fe552b8a64977b4,
+    0xbfd52ea37934d941,
+    0x3fe561920a101c03,
+    0x3fd54cd8034747e1,
+    0x3fede271bab667f1,
+    0x3fc0ba69401d4c9e,
+    0x404185b46136a578,
+    0xc033e31f3ca4c4e7,
+    0x408c135c0e98d5cd,
+];
+
+fn check(solver: MinimalSolver, golden: &[u64; 12]) {
+    let (model, image, n_in) = case();
+    let params = RansacParams {
+        seed: 7,
+        solver,
+        ..RansacParams::default()
+    };
+    let est = solve_pnp_ransac(&model, &image, &K, &params, None).unwrap();
+    // Plausibility against the truth.
+    let t = truth();
+    let mut tr = 0.0;
+    for i in 0..3 {
+        for j in 0..3 {
+            tr += est.rotation[i][j] * t.rotation[i][j];
+        }
+    }
+    let angle = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+    let te: f64 = (0..3)
+        .map(|i| (est.translation_mm[i] - t.translation_mm[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(angle < 0.5, "{solver:?}: rotation error {angle} deg");
+    assert!(te < 5.0, "{solver:?}: translation error {te} mm");
+    assert!(est.rms_px < 1.0, "{solver:?}: rms {}", est.rms_px);
+    assert!(
+        est.inliers + 10 >= n_in && est.inliers <= n_in + 10,
+        "{solver:?}: inliers {} vs {n_in}",
+        est.inliers
+    );
+    // Same bits on every repeat, with and without a mask.
+    let mut mask = vec![false; model.len()];
+    for _ in 0..5 {
+        let again = solve_pnp_ransac(&model, &image, &K, &params, Some(&mut mask)).unwrap();
+        assert_eq!(
+            bits(&again),
+            bits(&est),
+            "{solver:?}: bits differ between runs"
+        );
+        assert_eq!(again.iterations, est.iterations);
+        assert_eq!(again.rms_px.to_bits(), est.rms_px.to_bits());
+    }
+    assert_eq!(mask.iter().filter(|&&m| m).count(), est.inliers);
+    if std::env::var_os("SCCN_PRINT_GOLDEN").is_some() {
+        println!("{solver:?}: {:?} iterations {}", bits(&est), est.iterations);
+    }
+    assert_eq!(&bits(&est), golden, "{solver:?}: pose bits changed");
+}
+
+#[test]
+fn golden_pose_bits_p3p() {
+    check(MinimalSolver::P3p, &GOLDEN_P3P);
+}
+
+#[test]
+fn golden_pose_bits_epnp() {
+    check(MinimalSolver::Epnp, &GOLDEN_EPNP);
+}
+
+/// The two golden poses come from different minimal solvers and sample streams but end in the
+/// same refined optimum: they must agree far below the noise (an independent cross-check of
+/// the committed constants).
+#[test]
+fn golden_poses_of_both_solvers_agree() {
+    for i in 0..12 {
+        let a = f64::from_bits(GOLDEN_P3P[i]);
+        let b = f64::from_bits(GOLDEN_EPNP[i]);
+        let tol = if i < 9 { 1e-9 } else { 1e-6 };
+        assert!((a - b).abs() < tol, "component {i}: {a} vs {b}");
+    }
+}

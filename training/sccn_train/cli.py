@@ -1,0 +1,231 @@
+"""`python -m sccn_train`: train both nets from a BOP dataset and write a complete model package.
+
+  python -m sccn_train --bop DATA --objects 1,5,6,8,9,10,11,12 --out models/lmo [--epochs N] [--resume]
+
+Runs the two trainings side by side (two processes, one thread each, on CPU; one process per net
+under torchrun on GPUs is also fine: `torchrun --nproc_per_node G -m sccn_train ... --only seg`),
+checkpoints every epoch under --runs, then exports seg.onnx, cc.onnx, their int8 QDQ twins,
+manifest.json and MODEL_CARD.md into --out. `--export-only` re-exports from the latest checkpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="python -m sccn_train", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bop", required=True, help="BOP dataset root (INTERFACES.md layout)")
+    p.add_argument("--split", default="train_synth", help="training split (default train_synth)")
+    p.add_argument("--calib-split", default=None, help="split for int8 calibration / export checks (default: test_synth if present)")
+    p.add_argument("--objects", required=True, help="comma-separated BOP object ids, in class order")
+    p.add_argument("--out", required=True, help="package directory to write (e.g. models/lmo)")
+    p.add_argument("--name", default=None, help="package name (default: basename of --out)")
+    p.add_argument("--runs", default=None, help="checkpoint directory (default: runs/<name>)")
+    p.add_argument("--epochs", type=int, default=30, help="epochs for both nets (default 30)")
+    p.add_argument("--seg-epochs", type=int, default=None)
+    p.add_argument("--cc-epochs", type=int, default=None)
+    p.add_argument("--seg-epoch-samples", type=int, default=None, help="samples per seg epoch (default: all frames)")
+    p.add_argument("--cc-epoch-samples", type=int, default=None, help="samples per cc epoch (default: all instances)")
+    p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of the split")
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--seg-lr", type=float, default=0.005, help="seg Adam lr (paper: 0.05; default 0.005)")
+    p.add_argument("--cc-lr", type=float, default=0.001, help="cc Adam lr (paper: 0.001)")
+    p.add_argument("--seg-size", default="128x160", help="seg training window HxW at net resolution (default 128x160)")
+    p.add_argument("--downscale", type=int, default=2, help="seg net resolution = image / downscale (default 2)")
+    p.add_argument("--crop", type=int, default=128, help="colour-code crop size S (default 128)")
+    p.add_argument("--seg-base", type=int, default=16)
+    p.add_argument("--seg-depth", type=int, default=4)
+    p.add_argument("--cc-base", type=int, default=None, help="default 32 (one object) / 48 (several)")
+    p.add_argument("--cc-depth", type=int, default=4)
+    p.add_argument("--upsample", default="nearest", help="bilinear_ac|bilinear|nearest|nearest_dw|convt (default nearest)")
+    p.add_argument("--cc-mode", default=None, help="override every object's colour-code mode (ablation): standard|anisotropic|symmetric_anisotropic")
+    p.add_argument("--only", choices=["seg", "cc"], default=None, help="train one net only (no export)")
+    p.add_argument("--export-only", action="store_true", help="export the package from the latest checkpoints")
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --runs")
+    p.add_argument("--threads", type=int, default=1, help="torch threads per process on CPU (default 1)")
+    p.add_argument("--max-minutes", type=float, default=None, help="per-net time budget: stop after the epoch that would overrun it")
+    p.add_argument("--sequential", action="store_true", help="train seg then cc in this process (default: two processes)")
+    p.add_argument("--no-int8", action="store_true")
+    p.add_argument("--calib", type=int, default=32, help="calibration samples per net (default 32)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--card-command", default=None, help="command text for the model card (default: this command)")
+    return p.parse_args(argv)
+
+
+def obj_list(a):
+    return [int(v) for v in a.objects.split(",") if v.strip()]
+
+
+def model_cfgs(a, n_obj):
+    from .nets import cc_net, seg_net
+
+    seg = seg_net(n_obj, a.seg_base, a.seg_depth, a.upsample).config
+    cc = cc_net(n_obj, a.cc_base, a.cc_depth, a.upsample).config
+    return seg, cc
+
+
+def runs_dir(a):
+    name = a.name or os.path.basename(os.path.normpath(a.out))
+    return a.runs or os.path.join("runs", name)
+
+
+def train_one(a, net: str):
+    from .bop import BopDataset
+    from .data import CCSamples, SegSamples
+    from .train import train_net
+
+    objs = obj_list(a)
+    ds = BopDataset(a.bop, a.split, objs, a.max_frames)
+    seg_cfg, cc_cfg = model_cfgs(a, len(objs))
+    hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
+    extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames)}
+    if net == "seg":
+        samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
+        extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr)
+        return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
+                         a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra)
+    samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode)
+    extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
+                 colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()})
+    return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
+                     a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, extra=extra)
+
+
+def export_package(a, command: str | None = None):
+    import torch
+
+    from .bop import BopDataset, read_rgb
+    from .data import CCSamples, SegSamples
+    from .export import export_onnx, ort_run, quantize_int8
+    from .nets import count_params
+    from .package import manifest, model_card, write_manifest
+    from .train import load_checkpoint, model_from_checkpoint
+
+    objs = obj_list(a)
+    rd = runs_dir(a)
+    cks = {n: load_checkpoint(rd, n) for n in ("seg", "cc")}
+    for n, ck in cks.items():
+        if ck is None:
+            raise FileNotFoundError(f"no checkpoint {n}_last.pt in {rd}: train first")
+    ds = BopDataset(a.bop, a.split, objs, a.max_frames)
+    csplit = a.calib_split or ("test_synth" if os.path.isdir(os.path.join(a.bop, "test_synth")) else a.split)
+    cds = BopDataset(a.bop, csplit, objs)
+    img = read_rgb(ds.frames[0].rgb_path)
+    H, W = img.shape[:2]
+    d = a.downscale
+    seg_in = (1, 4, H // d, W // d)
+    n_cls = len(objs) + 1
+    seg_out = (1, n_cls, H // d, W // d)
+    cc_m = model_from_checkpoint(cks["cc"])
+    cc_in = (1, cc_m.config["in_channels"], a.crop, a.crop)
+    cc_out = (1, 6, a.crop, a.crop)
+    os.makedirs(a.out, exist_ok=True)
+    info = {"dataset": os.path.abspath(a.bop), "split": a.split, "n_frames": len(ds.frames),
+            "command": command or "", "hardware": f"{platform.machine()} CPU ({os.cpu_count()} cores shared with other jobs), one torch thread per net, "
+                        f"torch {torch.__version__}"}
+    # calibration / check inputs from the calibration split, no augmentation
+    seg_s = SegSamples(cds, objs, seg_in[2:], d, augment=False)
+    cc_s = CCSamples(cds, objs, a.crop, augment=False, mode=a.cc_mode)
+    cc_extra = cks["cc"].get("extra", {})
+    info["n_frames"] = cc_extra.get("n_frames", len(ds.frames))
+    info["n_instances"] = cc_extra.get("n_instances") or len(CCSamples(ds, objs, a.crop, augment=False, mode=a.cc_mode))
+    rng = np.random.default_rng(123)
+    n = min(a.calib, len(seg_s))
+    seg_x = [seg_s.sample(int(i), rng)[0][None] for i in np.linspace(0, len(seg_s) - 1, n).astype(int)]
+    n = min(a.calib, len(cc_s))
+    cc_x = [cc_s.sample(int(i), rng)[0][None] for i in np.linspace(0, len(cc_s) - 1, n).astype(int)]
+    info["calib"] = f"{len(seg_x)} full frames / {len(cc_x)} GT crops of split `{csplit}`, no augmentation, MinMax"
+    total_s = 0.0
+    for net, shape, xs in (("seg", seg_in, seg_x), ("cc", cc_in, cc_x)):
+        ck = cks[net]
+        m = model_from_checkpoint(ck)
+        path = os.path.join(a.out, f"{net}.onnx")
+        export_onnx(m, shape, path)
+        with torch.no_grad():
+            ref = m(torch.from_numpy(xs[0])).numpy()
+        diff = float(np.abs(ort_run(path, xs[0]) - ref).max())
+        ex = ck.get("extra", {})
+        t = {"config": ck["config"], "input": list(shape), "params": count_params(m), "history": ck["history"],
+             "train_size": ex.get("train_size"), "batch": ex.get("batch"), "lr": ex.get("lr"),
+             "ort_diff": f"{diff:.2e}"}
+        total_s += ck.get("train_seconds", 0.0)
+        if not a.no_int8:
+            qpath = os.path.join(a.out, f"{net}.int8.onnx")
+            quantize_int8(path, qpath, xs)
+            diffs = [np.abs(ort_run(qpath, x) - ort_run(path, x)) for x in xs[:4]]
+            desc = f"max {max(float(v.max()) for v in diffs):.3f}, mean {np.mean([v.mean() for v in diffs]):.4f}"
+            if net == "seg":
+                agree = np.mean([(ort_run(qpath, x).argmax(1) == ort_run(path, x).argmax(1)).mean() for x in xs[:4]])
+                desc += f", argmax agreement {100 * agree:.2f}%"
+            t["int8_diff"] = desc + " (onnxruntime CPU; ORT int8 on AVX2 without VNNI has extra error, see reference/inference.md)"
+        info[net] = t
+    info["train_minutes"] = f"{total_s / 60:.0f} (seg and cc in parallel, one core each)" if not a.sequential else f"{total_s / 60:.0f}"
+    info["upsampling"] = UPSAMPLING_NOTE.format(mode=cks["seg"]["config"]["upsample"])
+    info["limits"] = LIMITS
+    # the colour-code settings the cc net was trained with (the dataset's file may have changed since)
+    trained_cc = cks["cc"].get("extra", {}).get("colorcode")
+    m = manifest(a.name or os.path.basename(os.path.normpath(a.out)), ds, objs, seg_in, seg_out, cc_in, cc_out,
+                 a.crop, d, (W, H), a.cc_mode, int8=not a.no_int8, trained_colorcode=trained_cc)
+    write_manifest(a.out, m)
+    model_card(a.out, m, info)
+    return m
+
+
+UPSAMPLING_NOTE = """Decoder upsampling: **{mode}**. `nearest_dw` = nearest x2, then a learnable 3x3 depthwise conv
+(initialised to the bilinear taps), then the skip concat. Why (study: `python -m sccn_train.upsample_study`,
+numbers in training/README.md):
+- tract runs linear Resize ~7x slower than ONNX Runtime (reference/inference.md: 141 ms vs 21 ms for the
+  largest seg Resize; nearest 16 ms; a depthwise ConvTranspose 84 ms), so bilinear and ConvTranspose cost
+  the host runner the most; nearest plus a depthwise conv uses only ops that tract runs near ORT speed.
+- Accuracy after the same short colour-code training (same seed, same samples): nearest_dw had the lowest
+  held-out loss on both the LM-O synthetic data (code L1 on the object 0.256 vs 0.271 nearest, 0.271 bilinear
+  align_corners) and a toy dataset (0.050 vs 0.058 nearest, 0.057 bilinear). One seed each: indicative only.
+- ORT whole-net latency (1 thread, this CPU): within ~10% of bilinear for every variant except ConvTranspose
+  (slowest). tract whole-net timings of the variants are still to be measured (ONNX files written by the
+  study for that)."""
+
+LIMITS = """- Trained only on synthetic renders, for a short time on CPU (see the epochs above); the paper trains
+  150 epochs on a GPU. Expect lower accuracy than the paper's, in particular on real frames.
+- The probability input of the colour-code net is trained from noised ground-truth masks, not from the
+  segmentation net's output.
+- int8 files are for int8-capable targets (TensorRT, ARM dot-product); on x86 without VNNI, fp32 is faster."""
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    command = a.card_command or ("python -m sccn_train " + " ".join(shlex.quote(v) for v in (argv if argv is not None else sys.argv[1:])))
+    if a.only:
+        train_one(a, a.only)
+        return 0
+    if not a.export_only:
+        if a.sequential or int(os.environ.get("WORLD_SIZE", "1")) > 1:
+            train_one(a, "seg")
+            train_one(a, "cc")
+        else:
+            base = [sys.executable, "-m", "sccn_train"] + (argv if argv is not None else sys.argv[1:])
+            procs = []
+            for net in ("seg", "cc"):
+                env = dict(os.environ, OMP_NUM_THREADS=str(a.threads), MKL_NUM_THREADS=str(a.threads))
+                procs.append((net, subprocess.Popen(base + ["--only", net], env=env)))
+            failed = [net for net, p in procs if p.wait() != 0]
+            if failed:
+                print(f"training failed for: {', '.join(failed)}", file=sys.stderr)
+                return 1
+    if int(os.environ.get("RANK", "0")) != 0:
+        return 0  # under torchrun only rank 0 exports
+    t0 = time.time()
+    m = export_package(a, command)
+    print(f"wrote package {a.out} ({len(m['objects'])} objects) in {time.time() - t0:.0f} s")
+    print(json.dumps({k: m[k] for k in ("segmentation", "colorcode", "crop_size")}, indent=1))
+    return 0

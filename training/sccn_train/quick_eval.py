@@ -1,0 +1,94 @@
+"""Net-level proxy metrics from the latest checkpoints (NOT pose accuracy; that is `sccn eval`):
+
+  python -m sccn_train.quick_eval --bop DATA --objects IDS --runs RUNS [--split test_synth] [--frames 20] [--crops 64]
+
+seg: per-class IoU at full net resolution on unaugmented frames (argmax of the logits).
+cc:  on unaugmented GT crops: mean |code - target| on object pixels, the foreground mask of SPEC 5
+     (max_i |s_i| > 0.7) against the GT mask (IoU), and the fraction of object pixels whose symmetry
+     signs match the target up to one global flip per crop and channel.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import torch
+
+
+def main(argv=None):
+    from .bop import BopDataset, read_rgb
+    from .data import CCSamples, SegSamples
+    from .train import load_checkpoint, model_from_checkpoint
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bop", required=True)
+    ap.add_argument("--objects", required=True)
+    ap.add_argument("--runs", required=True)
+    ap.add_argument("--split", default="test_synth")
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--crops", type=int, default=64)
+    ap.add_argument("--downscale", type=int, default=2)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    objs = [int(v) for v in a.objects.split(",")]
+    ds = BopDataset(a.bop, a.split, objs)
+    out = {"split": a.split}
+    ck = load_checkpoint(a.runs, "seg")
+    if ck is not None:
+        m = model_from_checkpoint(ck)
+        h, w = read_rgb(ds.frames[0].rgb_path).shape[:2]
+        s = SegSamples(ds, objs, (h // a.downscale, w // a.downscale), a.downscale, augment=False)
+        k = len(objs) + 1
+        inter, union = np.zeros(k), np.zeros(k)
+        rng = np.random.default_rng(0)
+        for i in np.linspace(0, len(s) - 1, min(a.frames, len(s))).astype(int):
+            x, y = s.sample(int(i), rng)
+            with torch.no_grad():
+                p = m(torch.from_numpy(x)[None])[0].argmax(0).numpy()
+            for c in range(k):
+                inter[c] += np.sum((p == c) & (y == c))
+                union[c] += np.sum((p == c) | (y == c))
+        iou = inter / np.maximum(union, 1)
+        out["seg"] = {"epoch": ck["epoch"], "iou_background": round(float(iou[0]), 3),
+                      "iou_per_object": {str(o): round(float(iou[j + 1]), 3) for j, o in enumerate(objs)},
+                      "mean_object_iou": round(float(iou[1:].mean()), 3)}
+    ck = load_checkpoint(a.runs, "cc")
+    if ck is not None:
+        m = model_from_checkpoint(ck)
+        s = CCSamples(ds, objs, m_crop(ck), augment=False)
+        trained = ck.get("extra", {}).get("colorcode")
+        if trained:
+            from .colorcode import ColorCodeSpec
+
+            s.specs = {o: ColorCodeSpec.from_json(trained[str(o)]) for o in objs}
+        rng = np.random.default_rng(0)
+        l1, ious, signs = [], [], []
+        for i in np.linspace(0, len(s) - 1, min(a.crops, len(s))).astype(int):
+            x, cc, sym, _ = s.sample(int(i), rng)
+            with torch.no_grad():
+                o = m(torch.from_numpy(x)[None])[0].numpy()
+            on = sym[0] != 0
+            fg = np.abs(o[3:]).max(0) > 0.7
+            ious.append((fg & on).sum() / max(1, (fg | on).sum()))
+            if on.sum():
+                l1.append(np.abs(o[:3] - cc)[:, on].mean())
+                agree = []
+                for c in range(3):
+                    v = np.sign(o[3 + c][on]) == sym[c][on]
+                    agree.append(max(v.mean(), 1 - v.mean()))
+                signs.append(np.mean(agree))
+        out["cc"] = {"epoch": ck["epoch"], "code_l1_on_object": round(float(np.mean(l1)), 4),
+                     "foreground_iou": round(float(np.mean(ious)), 3),
+                     "sign_agreement_up_to_flip": round(float(np.mean(signs)), 3), "crops": len(ious)}
+    print(json.dumps(out, indent=1))
+    return out
+
+
+def m_crop(ck):
+    return int(ck.get("extra", {}).get("train_size", [128])[0])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,175 @@
+"""Training loops for the two nets: Adam, the paper's adaptive rate (an epoch whose mean loss is over
+98% of the previous epoch's multiplies the rate by 0.98), checkpoint every epoch and resume,
+channels_last on CPU, DDP when WORLD_SIZE > 1 (torchrun: DistributedSampler, rank 0 writes)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from .losses import cc_loss, seg_loss
+from .nets import build_from_config
+
+
+class SampleDataset(Dataset):
+    """Wraps SegSamples / CCSamples; each (epoch, index) gets its own seeded generator, so a resumed
+    run sees the same samples it would have seen."""
+
+    def __init__(self, samples, seed: int = 0, length: int | None = None):
+        self.samples, self.seed, self.epoch = samples, seed, 0
+        self.length = length or len(samples)
+
+    def set_epoch(self, e: int):
+        self.epoch = e
+
+    def __len__(self):
+        return self.length
+
+    def __getitem__(self, i):
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        j = i % len(self.samples) if self.length == len(self.samples) else int(rng.integers(len(self.samples)))
+        out = self.samples.sample(j, rng)
+        return tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in out)
+
+
+def dist_info():
+    ws = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    return ws, rank, local
+
+
+def setup_device(threads: int = 1):
+    ws, rank, local = dist_info()
+    if torch.cuda.is_available():
+        torch.cuda.set_device(local)
+        dev = torch.device("cuda", local)
+    else:
+        dev = torch.device("cpu")
+        torch.set_num_threads(max(1, threads))
+    if ws > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+    return dev, ws, rank
+
+
+def adapt_lr(lr: float, loss: float, prev_loss: float | None, ratio: float = 0.98, decay: float = 0.98) -> float:
+    """The paper's rule: if this epoch's mean loss > ratio x the previous one's, lr *= decay."""
+    if prev_loss is not None and loss > ratio * prev_loss:
+        return lr * decay
+    return lr
+
+
+def ckpt_path(run_dir: str, net: str) -> str:
+    return os.path.join(run_dir, f"{net}_last.pt")
+
+
+def load_checkpoint(run_dir: str, net: str):
+    p = ckpt_path(run_dir, net)
+    return torch.load(p, map_location="cpu", weights_only=False) if os.path.exists(p) else None
+
+
+def model_from_checkpoint(ck) -> torch.nn.Module:
+    m = build_from_config(ck["config"])
+    m.load_state_dict(ck["model"])
+    m.eval()
+    return m
+
+
+def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int, batch: int, lr: float,
+              epoch_samples: int | None = None, seed: int = 0, resume: bool = True, threads: int = 1,
+              max_minutes: float | None = None, num_workers: int = 0, log=print, extra: dict | None = None):
+    """Trains one net ('seg' or 'cc'); returns the history (list of per-epoch dicts).
+    epoch_samples: samples per epoch (default: the dataset size), drawn at random when given."""
+    dev, ws, rank = setup_device(threads)
+    os.makedirs(run_dir, exist_ok=True)
+    torch.manual_seed(seed)
+    model = build_from_config(model_cfg).to(dev)
+    if dev.type == "cpu":
+        model = model.to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=lr, betas=(0.9, 0.999), eps=1e-8)
+    start_epoch, history, cur_lr, prev_loss, elapsed0 = 0, [], lr, None, 0.0
+    ck = load_checkpoint(run_dir, net_name) if resume else None
+    if ck is not None:
+        if ck["config"] != model_cfg:
+            raise ValueError(f"checkpoint {ckpt_path(run_dir, net_name)} has config {ck['config']}, asked {model_cfg}")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        start_epoch, history, cur_lr = ck["epoch"], ck["history"], ck["lr"]
+        prev_loss = history[-1]["loss"] if history else None
+        elapsed0 = ck.get("train_seconds", 0.0)
+        if rank == 0:
+            log(f"[{net_name}] resumed at epoch {start_epoch} (lr {cur_lr:.3g})")
+    train_model = model
+    if ws > 1:
+        train_model = torch.nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    dset = SampleDataset(samples, seed=seed, length=epoch_samples)
+    sampler = torch.utils.data.distributed.DistributedSampler(dset, shuffle=True, seed=seed) if ws > 1 else None
+    t_start = time.time()
+    for epoch in range(start_epoch, epochs):
+        for g in opt.param_groups:
+            g["lr"] = cur_lr
+        dset.set_epoch(epoch)
+        if sampler is not None:
+            sampler.set_epoch(epoch)
+        gen = torch.Generator().manual_seed(seed * 1000003 + epoch)
+        loader = DataLoader(dset, batch_size=batch, shuffle=sampler is None, sampler=sampler, drop_last=len(dset) >= batch,
+                            num_workers=num_workers, generator=gen)
+        train_model.train()
+        t0 = time.time()
+        tot, n, parts = 0.0, 0, {}
+        for batch_data in loader:
+            batch_data = [b.to(dev, non_blocking=True) for b in batch_data]
+            x = batch_data[0]
+            if dev.type == "cpu":
+                x = x.contiguous(memory_format=torch.channels_last)
+            out = train_model(x)
+            if net_name == "seg":
+                loss, info = seg_loss(out, batch_data[1])
+            else:
+                loss, info = cc_loss(out, batch_data[1], batch_data[2], batch_data[3])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            bs = x.shape[0]
+            tot += float(loss.detach()) * bs
+            n += bs
+            for k, v in info.items():
+                parts[k] = parts.get(k, 0.0) + v * bs
+        stats = torch.tensor([tot, float(n)], dtype=torch.float64, device=dev)
+        if ws > 1:
+            torch.distributed.all_reduce(stats)
+        mean = float(stats[0] / max(1.0, float(stats[1])))
+        dt = time.time() - t0
+        rec = {"epoch": epoch + 1, "loss": mean, "lr": cur_lr, "seconds": dt, "samples": int(stats[1]),
+               **{k: v / max(1, n) for k, v in parts.items()}}
+        history.append(rec)
+        cur_lr = adapt_lr(cur_lr, mean, prev_loss)
+        prev_loss = mean
+        if rank == 0:
+            log(f"[{net_name}] epoch {epoch + 1}/{epochs} loss {mean:.5f} lr {rec['lr']:.3g} "
+                + " ".join(f"{k} {v / max(1, n):.4f}" for k, v in parts.items()) + f" ({dt:.0f} s)")
+            state = {"config": model_cfg, "model": model.state_dict(), "optimizer": opt.state_dict(),
+                     "epoch": epoch + 1, "epochs": epochs, "lr": cur_lr, "history": history, "net": net_name,
+                     "train_seconds": elapsed0 + time.time() - t_start, "extra": extra or {}}
+            tmp = ckpt_path(run_dir, net_name) + ".tmp"
+            torch.save(state, tmp)
+            os.replace(tmp, ckpt_path(run_dir, net_name))
+            with open(os.path.join(run_dir, f"{net_name}_log.jsonl"), "a") as f:
+                f.write(json.dumps(rec) + "\n")
+        if max_minutes is not None:
+            used = (time.time() - t_start) / 60
+            if used + dt / 60 > max_minutes:
+                if rank == 0:
+                    log(f"[{net_name}] stopping after epoch {epoch + 1}: time budget {max_minutes} min")
+                break
+        if not math.isfinite(mean):
+            raise FloatingPointError(f"[{net_name}] loss is {mean}")
+    if ws > 1:
+        torch.distributed.barrier()
+    return history

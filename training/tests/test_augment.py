@@ -1,0 +1,81 @@
+"""Augmentation keeps maps aligned; samples built from the tiny dataset are consistent."""
+import numpy as np
+
+from sccn_train import augment as A
+from sccn_train.bop import BopDataset
+from sccn_train.data import CCSamples, SegSamples, downscale_labels
+
+
+def test_warp_keeps_maps_aligned():
+    rng = np.random.default_rng(0)
+    h, w = 96, 128
+    lab = np.zeros((h, w), np.uint8)
+    lab[20:60, 30:70] = 1
+    lab[50:90, 80:120] = 2
+    palette = np.array([[10, 10, 10], [200, 40, 40], [40, 200, 40]], np.uint8)
+    rgb = palette[lab]
+    for _ in range(5):
+        H = A.random_homography(w, h, 80, 64, rng)
+        r2 = A.warp(rgb, H, 80, 64, nearest=False)
+        l2 = A.warp(lab, H, 80, 64, nearest=True)
+        # away from region edges the label's colour is what the RGB shows
+        inner = np.ones_like(l2, bool)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                inner &= np.roll(np.roll(l2, dy, 0), dx, 1) == l2
+        inner[[0, -1], :] = False
+        inner[:, [0, -1]] = False
+        assert inner.sum() > 1000
+        assert np.abs(r2[inner].astype(int) - palette[l2[inner]].astype(int)).max() <= 1
+        # and a geometric change happened
+        assert not np.array_equal(l2, lab[:64, :80])
+
+
+def test_photometric_keeps_shape_and_changes_rgb():
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 256, (32, 40, 3), dtype=np.uint8)
+    out = A.photometric(rgb, rng)
+    assert out.shape == rgb.shape and out.dtype == np.uint8
+    assert not np.array_equal(out, rgb)
+    assert A.posterize(np.array([255, 130], np.uint8), 4).tolist() == [240, 128]
+
+
+def test_seg_sample_labels_follow_objects(tiny_bop):
+    ds = BopDataset(tiny_bop, "train_synth", [1, 2])
+    s = SegSamples(ds, [1, 2], size=(16, 32), downscale=2, augment=False)
+    x, y = s.sample(0, np.random.default_rng(0))
+    assert x.shape == (4, 16, 32) and y.shape == (16, 32)
+    assert set(np.unique(x[3])) <= {0.0, 1.0}
+    assert -1 <= x[:3].min() and x[:3].max() <= 1
+    # background is dark (30..90 + noise), objects are bright: the labels sit on bright pixels
+    bright = x[:3].mean(0) > (100 / 127.5 - 1)
+    assert (bright == (y > 0)).mean() > 0.9
+    # with augmentation the labels still follow the bright pixels
+    s2 = SegSamples(ds, [1, 2], size=(16, 32), downscale=2, augment=True)
+    x2, y2 = s2.sample(1, np.random.default_rng(5))
+    assert x2.shape == (4, 16, 32)
+
+
+def test_downscale_labels_majority():
+    lab = np.array([[0, 1, 2, 2], [1, 1, 2, 0]])
+    assert downscale_labels(lab, 2, 3).tolist() == [[1, 2]]
+
+
+def test_cc_sample_targets_align_with_mask(tiny_bop):
+    ds = BopDataset(tiny_bop, "train_synth", [1, 2])
+    s = CCSamples(ds, [1, 2], crop_size=32, augment=True)
+    assert s.in_channels == 7
+    rng = np.random.default_rng(3)
+    for i in range(len(s)):
+        x, cc, sym, cont = s.sample(i, rng)
+        assert x.shape == (7, 32, 32) and cc.shape == (3, 32, 32) and sym.shape == (3, 32, 32) and cont.shape == (1, 32, 32)
+        on = sym[0] != 0
+        assert np.all((sym[1:] != 0) == on)  # all symmetry channels share the object support
+        assert np.all(cc[:, ~on] == 0)
+        # padding (zero RGB input = -1... ) is never object; the object has the bright colours of its RGB
+        if on.sum() > 20:
+            assert x[:3, on].mean() > x[:3, ~on].mean()
+        _, g = s.items[i]
+        if g.obj_id == 2:  # symmetric about x: both signs appear on a wide enough crop
+            if on.sum() > 50:
+                assert set(np.unique(sym[0, on])) == {-1.0, 1.0}

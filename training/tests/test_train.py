@@ -1,0 +1,61 @@
+"""2-step smoke training on the tiny generated dataset lowers the loss; resume; the one-command package."""
+import json
+import os
+
+import onnx
+
+from sccn_train.bop import BopDataset
+from sccn_train.data import CCSamples, SegSamples
+from sccn_train.nets import cc_net, seg_net
+from sccn_train.train import adapt_lr, load_checkpoint, train_net
+
+
+def test_adaptive_lr_rule():
+    assert adapt_lr(1.0, 0.99, 1.0) == 0.98  # > 98% of the last epoch's loss
+    assert adapt_lr(1.0, 0.97, 1.0) == 1.0
+    assert adapt_lr(1.0, 5.0, None) == 1.0
+
+
+def test_cc_two_steps_lower_the_loss_and_resume(tiny_bop, tmp_path):
+    ds = BopDataset(tiny_bop, "train_synth", [1, 2])
+    s = CCSamples(ds, [1, 2], crop_size=32, augment=False)
+    cfg = cc_net(2, base=8, depth=3).config
+    run = str(tmp_path / "run")
+    # fixed 8 samples, batch 8: one step per epoch, same batch each epoch
+    h = train_net("cc", s, cfg, run, epochs=1, batch=8, lr=3e-3, epoch_samples=None, seed=0, resume=True, log=lambda m: None)
+    h = train_net("cc", s, cfg, run, epochs=3, batch=16, lr=3e-3, seed=0, resume=True, log=lambda m: None)
+    assert [r["epoch"] for r in h] == [1, 2, 3]
+    assert h[-1]["loss"] < h[0]["loss"]
+    ck = load_checkpoint(run, "cc")
+    assert ck["epoch"] == 3 and ck["config"] == cfg
+
+
+def test_seg_two_steps_lower_the_loss(tiny_bop, tmp_path):
+    ds = BopDataset(tiny_bop, "train_synth", [1, 2])
+    s = SegSamples(ds, [1, 2], size=(16, 32), augment=False)
+    cfg = seg_net(2, base=8, depth=3).config
+    h = train_net("seg", s, cfg, str(tmp_path / "r"), epochs=2, batch=8, lr=1e-2, seed=0, log=lambda m: None)
+    assert len(h) == 2 and h[1]["loss"] < h[0]["loss"]
+
+
+def test_one_command_package(tiny_bop, tmp_path):
+    from sccn_train.cli import main
+
+    out = str(tmp_path / "pkg")
+    rc = main(["--bop", tiny_bop, "--objects", "1,2", "--out", out, "--runs", str(tmp_path / "runs"), "--epochs", "1",
+               "--seg-size", "16x32", "--crop", "32", "--seg-base", "4", "--seg-depth", "3", "--cc-base", "4",
+               "--cc-depth", "3", "--batch", "4", "--calib", "2", "--sequential"])
+    assert rc == 0
+    m = json.load(open(os.path.join(out, "manifest.json")))
+    assert m["format"] == "sccn-package/1" and m["name"] == "pkg"
+    assert m["segmentation"]["input"] == [1, 4, 32, 48] and m["segmentation"]["output"] == [1, 3, 32, 48]
+    assert m["colorcode"]["input"] == [1, 7, 32, 32] and m["colorcode"]["output"] == [1, 6, 32, 32]
+    assert [o["obj_id"] for o in m["objects"]] == [1, 2] and [o["class_index"] for o in m["objects"]] == [1, 2]
+    assert m["objects"][1]["colorcode"]["sym_axes"] == ["x"] and m["contour_threshold"] == 5760
+    for key in ("segmentation", "colorcode"):
+        for f in ("onnx", "onnx_int8"):
+            g = onnx.load(os.path.join(out, m[key][f]))
+            dims = [d.dim_value for d in g.graph.input[0].type.tensor_type.shape.dim]
+            assert dims == m[key]["input"]
+    card = open(os.path.join(out, "MODEL_CARD.md")).read()
+    assert "Not measured yet" in card and "python -m sccn_train" in card
