@@ -1,9 +1,17 @@
 #!/usr/bin/env bash
-# Runs every test of the project: format, lints, the no_std canary, the Rust tests and the Python
-# (training) tests. Installs what it needs on a fresh machine. `.ci/run` calls exactly this.
+# Runs every test of the project: format, lints, the no_std canary, the Rust tests (with the
+# ONNX Runtime CPU library for the Jetson runner's tests) and the Python training tests.
+# Installs what it needs on a fresh machine (a Python venv with torch, onnxruntime, ...; about
+# 3 GB of downloads the first time, reused afterwards). `.ci/run` calls exactly this.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
+export SCCN_VENV="${SCCN_VENV:-$HOME/.cache/sccn/venv}"
+
+echo "== python venv (training, onnxruntime)"
+training/setup_venv.sh
+ORT_DYLIB_PATH="$(runner-jetson/setup_ort.sh "$SCCN_VENV")"
+export ORT_DYLIB_PATH
 
 echo "== rustfmt"
 cargo fmt --all -- --check
@@ -16,3 +24,6 @@ cargo rustc -p sccn-nostd-check --profile nostd-check --crate-type staticlib --l
 
 echo "== cargo test"
 cargo test --workspace --locked
+
+echo "== pytest (training)"
+"$SCCN_VENV/bin/python" -m pytest training/tests -q

@@ -431,7 +431,16 @@ pub fn eval<P: BackendProvider>(provider: &P, a: &EvalArgs) -> anyhow::Result<()
     for id in targets.values().flatten() {
         if !models.contains_key(id) {
             let path = ds.model_path(*id);
-            models.insert(*id, mesh::read_ply_points(&path)?);
+            let m = mesh::read_ply_points(&path)?;
+            let pts: Vec<[f64; 3]> = m
+                .points
+                .iter()
+                .map(|p| [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+                .collect();
+            if pts.is_empty() {
+                bail!("{}: the mesh has no vertices", path.display());
+            }
+            models.insert(*id, pts);
         }
     }
     let mut tallies: BTreeMap<u32, ObjectTally> = BTreeMap::new();
@@ -483,15 +492,19 @@ pub fn eval<P: BackendProvider>(provider: &P, a: &EvalArgs) -> anyhow::Result<()
             let Some(gt) = gts.iter().find(|g| g.obj_id == *obj_id) else {
                 continue;
             };
-            let scores = est.map(|p| {
-                metrics::score_pose(
-                    &Pose { r: p.r, t: p.t },
-                    &Pose { r: gt.r, t: gt.t },
-                    &model.points,
-                    info,
-                    obj,
-                )
-            });
+            let scores = match est {
+                Some(p) => Some(
+                    metrics::score_pose(
+                        &Pose { r: p.r, t: p.t },
+                        &Pose { r: gt.r, t: gt.t },
+                        model,
+                        info,
+                        obj,
+                    )
+                    .with_context(|| format!("scoring object {obj_id} in image {im_id}"))?,
+                ),
+                None => None,
+            };
             tally.add(scores.as_ref());
             if let Some(p) = est {
                 rows.push(ResultRow {

@@ -37,101 +37,48 @@ impl PoseScores {
     }
 }
 
-fn to_f64(p: &[f32; 3]) -> [f64; 3] {
-    [f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-}
-
-/// ADD, mm (0 for no points).
-pub fn add(est: &Pose, gt: &Pose, points: &[[f32; 3]]) -> f64 {
-    if points.is_empty() {
-        return 0.0;
+fn core_pose(p: &Pose) -> sccn_core::metrics::Pose {
+    let r = &p.r;
+    sccn_core::metrics::Pose {
+        rotation: [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
+        translation_mm: p.t,
     }
-    let s: f64 = points
-        .iter()
-        .map(|p| {
-            let x = to_f64(p);
-            dist(est.apply(x), gt.apply(x))
-        })
-        .sum();
-    s / points.len() as f64
 }
 
-/// ADD-S, mm: for each ground-truth point, the closest estimated point (brute force).
-pub fn adds(est: &Pose, gt: &Pose, points: &[[f32; 3]]) -> f64 {
-    if points.is_empty() {
-        return 0.0;
+/// The package's mirror of a mirror-symmetric object (first symmetric axis), for ADD-S'.
+pub fn package_mirror(obj: &PackageObject) -> Option<sccn_core::metrics::ModelMirror> {
+    if !obj.is_symmetric() {
+        return None;
     }
-    let e: Vec<[f64; 3]> = points.iter().map(|p| est.apply(to_f64(p))).collect();
-    let mut s = 0.0;
-    for p in points {
-        let g = gt.apply(to_f64(p));
-        let mut best = f64::INFINITY;
-        for q in &e {
-            let d2 = (q[0] - g[0]).powi(2) + (q[1] - g[1]).powi(2) + (q[2] - g[2]).powi(2);
-            if d2 < best {
-                best = d2;
-            }
-        }
-        s += best.sqrt();
-    }
-    s / points.len() as f64
-}
-
-/// The mirror of the package's symmetry: x -> R_sym^T (reflect_a(R_sym x)), reflection about
-/// the box middle of each symmetric axis a in the symmetry frame.
-pub fn mirror_point(obj: &PackageObject, x: [f64; 3]) -> [f64; 3] {
+    let axis = obj.colorcode.sym_axes.iter().position(|&a| a)?;
     let r = obj.colorcode.r_sym.map(|row| row.map(f64::from));
-    let mut p = [0.0; 3];
-    for i in 0..3 {
-        p[i] = r[i][0] * x[0] + r[i][1] * x[1] + r[i][2] * x[2];
-    }
-    for (a, v) in p.iter_mut().enumerate() {
-        if obj.colorcode.sym_axes[a] {
-            let mid =
-                f64::from(obj.colorcode.box_min[a]) + 0.5 * f64::from(obj.colorcode.box_size[a]);
-            *v = 2.0 * mid - *v;
-        }
-    }
-    let mut out = [0.0; 3];
-    for i in 0..3 {
-        out[i] = r[0][i] * p[0] + r[1][i] * p[1] + r[2][i] * p[2];
-    }
-    out
+    let mid =
+        f64::from(obj.colorcode.box_min[axis]) + 0.5 * f64::from(obj.colorcode.box_size[axis]);
+    sccn_core::metrics::ModelMirror::from_symmetry_frame(&r, axis, mid).ok()
 }
 
-/// Scores `est` against `gt` on the model points.
+/// Scores `est` against `gt` on the model points (mm) with the core's metrics (SPEC 9).
 pub fn score_pose(
     est: &Pose,
     gt: &Pose,
-    points: &[[f32; 3]],
+    points: &[[f64; 3]],
     info: &ModelInfo,
     obj: &PackageObject,
-) -> PoseScores {
-    let a = add(est, gt, points);
-    let s = adds(est, gt, points);
-    let prime = obj.is_symmetric().then(|| {
-        let n = points.len().max(1) as f64;
-        let reflected: f64 = points
-            .iter()
-            .map(|p| {
-                let x = to_f64(p);
-                dist(est.apply(mirror_point(obj, x)), gt.apply(x))
-            })
-            .sum::<f64>()
-            / n;
-        a.min(reflected)
-    });
-    PoseScores {
+) -> Result<PoseScores, sccn_core::metrics::MetricError> {
+    let (e, g) = (core_pose(est), core_pose(gt));
+    let a = sccn_core::metrics::add_mm(&e, &g, points)?;
+    let s = sccn_core::metrics::adds_mm(&e, &g, points)?;
+    let prime = match package_mirror(obj) {
+        Some(m) => Some(sccn_core::metrics::adds_prime_mm(&e, &g, points, &m)?.error_mm),
+        None => None,
+    };
+    Ok(PoseScores {
         add: a,
         adds: s,
         adds_prime: prime,
         add_or_s: if info.is_symmetric() { s } else { a },
         diameter: info.diameter,
-    }
+    })
 }
 
 /// Counts of one object over a run.
@@ -233,4 +180,236 @@ pub fn write_table(
             0.0
         }
     )
+}
+
+#[cfg(test)]
+#[allow(clippy::expect_used, clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::package::{ColorCodeModeName, ColorCodeSettings};
+
+    // Independent, written-out versions of the metrics (no shared code with the core).
+    fn apply(p: &Pose, x: [f64; 3]) -> [f64; 3] {
+        p.apply(x)
+    }
+    fn d(a: [f64; 3], b: [f64; 3]) -> f64 {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    }
+    fn add_ref(e: &Pose, g: &Pose, pts: &[[f64; 3]]) -> f64 {
+        pts.iter()
+            .map(|x| d(apply(e, *x), apply(g, *x)))
+            .sum::<f64>()
+            / pts.len() as f64
+    }
+    fn adds_ref(e: &Pose, g: &Pose, pts: &[[f64; 3]]) -> f64 {
+        pts.iter()
+            .map(|x| {
+                pts.iter()
+                    .map(|y| d(apply(g, *x), apply(e, *y)))
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .sum::<f64>()
+            / pts.len() as f64
+    }
+    /// Mirror about the plane y = mid of a symmetry frame rotated by `r` (model -> sym).
+    fn mirror_ref(r: &[[f64; 3]; 3], mid: f64, x: [f64; 3]) -> [f64; 3] {
+        let mut p = [0.0; 3];
+        for i in 0..3 {
+            p[i] = (0..3).map(|k| r[i][k] * x[k]).sum();
+        }
+        p[1] = 2.0 * mid - p[1];
+        [0, 1, 2].map(|j| (0..3).map(|i| r[i][j] * p[i]).sum())
+    }
+
+    fn rot(ax: f64, ay: f64, az: f64) -> [f64; 9] {
+        let (sx, cx) = ax.sin_cos();
+        let (sy, cy) = ay.sin_cos();
+        let (sz, cz) = az.sin_cos();
+        // Rz Ry Rx
+        [
+            cz * cy,
+            cz * sy * sx - sz * cx,
+            cz * sy * cx + sz * sx,
+            sz * cy,
+            sz * sy * sx + cz * cx,
+            sz * sy * cx - cz * sx,
+            -sy,
+            cy * sx,
+            cy * cx,
+        ]
+    }
+
+    fn object(sym: bool) -> (PackageObject, [[f64; 3]; 3]) {
+        let r = rot(0.3, -0.2, 0.5);
+        let rs = [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]];
+        let obj = PackageObject {
+            obj_id: 1,
+            name: "x".into(),
+            class_index: 1,
+            diameter: 100.0,
+            model_box_min: [-50.0; 3],
+            model_box_size: [100.0; 3],
+            colorcode: ColorCodeSettings {
+                mode: if sym {
+                    ColorCodeModeName::SymmetricAnisotropic
+                } else {
+                    ColorCodeModeName::Anisotropic
+                },
+                r_sym: rs.map(|row| row.map(|v| v as f32)),
+                sym_axes: [false, sym, false],
+                box_min: [-40.0, -30.0, -20.0],
+                box_size: [80.0, 64.0, 40.0],
+            },
+        };
+        (obj, rs.map(|row| row.map(|v| f64::from(v as f32))))
+    }
+
+    fn info(symmetric: bool) -> ModelInfo {
+        ModelInfo {
+            diameter: 100.0,
+            min_x: -50.0,
+            min_y: -50.0,
+            min_z: -50.0,
+            size_x: 100.0,
+            size_y: 100.0,
+            size_z: 100.0,
+            symmetries_discrete: if symmetric {
+                vec![vec![1.0; 16]]
+            } else {
+                vec![]
+            },
+            symmetries_continuous: vec![],
+        }
+    }
+
+    fn points() -> Vec<[f64; 3]> {
+        // A deterministic cloud (LCG), not symmetric.
+        let mut s = 12345u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) * 80.0 - 40.0
+        };
+        (0..200)
+            .map(|_| [next(), next() * 0.7, next() * 0.5])
+            .collect()
+    }
+
+    #[test]
+    fn core_metrics_agree_with_independent_computation() {
+        let pts = points();
+        let (obj, rs) = object(true);
+        let gt = Pose {
+            r: rot(0.1, 0.2, 0.3),
+            t: [10.0, -20.0, 800.0],
+        };
+        for (k, est) in [
+            gt,
+            Pose {
+                r: gt.r,
+                t: [13.0, -20.0, 804.0],
+            },
+            Pose {
+                r: rot(0.15, 0.1, 0.35),
+                t: [12.0, -18.0, 790.0],
+            },
+        ]
+        .iter()
+        .enumerate()
+        {
+            let sc = score_pose(est, &gt, &pts, &info(false), &obj).expect("scores");
+            let a = add_ref(est, &gt, &pts);
+            let s = adds_ref(est, &gt, &pts);
+            let mid = -30.0 + 32.0;
+            let refl = pts
+                .iter()
+                .map(|x| d(apply(est, mirror_ref(&rs, mid, *x)), apply(&gt, *x)))
+                .sum::<f64>()
+                / pts.len() as f64;
+            assert!((sc.add - a).abs() < 1e-9, "{k}: {} vs {a}", sc.add);
+            assert!((sc.adds - s).abs() < 1e-9, "{k}: {} vs {s}", sc.adds);
+            let p = sc.adds_prime.expect("symmetric object");
+            assert!(
+                (p - a.min(refl)).abs() < 1e-6,
+                "{k}: {p} vs {}",
+                a.min(refl)
+            );
+            assert!(sc.adds <= sc.add + 1e-12);
+            assert_eq!(sc.add_or_s, sc.add);
+        }
+        // The translation offset (3, 0, 4) gives ADD = 5 exactly.
+        let est = Pose {
+            r: gt.r,
+            t: [13.0, -20.0, 804.0],
+        };
+        let sc = score_pose(&est, &gt, &pts, &info(true), &obj).expect("scores");
+        assert!((sc.add - 5.0).abs() < 1e-9);
+        assert_eq!(sc.add_or_s, sc.adds);
+        assert!(sc.correct());
+    }
+
+    #[test]
+    fn mirrored_estimate_is_correct_only_under_adds_prime() {
+        let pts = points();
+        let (obj, rs) = object(true);
+        let gt = Pose {
+            r: rot(0.0, 0.0, 0.0),
+            t: [0.0, 0.0, 600.0],
+        };
+        // An "estimate" that puts every point where its mirror image belongs: est(x) =
+        // gt(mirror(x)); as a pose it is gt composed with the (improper) mirror, so build it
+        // from the mirror's matrix.
+        let m = package_mirror(&obj).expect("mirror");
+        let est = Pose {
+            r: [
+                m.linear[0][0],
+                m.linear[0][1],
+                m.linear[0][2],
+                m.linear[1][0],
+                m.linear[1][1],
+                m.linear[1][2],
+                m.linear[2][0],
+                m.linear[2][1],
+                m.linear[2][2],
+            ],
+            t: [m.offset_mm[0], m.offset_mm[1], m.offset_mm[2] + 600.0],
+        };
+        let check = mirror_ref(&rs, 2.0, pts[0]);
+        assert!(d(m.apply(pts[0]), check) < 1e-4);
+        let sc = score_pose(&est, &gt, &pts, &info(false), &obj).expect("scores");
+        assert!(sc.add > 10.0, "direct ADD {}", sc.add);
+        assert!(sc.adds_prime.expect("sym") < 1e-3);
+        assert!(sc.correct_prime());
+        let (plain, _) = object(false);
+        assert!(
+            score_pose(&est, &gt, &pts, &info(false), &plain)
+                .expect("scores")
+                .adds_prime
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn tally_counts() {
+        let mut t = ObjectTally::default();
+        t.add(None);
+        let ok = PoseScores {
+            add: 1.0,
+            adds: 1.0,
+            adds_prime: Some(1.0),
+            add_or_s: 1.0,
+            diameter: 100.0,
+        };
+        t.add(Some(&ok));
+        assert_eq!(
+            t,
+            ObjectTally {
+                targets: 2,
+                estimated: 1,
+                correct: 1,
+                correct_prime: 1
+            }
+        );
+    }
 }

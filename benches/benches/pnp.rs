@@ -21,7 +21,7 @@ fn cases_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/reference/pnp/cases/pnp_cases.bin")
 }
 
-fn pick<'a>(cases: &'a [PnpCase], n: usize, ratio: f32) -> Option<&'a PnpCase> {
+fn pick(cases: &[PnpCase], n: usize, ratio: f32) -> Option<&PnpCase> {
     cases
         .iter()
         .find(|c| c.n() == n && (c.ratio - ratio).abs() < 1e-3 && (c.sigma - 1.0).abs() < 1e-3)

@@ -27,7 +27,7 @@
 
 use core::fmt;
 
-use crate::image::{GrayView, GrayViewMut, ImageError, Rgb8View};
+use crate::image::{GrayView, GrayViewMut, Rgb8View};
 
 /// Default contour threshold T on the combined score (dimensionless, integer).
 ///
@@ -98,17 +98,6 @@ impl fmt::Display for ContourError {
 }
 
 impl core::error::Error for ContourError {}
-
-impl From<ImageError> for ContourError {
-    fn from(e: ImageError) -> Self {
-        match e {
-            ImageError::SizeMismatch { expected, actual } => {
-                Self::SizeMismatch { expected, actual }
-            }
-            _ => Self::Overflow,
-        }
-    }
-}
 
 /// One of the four Sobel kernels of SPEC 1 (OpenCV `getDerivKernels(dx, dy, ksize)`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -393,7 +382,12 @@ pub fn contour_map(
     params: &ContourParams,
     out: &mut GrayViewMut<'_>,
 ) -> Result<usize, ContourError> {
-    crate::image::ensure_same_size(rgb.size(), out.size())?;
+    if rgb.size() != out.size() {
+        return Err(ContourError::SizeMismatch {
+            expected: rgb.size(),
+            actual: out.size(),
+        });
+    }
     let t = params.threshold;
     let mut count = 0usize;
     // The three channel terms are u16 each; their sum exceeds u16 only above 65535, so for
@@ -545,6 +539,7 @@ pub fn sobel_response_rgb(
 mod tests {
     extern crate std;
     use super::*;
+    use crate::image::ImageError;
     use proptest::prelude::*;
     use sha2::{Digest, Sha256};
     use std::format;

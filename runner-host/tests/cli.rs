@@ -375,3 +375,97 @@ fn empty_dataset_fails_cleanly() {
     ]);
     assert_clean_failure(&o, "scene directory does not exist");
 }
+
+#[test]
+fn generic_kernels_are_pinned_and_give_a_result() {
+    let d = tmp("generic");
+    let json = d.join("p.json");
+    let o = sccn(&[
+        "--kernels",
+        "generic",
+        "--precision",
+        "fp32",
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}\n{err}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let backend = v[0]["backend"].as_str().unwrap();
+    // tract's ISA set after the edit: the bare architecture, no SIMD feature left.
+    if cfg!(target_arch = "x86_64") {
+        assert!(backend.contains("kernels Generic (x86_64)"), "{backend}");
+    }
+    assert!(backend.contains("fp32"), "{backend}");
+}
+
+#[test]
+fn int8_without_int8_files_fails_cleanly() {
+    let o = sccn(&[
+        "--precision",
+        "int8",
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+    ]);
+    assert_clean_failure(&o, "no onnx_int8 file for the segmentation net");
+}
+
+/// FNV-1a over the little-endian bytes of every R and t value of every pose, in report order.
+fn pose_bits_hash(v: &serde_json::Value) -> (u64, usize) {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut n = 0;
+    for o in v[0]["objects"].as_array().unwrap() {
+        for p in o["poses"].as_array().unwrap() {
+            let r = p["R"].as_array().unwrap();
+            let t = p["t"].as_array().unwrap();
+            for x in r.iter().chain(t) {
+                for b in x.as_f64().unwrap().to_le_bytes() {
+                    h ^= u64::from(b);
+                    h = h.wrapping_mul(0x0000_0100_0000_01b3);
+                }
+                n += 1;
+            }
+        }
+    }
+    (h, n)
+}
+
+/// End-to-end golden of the pose bits: the committed sample frame, the test package, tract's
+/// generic kernels (the same bits on any x86_64), fp32. Computed once by this code; checked for
+/// plausibility by hand (4 detections of the "ape", proper rotations, the same boxes and inlier
+/// counts as with the native kernels, translations within 1e-5 mm of the native run). Any change
+/// of bits anywhere in the pipeline shows here; re-bless only with a reason.
+#[test]
+fn golden_pose_bits_with_generic_kernels() {
+    if !cfg!(target_arch = "x86_64") {
+        return;
+    }
+    let d = tmp("golden");
+    let json = d.join("p.json");
+    let o = sccn(&[
+        "--kernels",
+        "generic",
+        "--precision",
+        "fp32",
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(pose_bits_hash(&v), (0xe36b_3cb9_448d_49dc, 48));
+}

@@ -68,7 +68,8 @@ fn estimate_reports_the_cpu_fallback_in_its_json() {
         "{stderr}"
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let json_start = stdout.find('[').expect("a JSON array on stdout");
+    // The pose table comes first (its lines hold brackets too); the JSON array starts a line.
+    let json_start = stdout.find("\n[").expect("a JSON array on stdout") + 1;
     let frames: serde_json::Value = serde_json::from_str(&stdout[json_start..]).unwrap();
     let backend = frames[0]["backend"].as_str().unwrap();
     assert!(

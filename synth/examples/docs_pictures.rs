@@ -47,12 +47,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let choice = choose_colorcode(info, obj);
         let mode = ColorCodeMode::from_name(choice.mode).unwrap_or(ColorCodeMode::Anisotropic);
-        let mut r = [[0f32; 3]; 3];
-        for i in 0..3 {
-            for j in 0..3 {
-                r[i][j] = choice.r_sym[3 * i + j] as f32;
-            }
-        }
+        let r: [[f32; 3]; 3] =
+            std::array::from_fn(|i| std::array::from_fn(|j| choice.r_sym[3 * i + j] as f32));
         let axes = [0, 1, 2].map(|i| choice.sym_axes.contains(&["x", "y", "z"][i]));
         let spec = ColorCodeSpec {
             mode,

@@ -57,14 +57,13 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    if let Some(t) = args.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new()
+    if let Some(t) = args.threads
+        && let Err(e) = rayon::ThreadPoolBuilder::new()
             .num_threads(t)
             .build_global()
-        {
-            eprintln!("sccn-synth: cannot set {t} threads: {e}");
-            return ExitCode::FAILURE;
-        }
+    {
+        eprintln!("sccn-synth: cannot set {t} threads: {e}");
+        return ExitCode::FAILURE;
     }
     let params = SceneParams {
         p_object: args.p_object.clamp(0.0, 1.0),

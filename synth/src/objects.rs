@@ -109,12 +109,17 @@ pub fn sccn_objects_json(
     objects: &[SceneObject],
     contour_threshold: u32,
 ) -> String {
+    use rayon::prelude::*;
+    // The mirror fits take about a second per LM-O mesh: one object per core, in order.
+    let choices: Vec<Option<(&SceneObject, &ModelInfo, ColorCodeChoice)>> = objects
+        .par_iter()
+        .map(|o| {
+            let info = infos.iter().find(|i| i.obj_id == o.obj_id)?;
+            Some((o, info, choose_colorcode(info, o)))
+        })
+        .collect();
     let mut objs = Map::new();
-    for o in objects {
-        let Some(info) = infos.iter().find(|i| i.obj_id == o.obj_id) else {
-            continue;
-        };
-        let c = choose_colorcode(info, o);
+    for (o, info, c) in choices.into_iter().flatten() {
         objs.insert(
             o.obj_id.to_string(),
             json!({

@@ -1,6 +1,7 @@
 //! The PnP call path allocates nothing: a counting global allocator sees zero allocations (on
 //! this thread) while RANSAC, EPnP, P3P and the refinement run.
 #![allow(unsafe_code)] // a global allocator is unsafe by definition
+#![allow(clippy::expect_used)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
