@@ -98,7 +98,10 @@ fn check_layout(
 }
 
 /// Returns `Ok(())` when `a` and `b` (width, height) are equal, else [`ImageError::SizeMismatch`].
-pub fn ensure_same_size(expected: (usize, usize), actual: (usize, usize)) -> Result<(), ImageError> {
+pub fn ensure_same_size(
+    expected: (usize, usize),
+    actual: (usize, usize),
+) -> Result<(), ImageError> {
     if expected == actual {
         Ok(())
     } else {
@@ -484,14 +487,20 @@ mod tests {
     #[test]
     fn rgb_view_checks_layout() {
         let buf = [0u8; 30];
-        assert_eq!(Rgb8View::new(&buf, 0, 2, 9).err(), Some(ImageError::ZeroSize));
+        assert_eq!(
+            Rgb8View::new(&buf, 0, 2, 9).err(),
+            Some(ImageError::ZeroSize)
+        );
         assert_eq!(
             Rgb8View::new(&buf, 4, 2, 9).err(),
             Some(ImageError::StrideTooSmall { stride: 9, min: 12 })
         );
         assert_eq!(
             Rgb8View::new(&buf, 3, 4, 9).err(),
-            Some(ImageError::BufferTooSmall { len: 30, needed: 36 })
+            Some(ImageError::BufferTooSmall {
+                len: 30,
+                needed: 36
+            })
         );
         // Last row may be short of a full stride.
         let v = Rgb8View::new(&buf, 3, 3, 10).expect("fits: 2 x 10 + 9 = 29");
