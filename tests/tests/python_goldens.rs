@@ -6,6 +6,8 @@
 //! `tests/goldens/core_goldens.json`, so a change of the core's bits fails here first and the
 //! Python side keeps checking against what the core really does. `SCCN_BLESS=1` rewrites the file.
 
+#![allow(clippy::expect_used)] // test code: a failed expectation is a failed test
+
 use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec};
 use sccn_core::contour::{ContourParams, contour_map, contour_scores};
 use sccn_core::crop::{CropParams, CropSources, crop_for_colorcode};
