@@ -20,7 +20,7 @@ echo "== clippy"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
 echo "== no_std canary: sccn-core linked without std and alloc"
-cargo rustc -p sccn-nostd-check --profile nostd-check --crate-type staticlib --locked
+cargo rustc -p sccn-nostd-check --features canary --profile nostd-check --crate-type staticlib --locked
 
 echo "== cargo test"
 cargo test --workspace --locked

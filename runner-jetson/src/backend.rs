@@ -493,6 +493,42 @@ fn nchw_shape(dtype: &ValueType) -> Result<TensorShape, String> {
     Ok(TensorShape::nchw(out[0], out[1], out[2], out[3]))
 }
 
+/// Ends the session's profiling and deletes the file (ONNX Runtime would write it when the
+/// session is dropped, leaving it in the temp directory).
+fn discard_profile(session: &mut Session) {
+    if let Ok(file) = session.end_profiling() {
+        let _ = std::fs::remove_file(file);
+    }
+}
+
+/// The input and output shapes and lengths of an sccn net: one static f32 NCHW input, one
+/// output.
+fn net_shapes(
+    session: &Session,
+    model: &Path,
+) -> Result<(TensorShape, TensorShape, usize, usize), OrtBackendError> {
+    let signature = |message: String| OrtBackendError::Signature {
+        path: model.to_path_buf(),
+        message,
+    };
+    let (inputs, outputs) = (session.inputs(), session.outputs());
+    if inputs.len() != 1 || outputs.len() != 1 {
+        return Err(signature(format!(
+            "{} inputs and {} outputs, sccn nets have exactly one of each",
+            inputs.len(),
+            outputs.len()
+        )));
+    }
+    let input_shape = nchw_shape(inputs[0].dtype())
+        .map_err(|m| signature(format!("input `{}`: {m}", inputs[0].name())))?;
+    let output_shape = nchw_shape(outputs[0].dtype())
+        .map_err(|m| signature(format!("output `{}`: {m}", outputs[0].name())))?;
+    let too_big = || signature("tensor too large".to_string());
+    let input_len = input_shape.len().ok_or_else(too_big)?;
+    let output_len = output_shape.len().ok_or_else(too_big)?;
+    Ok((input_shape, output_shape, input_len, output_len))
+}
+
 impl OrtBackend {
     /// Loads the ONNX model at `model` into a session on `runtime` with `params`' providers,
     /// then runs the warm-up (TensorRT builds or loads its engine there) and, if asked, checks
@@ -565,32 +601,24 @@ impl OrtBackend {
                 .with_profiling(prefix)
                 .map_err(|e| OrtBackendError::Environment(ort_message(e)))?;
         }
-        let session = builder
-            .commit_from_file(model)
-            .map_err(|e| OrtBackendError::Session {
-                path: model.to_path_buf(),
-                message: ort_message(e),
-            })?;
+        let mut session =
+            builder
+                .commit_from_file(model)
+                .map_err(|e| OrtBackendError::Session {
+                    path: model.to_path_buf(),
+                    message: ort_message(e),
+                })?;
 
-        let signature = |message: String| OrtBackendError::Signature {
-            path: model.to_path_buf(),
-            message,
+        let shapes = net_shapes(&session, model);
+        let (input_shape, output_shape, input_len, output_len) = match shapes {
+            Ok(shapes) => shapes,
+            Err(e) => {
+                if profile {
+                    discard_profile(&mut session);
+                }
+                return Err(e);
+            }
         };
-        let (inputs, outputs) = (session.inputs(), session.outputs());
-        if inputs.len() != 1 || outputs.len() != 1 {
-            return Err(signature(format!(
-                "{} inputs and {} outputs, sccn nets have exactly one of each",
-                inputs.len(),
-                outputs.len()
-            )));
-        }
-        let input_shape = nchw_shape(inputs[0].dtype())
-            .map_err(|m| signature(format!("input `{}`: {m}", inputs[0].name())))?;
-        let output_shape = nchw_shape(outputs[0].dtype())
-            .map_err(|m| signature(format!("output `{}`: {m}", outputs[0].name())))?;
-        let too_big = || signature("tensor too large".to_string());
-        let input_len = input_shape.len().ok_or_else(too_big)?;
-        let output_len = output_shape.len().ok_or_else(too_big)?;
 
         let mut backend = Self {
             session,
@@ -607,7 +635,12 @@ impl OrtBackend {
             },
             warm_up: Vec::new(),
         };
-        backend.warm_up(params.warm_up_runs, profile)?;
+        if let Err(e) = backend.warm_up(params.warm_up_runs, profile) {
+            if profile && backend.report.placement.is_none() {
+                discard_profile(&mut backend.session);
+            }
+            return Err(e);
+        }
         if let Some(required) = params.require
             && backend.report.nodes_on(required) == Some(0)
         {
