@@ -171,8 +171,15 @@ pub fn report<T>(result: anyhow::Result<T>) -> ExitCode {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
+            // Many errors put their source in their own message ("cannot read X: {source}");
+            // print a cause only when the message above does not already say it.
+            let mut shown = e.to_string();
             for cause in e.chain().skip(1) {
-                eprintln!("  caused by: {cause}");
+                let text = cause.to_string();
+                if !shown.contains(&text) {
+                    eprintln!("  caused by: {text}");
+                }
+                shown = text;
             }
             ExitCode::from(1)
         }

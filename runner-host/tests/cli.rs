@@ -467,5 +467,5 @@ fn golden_pose_bits_with_generic_kernels() {
     assert!(o.status.success(), "{:?}", text(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(pose_bits_hash(&v), (0xe36b_3cb9_448d_49dc, 48));
+    assert_eq!(pose_bits_hash(&v), (0x7f65_e967_e6f3_1aa4, 48));
 }

@@ -493,6 +493,19 @@ fn nchw_shape(dtype: &ValueType) -> Result<TensorShape, String> {
     Ok(TensorShape::nchw(out[0], out[1], out[2], out[3]))
 }
 
+/// Deletes the temp-directory profiles of `prefix` (ONNX Runtime names them `<prefix>_<time>.json`).
+fn remove_profiles(prefix: &str) {
+    let prefix = format!("{prefix}_");
+    let dir = std::env::temp_dir();
+    if let Ok(entries) = std::fs::read_dir(&dir) {
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+}
+
 /// Ends the session's profiling and deletes the file (ONNX Runtime would write it when the
 /// session is dropped, leaving it in the temp directory).
 fn discard_profile(session: &mut Session) {
@@ -593,21 +606,29 @@ impl OrtBackend {
         }
 
         let profile = params.profile_placement && params.warm_up_runs > 0;
+        let profile_prefix = format!(
+            "sccn-ort-profile-{}-{}",
+            std::process::id(),
+            PROFILE_COUNTER.fetch_add(1, Ordering::Relaxed)
+        );
         if profile {
-            let n = PROFILE_COUNTER.fetch_add(1, Ordering::Relaxed);
-            let prefix =
-                std::env::temp_dir().join(format!("sccn-ort-profile-{}-{n}", std::process::id()));
             builder = builder
-                .with_profiling(prefix)
+                .with_profiling(std::env::temp_dir().join(&profile_prefix))
                 .map_err(|e| OrtBackendError::Environment(ort_message(e)))?;
         }
-        let mut session =
-            builder
-                .commit_from_file(model)
-                .map_err(|e| OrtBackendError::Session {
+        let mut session = match builder.commit_from_file(model) {
+            Ok(session) => session,
+            Err(e) => {
+                // ONNX Runtime has already created the (empty) profile file.
+                if profile {
+                    remove_profiles(&profile_prefix);
+                }
+                return Err(OrtBackendError::Session {
                     path: model.to_path_buf(),
                     message: ort_message(e),
-                })?;
+                });
+            }
+        };
 
         let shapes = net_shapes(&session, model);
         let (input_shape, output_shape, input_len, output_len) = match shapes {
