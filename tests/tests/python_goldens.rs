@@ -177,7 +177,7 @@ fn goldens() -> Value {
     let b = |x0, y0, x1, y1| ObjectBox { x0, y0, x1, y1 };
     json!({
         "about": "sccn-core outputs on formula inputs; written by tests/tests/python_goldens.rs (SCCN_BLESS=1), checked by training/tests/test_core_goldens.py",
-        "contour": [contour_golden(97, 61, 5760), contour_golden(640, 480, 5760), contour_golden(33, 2, 900)],
+        "contour": [contour_golden(97, 61, 1500), contour_golden(640, 480, 5760), contour_golden(33, 2, 900)],
         "colorcode": [
             colorcode_golden(ColorCodeMode::Standard, [false; 3]),
             colorcode_golden(ColorCodeMode::Anisotropic, [false; 3]),
@@ -194,16 +194,16 @@ fn golden_path() -> PathBuf {
 
 #[test]
 fn python_goldens_match_the_core() {
-    let now = goldens();
+    // Compared as text: serde_json's default float parser is not correctly rounded, so parsed
+    // values could differ in the last bit while the written file is exact.
+    let now = serde_json::to_string_pretty(&goldens()).expect("json") + "\n";
     let path = golden_path();
     if std::env::var_os("SCCN_BLESS").is_some() {
-        let text = serde_json::to_string_pretty(&now).expect("json") + "\n";
-        std::fs::write(&path, text).expect("write goldens");
+        std::fs::write(&path, &now).expect("write goldens");
     }
-    let text = std::fs::read_to_string(&path).expect("tests/goldens/core_goldens.json exists");
-    let committed: Value = serde_json::from_str(&text).expect("goldens parse");
-    assert_eq!(
-        committed, now,
+    let committed = std::fs::read_to_string(&path).expect("tests/goldens/core_goldens.json exists");
+    assert!(
+        committed == now,
         "the core's bits changed; check why, then rerun with SCCN_BLESS=1 and rerun the Python tests"
     );
 }
