@@ -103,8 +103,10 @@ impl NetworkError for TractBackendError {
 /// Numeric precision of the nets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Precision {
-    /// int8 where the CPU has int8 dot-product instructions (x86 AVX-512 VNNI / AVX-VNNI,
-    /// aarch64 dotprod) and the package has int8 files; else fp32.
+    /// The precision measured faster for tract on this kind of CPU: fp32 on x86_64 (tract's
+    /// int8 QDQ path ran the shipped nets about 2x slower than fp32 even with AVX-512 VNNI,
+    /// benches/README.md), int8 on aarch64 with dotprod when the package has int8 files
+    /// (not measured yet), else fp32.
     Auto,
     /// The fp32 ONNX files.
     Fp32,
@@ -149,7 +151,7 @@ impl KernelSet {
 /// Settings of the tract backend (the host runner's backend flags).
 #[derive(Debug, Clone, clap::Args)]
 pub struct TractOptions {
-    /// Net precision: auto (int8 only on CPUs with int8 dot products), fp32, int8.
+    /// Net precision: auto (what measured faster on this CPU kind: fp32 on x86_64), fp32, int8.
     #[arg(long, value_enum, default_value_t = Precision::Auto, global = true)]
     pub precision: Precision,
     /// Threads for tract's matrix products (1 = single-threaded, the default).
@@ -375,7 +377,8 @@ impl TractProvider {
         let int8 = match options.precision {
             Precision::Fp32 => false,
             Precision::Int8 => true,
-            Precision::Auto => cpu_has_int8_dot(),
+            // Measured on x86_64 (AVX2 and AVX-512 VNNI): tract's int8 is slower than fp32.
+            Precision::Auto => cfg!(target_arch = "aarch64") && cpu_has_int8_dot(),
         };
         Self {
             options: options.clone(),
@@ -417,11 +420,7 @@ impl BackendProvider for TractProvider {
             "tract {TRACT_VERSION}, precision {:?}{}, {} thread{}, kernels {:?} ({:?})",
             self.options.precision,
             if self.options.precision == Precision::Auto {
-                if self.int8 {
-                    " (int8 dot products: yes)"
-                } else {
-                    " (int8 dot products: no)"
-                }
+                if self.int8 { " -> int8" } else { " -> fp32" }
             } else {
                 ""
             },

@@ -469,3 +469,35 @@ fn golden_pose_bits_with_generic_kernels() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(pose_bits_hash(&v), (0x7f65_e967_e6f3_1aa4, 48));
 }
+
+/// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
+/// generic kernels, fp32 -> pose bits. Checked by hand when blessed: 20 detections, the same
+/// boxes and inlier counts as with the native kernels, translations within 0.001 mm of the
+/// native run. Retraining the package changes these bits: re-bless with the new package.
+#[test]
+fn golden_pose_bits_of_the_shipped_package() {
+    if !cfg!(target_arch = "x86_64") {
+        return;
+    }
+    let d = tmp("golden-lmo");
+    let json = d.join("p.json");
+    let o = sccn(&[
+        "--kernels",
+        "generic",
+        "--precision",
+        "fp32",
+        "estimate",
+        "--model",
+        "models/lmo",
+        "--image",
+        FRAME,
+        "--camera",
+        "fixtures/lmo-sample/camera.json",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(pose_bits_hash(&v), (0x9c6b_1b8c_2bee_3338, 240));
+}
