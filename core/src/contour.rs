@@ -537,7 +537,6 @@ pub fn sobel_response_rgb(
 
 #[cfg(test)]
 mod tests {
-    extern crate std;
     use super::*;
     use crate::image::ImageError;
     use proptest::prelude::*;

@@ -396,7 +396,6 @@ pub fn crop_for_colorcode(
 // Tests may panic on setup failures: that is how a test fails.
 #[allow(clippy::expect_used, clippy::unwrap_used)]
 mod tests {
-    extern crate std;
     use super::*;
     use std::vec;
     use std::vec::Vec;

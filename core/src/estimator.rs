@@ -977,7 +977,6 @@ fn sample_stage<const N: usize>(
 #[cfg(test)]
 #[allow(clippy::expect_used, clippy::unwrap_used)]
 mod tests {
-    extern crate std;
     use super::*;
     use crate::colorcode::{ColorCodeMode, IDENTITY};
     use std::boxed::Box;

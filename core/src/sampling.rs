@@ -487,7 +487,6 @@ impl<const N: usize> Correspondences<N> {
 
 #[cfg(test)]
 mod tests {
-    extern crate std;
     use super::*;
     use sha2::{Digest, Sha256};
     use std::format;

@@ -643,7 +643,6 @@ fn fit_impl(
 // Tests may panic on setup failures: that is how a test fails.
 #[allow(clippy::expect_used, clippy::unwrap_used)]
 mod tests {
-    extern crate std;
     use super::*;
     use std::vec::Vec;
 
