@@ -11,45 +11,11 @@ use sccn_core::contour::{
     ContourParams, SobelKernel, contour_map, contour_scores, sobel_response, sobel_response_rgb,
 };
 use sccn_core::image::{GrayView, GrayViewMut, Rgb8View};
+use sccn_tests::reference_images::{sobel_test_gray, sobel_test_rgb};
 use std::hint::black_box;
 
 const W: usize = 640;
 const H: usize = 480;
-
-/// `test_image_gray` of `bench_sobel.py` (the same integer formula as the core's tests).
-fn test_image_gray() -> Vec<u8> {
-    let mut img = Vec::with_capacity(W * H);
-    for y in 0..H as i64 {
-        for x in 0..W as i64 {
-            let mut v = (x * 77) / 640 + (y * 51) / 480 + 40;
-            if (200..420).contains(&x) && (120..330).contains(&y) {
-                v += 80;
-            }
-            if (x - 480).pow(2) + (y - 300).pow(2) < 70 * 70 {
-                v += 60;
-            }
-            if (x - 150).abs() + (y - 350).abs() < 60 {
-                v = 230;
-            }
-            v += ((x * x * 31 + y * y * 17 + x * y * 7) % 23) - 11;
-            img.push(v.clamp(0, 255) as u8);
-        }
-    }
-    img
-}
-
-/// `test_image_rgb` of `bench_sobel.py`.
-fn test_image_rgb(gray: &[u8]) -> Vec<u8> {
-    let mut img = Vec::with_capacity(W * H * 3);
-    for (i, &v) in gray.iter().enumerate() {
-        let x = (i % W) as i64;
-        let v = i64::from(v);
-        img.push(v as u8);
-        img.push(((v * 3 + x % 64) / 4).clamp(0, 255) as u8);
-        img.push((255 - v) as u8);
-    }
-    img
-}
 
 fn kernel_name(k: SobelKernel) -> &'static str {
     match k {
@@ -61,8 +27,8 @@ fn kernel_name(k: SobelKernel) -> &'static str {
 }
 
 fn bench_contour(c: &mut Criterion) {
-    let gray = test_image_gray();
-    let rgb = test_image_rgb(&gray);
+    let gray = sobel_test_gray(W, H);
+    let rgb = sobel_test_rgb(W, H);
     let rgb_view = Rgb8View::packed(&rgb, W, H).expect("640x480 RGB");
     let gray_view = GrayView::packed(&gray, W, H).expect("640x480 gray");
     let params = ContourParams::default();

@@ -13,33 +13,10 @@ use sccn_core::contour::{ContourParams, contour_map, contour_scores};
 use sccn_core::crop::{CropParams, CropSources, crop_for_colorcode};
 use sccn_core::image::{GrayView, GrayViewMut, PlanarF32View, PlanarF32ViewMut, Rgb8View};
 use sccn_core::mask::ObjectBox;
+use sccn_tests::reference_images::sobel_test_rgb;
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 use std::path::PathBuf;
-
-/// The RGB test image of `shared/reference/sobel/bench_sobel.py` (`test_image_rgb`), any size.
-fn formula_rgb(w: usize, h: usize) -> Vec<u8> {
-    let mut out = Vec::with_capacity(w * h * 3);
-    for y in 0..h as i64 {
-        for x in 0..w as i64 {
-            let mut v = (x * 77) / 640 + (y * 51) / 480 + 40;
-            if (200..420).contains(&x) && (120..330).contains(&y) {
-                v += 80;
-            }
-            if (x - 480) * (x - 480) + (y - 300) * (y - 300) < 70 * 70 {
-                v += 60;
-            }
-            if (x - 150).abs() + (y - 350).abs() < 60 {
-                v = 230;
-            }
-            v += ((x * x * 31 + y * y * 17 + x * y * 7) % 23) - 11;
-            let v = v.clamp(0, 255);
-            let g = ((v * 3 + (x % 64)) / 4).clamp(0, 255);
-            out.extend_from_slice(&[v as u8, g as u8, (255 - v) as u8]);
-        }
-    }
-    out
-}
 
 /// Probability planes by formula: plane c at (x, y) = ((x * 3 + y * 5 + c * 17) % 100) / 100.
 fn formula_probabilities(channels: usize, w: usize, h: usize) -> Vec<f32> {
@@ -66,7 +43,7 @@ fn f32_bits(v: &[f32]) -> Vec<u8> {
 }
 
 fn contour_golden(w: usize, h: usize, threshold: u32) -> Value {
-    let rgb = formula_rgb(w, h);
+    let rgb = sobel_test_rgb(w, h);
     let view = Rgb8View::packed(&rgb, w, h).expect("formula image is w x h");
     let mut scores = vec![0u32; w * h];
     contour_scores(&view, &mut scores).expect("scores buffer is w x h");
@@ -129,7 +106,7 @@ fn colorcode_golden(mode: ColorCodeMode, sym_axes: [bool; 3]) -> Value {
 
 fn crop_golden(bbox: ObjectBox, prob_downscale: usize) -> Value {
     let (w, h) = (160usize, 120usize);
-    let rgb = formula_rgb(w, h);
+    let rgb = sobel_test_rgb(w, h);
     let rgb_view = Rgb8View::packed(&rgb, w, h).expect("w x h");
     let mut cmap = vec![0u8; w * h];
     let mut cmut = GrayViewMut::packed(&mut cmap, w, h).expect("w x h");
