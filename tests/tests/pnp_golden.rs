@@ -93,20 +93,21 @@ const GOLDEN_P3P: [u64; 12] = [
     0xc033e31f3ca4c61b,
     0x408c135c0e98d72b,
 ];
-/// Same with EPnP samples (98 iterations).
+/// Same with EPnP samples (98 iterations). Re-blessed when EPnP moved from Jacobi to
+/// tridiagonal QL for the 12x12 eigen problem (last-bit differences of the refined optimum).
 const GOLDEN_EPNP: [u64; 12] = [
-    0xbfe55a103d9ae01a,
-    0x3fc1512c85e7e5b3,
+    0xbfe55a103d9ae01c,
+    0x3fc1512c85e7e5b6,
     0x3fe770399980c6bb,
-    0x3fe552b8a64977b4,
+    0x3fe552b8a64977b7,
     0xbfd52ea37934d941,
-    0x3fe561920a101c03,
-    0x3fd54cd8034747e1,
-    0x3fede271bab667f1,
+    0x3fe561920a101c04,
+    0x3fd54cd8034747e2,
+    0x3fede271bab667f2,
     0x3fc0ba69401d4c9e,
-    0x404185b46136a578,
-    0xc033e31f3ca4c4e7,
-    0x408c135c0e98d5cd,
+    0x404185b46136a579,
+    0xc033e31f3ca4c4e8,
+    0x408c135c0e98d5cf,
 ];
 
 fn check(solver: MinimalSolver, golden: &[u64; 12]) {

@@ -53,6 +53,8 @@ def parse_args(argv=None):
     p.add_argument("--only", choices=["seg", "cc"], default=None, help="train one net only (no export)")
     p.add_argument("--export-only", action="store_true", help="export the package from the latest checkpoints")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --runs")
+    p.add_argument("--init-from", default=None, help="package dir whose fp32 seg.onnx / cc.onnx start the nets "
+                   "(when there is no checkpoint to resume): go on from a shipped package, or fine-tune it")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process on CPU (default 1)")
     p.add_argument("--max-minutes", type=float, default=None, help="per-net time budget: stop after the epoch that would overrun it")
     p.add_argument("--sequential", action="store_true", help="train seg then cc in this process (default: two processes)")
@@ -80,6 +82,15 @@ def runs_dir(a):
     return a.runs or os.path.join("runs", name)
 
 
+def init_path(a, net: str):
+    if not a.init_from:
+        return None
+    p = os.path.join(a.init_from, f"{net}.onnx")
+    if not os.path.exists(p):
+        raise FileNotFoundError(f"--init-from {a.init_from}: no {net}.onnx there")
+    return p
+
+
 def train_one(a, net: str):
     from .bop import BopDataset
     from .data import CCSamples, SegSamples
@@ -94,12 +105,14 @@ def train_one(a, net: str):
         samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr)
         return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
-                         a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra)
+                         a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra,
+                         init_onnx=init_path(a, "seg"))
     samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode)
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()})
     return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
-                     a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, extra=extra)
+                     a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, extra=extra,
+                     init_onnx=init_path(a, "cc"))
 
 
 def export_package(a, command: str | None = None):
@@ -158,7 +171,7 @@ def export_package(a, command: str | None = None):
         ex = ck.get("extra", {})
         t = {"config": ck["config"], "input": list(shape), "params": count_params(m), "history": ck["history"],
              "train_size": ex.get("train_size"), "batch": ex.get("batch"), "lr": ex.get("lr"),
-             "ort_diff": f"{diff:.2e}"}
+             "ort_diff": f"{diff:.2e}", "init_from": ex.get("init_from")}
         total_s += ck.get("train_seconds", 0.0)
         if not a.no_int8:
             qpath = os.path.join(a.out, f"{net}.int8.onnx")

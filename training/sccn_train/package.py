@@ -78,7 +78,9 @@ def model_card(out_dir: str, m: dict, info: dict) -> str:
         t = info.get(net, {})
         L.append(f"- **{net}**: {t.get('config')}, input {t.get('input')}, {t.get('params', '?')} parameters; "
                  f"trained at {t.get('train_size')} batch {t.get('batch')}, Adam lr {t.get('lr')}; "
-                 f"{_hist_lines(t.get('history'))}. Export check: torch vs onnxruntime fp32 max abs diff "
+                 f"{_hist_lines(t.get('history'))}"
+                 + (f" (warm-started from `{t['init_from']}`, whose own training is not counted here)" if t.get("init_from") else "")
+                 + ". Export check: torch vs onnxruntime fp32 max abs diff "
                  f"{t.get('ort_diff', '?')}; int8 vs fp32 on calibration-like inputs: {t.get('int8_diff', '?')}.\n")
     L.append(f"- Training hardware: {info.get('hardware', '?')}; total training time {info.get('train_minutes', '?')} min.\n")
     L.append("## Upsampling choice\n")

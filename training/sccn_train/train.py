@@ -83,9 +83,12 @@ def model_from_checkpoint(ck) -> torch.nn.Module:
 
 def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int, batch: int, lr: float,
               epoch_samples: int | None = None, seed: int = 0, resume: bool = True, threads: int = 1,
-              max_minutes: float | None = None, num_workers: int = 0, log=print, extra: dict | None = None):
+              max_minutes: float | None = None, num_workers: int = 0, log=print, extra: dict | None = None,
+              init_onnx: str | None = None):
     """Trains one net ('seg' or 'cc'); returns the history (list of per-epoch dicts).
-    epoch_samples: samples per epoch (default: the dataset size), drawn at random when given."""
+    epoch_samples: samples per epoch (default: the dataset size), drawn at random when given.
+    init_onnx: a folded fp32 ONNX export of this net config to start from (warmstart.py) when there is
+    no checkpoint to resume."""
     dev, ws, rank = setup_device(threads)
     os.makedirs(run_dir, exist_ok=True)
     torch.manual_seed(seed)
@@ -105,6 +108,21 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
         elapsed0 = ck.get("train_seconds", 0.0)
         if rank == 0:
             log(f"[{net_name}] resumed at epoch {start_epoch} (lr {cur_lr:.3g})")
+    elif init_onnx is not None:
+        from .warmstart import warm_start_from_onnx
+
+        wrng = np.random.default_rng([seed, 7919])
+        xs = [torch.from_numpy(np.ascontiguousarray(samples.sample(int(wrng.integers(len(samples))), wrng)[0]))
+              for _ in range(batch)]
+        xb = torch.stack(xs).to(dev)
+        if dev.type == "cpu":
+            xb = xb.contiguous(memory_format=torch.channels_last)
+        diff = warm_start_from_onnx(model, init_onnx, xb)
+        if diff > 1e-3:
+            raise ValueError(f"[{net_name}] warm start from {init_onnx} does not reproduce it (max abs diff {diff:.3g})")
+        extra = dict(extra or {}, init_from=os.path.abspath(init_onnx))
+        if rank == 0:
+            log(f"[{net_name}] warm start from {init_onnx} (max abs diff {diff:.2e} to the ONNX net)")
     train_model = model
     if ws > 1:
         train_model = torch.nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)

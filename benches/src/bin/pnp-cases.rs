@@ -30,6 +30,8 @@ struct Args {
     n_filter: Vec<usize>,
     ratio_filter: Vec<f32>,
     max_per_group: usize,
+    /// Print one line per case (id, sigma, iterations, inliers, CPU us) to stderr.
+    trace: bool,
 }
 
 fn parse_args() -> Result<Args, String> {
@@ -45,6 +47,7 @@ fn parse_args() -> Result<Args, String> {
     let mut n_filter = Vec::new();
     let mut ratio_filter = Vec::new();
     let mut max_per_group = usize::MAX;
+    let mut trace = false;
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
         let mut val = |name: &str| it.next().ok_or(format!("{name} needs a value"));
@@ -66,6 +69,9 @@ fn parse_args() -> Result<Args, String> {
             "--confidence" => {
                 params.confidence = val("--confidence")?.parse().map_err(|e| format!("{e}"))?
             }
+            "--stop-band" => {
+                params.stop_band_factor = val("--stop-band")?.parse().map_err(|e| format!("{e}"))?
+            }
             "--lo" => {
                 params.local_optimization_iterations =
                     val("--lo")?.parse().map_err(|e| format!("{e}"))?
@@ -74,6 +80,7 @@ fn parse_args() -> Result<Args, String> {
                 params.refine_iterations = val("--refine")?.parse().map_err(|e| format!("{e}"))?
             }
             "--no-refit" => params.epnp_refit = false,
+            "--trace" => trace = true,
             "--method" => method = val("--method")?,
             "--n" => {
                 for s in val("--n")?.split(',') {
@@ -108,6 +115,7 @@ fn parse_args() -> Result<Args, String> {
         n_filter,
         ratio_filter,
         max_per_group,
+        trace,
     })
 }
 
@@ -187,6 +195,18 @@ fn run() -> Result<(), String> {
         cell.2 += 1;
         match result {
             Some(Ok(est)) => {
+                if args.trace {
+                    eprintln!(
+                        "case {} n {} ratio {} sigma {} iterations {} inliers {} cpu_us {:.1}",
+                        case.case_id,
+                        n,
+                        case.ratio,
+                        case.sigma,
+                        est.iterations,
+                        est.inliers,
+                        cpu_min
+                    );
+                }
                 let r = est.rotation;
                 let t = est.translation_mm;
                 if case.add_corners_mm(&r, &t) < 0.1 * case.diameter_mm() {

@@ -132,7 +132,7 @@ pub(crate) fn epnp(
             mtm[ra + 2][rb + 2] = sr[a][b];
         }
     }
-    let (_w, v) = linalg::sym_eigen::<12>(&mtm, d);
+    let (_w, v) = linalg::sym_eigen_ql::<12>(&mtm, d);
     // Null-space basis: the 4 eigenvectors of the smallest eigenvalues (column 0 = smallest).
     let null =
         |kv: usize, cp: usize| -> Vec3 { [v[3 * cp][kv], v[3 * cp + 1][kv], v[3 * cp + 2][kv]] };

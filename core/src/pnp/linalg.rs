@@ -1,6 +1,6 @@
-//! Small fixed-size f64 linear algebra for the PnP solvers: 3-vectors, 3x3 matrices, a cyclic
-//! Jacobi eigen solver for small symmetric matrices, a Householder least-squares solver and a
-//! 6x6 Cholesky solve. Everything is written out in plain f64 arithmetic in a fixed order (no FMA
+//! Small fixed-size f64 linear algebra for the PnP solvers: 3-vectors, 3x3 matrices, cyclic
+//! Jacobi and tridiagonal-QL eigen solvers for small symmetric matrices, a Householder
+//! least-squares solver and a 6x6 Cholesky solve. Everything is written out in plain f64 arithmetic in a fixed order (no FMA
 //! intrinsics, no platform maths), so the bits are the same on every machine.
 
 /// 3x3 matrix, row-major.
@@ -250,6 +250,226 @@ pub fn sym_eigen<const N: usize>(a: &[[f64; N]; N], n: usize) -> ([f64; N], [[f6
     (w, v)
 }
 
+/// Eigen decomposition of the leading `n x n` block of the symmetric matrix `a` by Householder
+/// tridiagonalisation and the implicit QL algorithm. Same contract as [`sym_eigen`]: eigenvalues
+/// ascending, eigenvectors as columns.
+///
+/// About 6x fewer flops than cyclic Jacobi at 12 x 12 (EPnP's MᵀM). Its error on an eigenvalue
+/// is absolute (~1e-16 x the largest), which is ample for EPnP's null space: the smallest
+/// eigenvalues there are noise-level, many orders above that. Fixed operation order: the same
+/// bits on every machine. Falls back to [`sym_eigen`] in the (never observed) case that an
+/// eigenvalue does not converge in 30 QL steps, or on non-finite input.
+pub fn sym_eigen_ql<const N: usize>(a: &[[f64; N]; N], n: usize) -> ([f64; N], [[f64; N]; N]) {
+    let n = if n > N { N } else { n };
+    let mut z = *a;
+    let mut d = [0.0; N];
+    let mut e = [0.0; N];
+    if n == 0 {
+        return (d, z);
+    }
+    tridiagonalize(&mut z, n, &mut d, &mut e);
+    if !tridiagonal_ql(&mut z, n, &mut d, &mut e) {
+        return sym_eigen(a, n);
+    }
+    // Selection sort, ascending; ties keep the lower index first (deterministic).
+    for i in 0..n {
+        let mut best = i;
+        for j in (i + 1)..n {
+            if d[j] < d[best] {
+                best = j;
+            }
+        }
+        if best != i {
+            d.swap(i, best);
+            for row in z.iter_mut().take(n) {
+                row.swap(i, best);
+            }
+        }
+    }
+    for row in z.iter_mut().skip(n) {
+        row.iter_mut().for_each(|x| *x = 0.0);
+    }
+    (d, z)
+}
+
+/// Householder reduction of the symmetric `z` (leading `n x n`) to tridiagonal form: diagonal in
+/// `d`, sub-diagonal in `e[1..n]`; `z` becomes the accumulated orthogonal transform.
+fn tridiagonalize<const N: usize>(
+    z: &mut [[f64; N]; N],
+    n: usize,
+    d: &mut [f64; N],
+    e: &mut [f64; N],
+) {
+    for i in (1..n).rev() {
+        let l = i - 1;
+        let mut h = 0.0;
+        if l > 0 {
+            let mut scale = 0.0;
+            for k in 0..i {
+                scale += libm::fabs(z[i][k]);
+            }
+            if scale == 0.0 {
+                e[i] = z[i][l];
+            } else {
+                for k in 0..i {
+                    z[i][k] /= scale;
+                    h += z[i][k] * z[i][k];
+                }
+                let f = z[i][l];
+                let g = if f >= 0.0 {
+                    -libm::sqrt(h)
+                } else {
+                    libm::sqrt(h)
+                };
+                e[i] = scale * g;
+                h -= f * g;
+                z[i][l] = f - g;
+                let mut f = 0.0;
+                for j in 0..i {
+                    z[j][i] = z[i][j] / h;
+                    let mut g = 0.0;
+                    for k in 0..=j {
+                        g += z[j][k] * z[i][k];
+                    }
+                    for k in (j + 1)..i {
+                        g += z[k][j] * z[i][k];
+                    }
+                    e[j] = g / h;
+                    f += e[j] * z[i][j];
+                }
+                let hh = f / (h + h);
+                for j in 0..i {
+                    let f = z[i][j];
+                    let g = e[j] - hh * f;
+                    e[j] = g;
+                    for k in 0..=j {
+                        z[j][k] -= f * e[k] + g * z[i][k];
+                    }
+                }
+            }
+        } else {
+            e[i] = z[i][l];
+        }
+        d[i] = h;
+    }
+    d[0] = 0.0;
+    e[0] = 0.0;
+    for i in 0..n {
+        if d[i] != 0.0 {
+            for j in 0..i {
+                let mut g = 0.0;
+                for k in 0..i {
+                    g += z[i][k] * z[k][j];
+                }
+                for k in 0..i {
+                    z[k][j] -= g * z[k][i];
+                }
+            }
+        }
+        d[i] = z[i][i];
+        z[i][i] = 1.0;
+        for j in 0..i {
+            z[j][i] = 0.0;
+            z[i][j] = 0.0;
+        }
+    }
+}
+
+/// sqrt(a² + b²) without destructive underflow or overflow.
+fn hypot(a: f64, b: f64) -> f64 {
+    let (aa, ab) = (libm::fabs(a), libm::fabs(b));
+    if aa > ab {
+        let r = ab / aa;
+        aa * libm::sqrt(1.0 + r * r)
+    } else if ab == 0.0 {
+        0.0
+    } else {
+        let r = aa / ab;
+        ab * libm::sqrt(1.0 + r * r)
+    }
+}
+
+/// Implicit QL with Wilkinson-style shifts on the tridiagonal (`d`, `e[1..n]`), rotating the
+/// columns of `z`. False when a step limit is hit or a value is not finite.
+fn tridiagonal_ql<const N: usize>(
+    z: &mut [[f64; N]; N],
+    n: usize,
+    d: &mut [f64; N],
+    e: &mut [f64; N],
+) -> bool {
+    for i in 1..n {
+        e[i - 1] = e[i];
+    }
+    e[n - 1] = 0.0;
+    for l in 0..n {
+        let mut iter = 0;
+        loop {
+            let mut m = l;
+            while m + 1 < n {
+                let dd = libm::fabs(d[m]) + libm::fabs(d[m + 1]);
+                if !(libm::fabs(e[m]) > f64::EPSILON * dd) {
+                    break;
+                }
+                m += 1;
+            }
+            if m == l {
+                break;
+            }
+            iter += 1;
+            if iter > 30 {
+                return false;
+            }
+            let mut g = (d[l + 1] - d[l]) / (2.0 * e[l]);
+            let mut r = hypot(g, 1.0);
+            g = d[m] - d[l]
+                + e[l]
+                    / (g + if g >= 0.0 {
+                        libm::fabs(r)
+                    } else {
+                        -libm::fabs(r)
+                    });
+            let (mut s, mut c, mut p) = (1.0, 1.0, 0.0);
+            let mut deflated = false;
+            let mut i = m;
+            while i > l {
+                i -= 1;
+                let f = s * e[i];
+                let b = c * e[i];
+                r = hypot(f, g);
+                e[i + 1] = r;
+                if r == 0.0 {
+                    d[i + 1] -= p;
+                    e[m] = 0.0;
+                    deflated = true;
+                    break;
+                }
+                s = f / r;
+                c = g / r;
+                g = d[i + 1] - p;
+                r = (d[i] - g) * s + 2.0 * c * b;
+                p = s * r;
+                d[i + 1] = g + p;
+                g = c * r - b;
+                for row in z.iter_mut().take(n) {
+                    let f = row[i + 1];
+                    row[i + 1] = s * row[i] + c * f;
+                    row[i] = c * row[i] - s * f;
+                }
+            }
+            if deflated {
+                continue;
+            }
+            d[l] -= p;
+            e[l] = g;
+            e[m] = 0.0;
+            if !(d[l].is_finite() && g.is_finite()) {
+                return false;
+            }
+        }
+    }
+    true
+}
+
 /// Least-squares solution of `A x = b` for an `m x n` system (m <= 6, n <= 5, m >= n) by
 /// Householder QR. `None` when A is rank deficient.
 pub fn lstsq(a: &[[f64; 5]; 6], b: &[f64; 6], m: usize, n: usize) -> Option<[f64; 5]> {
@@ -386,6 +606,101 @@ mod tests {
                 assert!((s - a[i][j]).abs() < 1e-12, "{i} {j} {s}");
             }
         }
+    }
+
+    fn reconstruct_err<const N: usize>(
+        a: &[[f64; N]; N],
+        w: &[f64; N],
+        v: &[[f64; N]; N],
+        n: usize,
+    ) -> f64 {
+        let mut worst: f64 = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                let mut s = 0.0;
+                for k in 0..n {
+                    s += v[i][k] * w[k] * v[j][k];
+                }
+                worst = worst.max((s - a[i][j]).abs());
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn ql_matches_jacobi_on_random_psd_12x12() {
+        // MᵀM-like: sums of outer products of random rows, rank-deficient by design in half
+        // of the cases (8 rows < 12) so that there is a true null space.
+        let mut state = 0x1234_5678_u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+        };
+        for case in 0..50 {
+            let rows = if case % 2 == 0 { 8 } else { 40 };
+            let mut a = [[0.0; 12]; 12];
+            for _ in 0..rows {
+                let r: [f64; 12] = core::array::from_fn(|_| next());
+                for i in 0..12 {
+                    for j in 0..12 {
+                        a[i][j] += r[i] * r[j];
+                    }
+                }
+            }
+            let (wq, vq) = sym_eigen_ql(&a, 12);
+            let (wj, vj) = sym_eigen(&a, 12);
+            assert!(reconstruct_err(&a, &wq, &vq, 12) < 1e-12, "case {case}");
+            for k in 0..12 {
+                assert!((wq[k] - wj[k]).abs() < 1e-12, "case {case} eigenvalue {k}");
+                if k > 0 {
+                    assert!(wq[k - 1] <= wq[k]);
+                }
+                // orthonormal columns
+                for l in 0..12 {
+                    let dot: f64 = (0..12).map(|i| vq[i][k] * vq[i][l]).sum();
+                    let want = if k == l { 1.0 } else { 0.0 };
+                    assert!((dot - want).abs() < 1e-12, "case {case} ({k},{l})");
+                }
+            }
+            // the null space (4 smallest) spans the same subspace as Jacobi's: projector equal
+            for i in 0..12 {
+                for j in 0..12 {
+                    let pq: f64 = (0..4).map(|k| vq[i][k] * vq[j][k]).sum();
+                    let pj: f64 = (0..4).map(|k| vj[i][k] * vj[j][k]).sum();
+                    if case % 2 == 0 {
+                        assert!((pq - pj).abs() < 1e-9, "case {case} projector ({i},{j})");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn ql_handles_diagonal_small_and_degenerate_input() {
+        let a = [[3.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]];
+        let (w, v) = sym_eigen_ql(&a, 3);
+        assert_eq!(w, [1.0, 2.0, 3.0]);
+        assert!(reconstruct_err(&a, &w, &v, 3) == 0.0);
+        let zero = [[0.0; 4]; 4];
+        let (w, _) = sym_eigen_ql(&zero, 4);
+        assert_eq!(w, [0.0; 4]);
+        let one = [[5.0]];
+        assert_eq!(sym_eigen_ql(&one, 1).0, [5.0]);
+        // leading block only
+        let mut b = [[0.0; 5]; 5];
+        b[0][0] = 2.0;
+        b[1][1] = 1.0;
+        b[0][1] = 0.5;
+        b[1][0] = 0.5;
+        b[4][4] = 100.0; // outside the block: ignored
+        let (w, v) = sym_eigen_ql(&b, 2);
+        assert!(reconstruct_err(&b, &w, &v, 2) < 1e-15);
+        assert!(w[0] < w[1] && w[1] < 3.0);
+        // NaN input does not panic
+        let nan = [[f64::NAN, 1.0], [1.0, 2.0]];
+        let _ = sym_eigen_ql(&nan, 2);
     }
 
     #[test]

@@ -142,7 +142,8 @@ pub enum MinimalSolver {
 ///
 /// [`Default`] is the robust setting measured in `benches/README.md` (P3P samples, local
 /// optimisation, 3 px, ≤ 1000 iterations, confidence 0.99, EPnP refit, final Cauchy-weighted LM
-/// on the points within 3 × the threshold). [`RansacParams::opencv_parity`]
+/// on the points within 3 × the threshold, adaptive stop counting inliers within 2 × the
+/// threshold). [`RansacParams::opencv_parity`]
 /// mirrors what the SCCN paper's code gets from OpenCV's `solvePnPRansac` defaults. The shipped
 /// product takes `threshold_px`, `max_iterations`, `confidence` and `seed` from the model
 /// package's manifest.
@@ -176,6 +177,12 @@ pub struct RansacParams {
     /// Cauchy scale of the final refinement as a multiple of `threshold_px` (ρ(r²) =
     /// c²·ln(1 + r²/c²)); 0 gives plain least squares on the points under the cutoff.
     pub refine_cauchy_factor: f64,
+    /// The adaptive stop estimates the inlier ratio of the best (locally optimised) pose from
+    /// the points within `stop_band_factor × threshold_px` (>= 1; 1 is the textbook rule).
+    /// With noise of the order of the threshold, the textbook count treats a third of the true
+    /// inliers as outliers and runs 3-7x the iterations for no gain in accuracy: that was the
+    /// whole p99 tail (benches/README.md).
+    pub stop_band_factor: f64,
 }
 
 impl Default for RansacParams {
@@ -193,6 +200,7 @@ impl Default for RansacParams {
             refine_iterations: 25,
             refine_cutoff_factor: 3.0,
             refine_cauchy_factor: 1.0,
+            stop_band_factor: 2.0,
         }
     }
 }
@@ -215,6 +223,7 @@ impl RansacParams {
             refine_iterations: 25,
             refine_cutoff_factor: 1.0,
             refine_cauchy_factor: 0.0,
+            stop_band_factor: 1.0,
         }
     }
 

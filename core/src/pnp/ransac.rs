@@ -4,8 +4,9 @@
 //! cheaply, solve (P3P: up to 4 poses; EPnP: 1), score each hypothesis with the MSAC cost
 //! (early exit once it exceeds the best minimal cost). A hypothesis that beats the best minimal
 //! cost is locally optimised (LM on the truncated cost over all points) and kept if it beats the
-//! best overall; the adaptive stop is updated from the best inlier count. At the end: optional
-//! EPnP refit on the inliers, LM refinement, final re-scoring.
+//! best overall; the adaptive stop is updated from the best pose's inlier count (counted within
+//! `stop_band_factor` × the threshold). At the end: optional EPnP refit on the inliers, LM
+//! refinement, final re-scoring.
 
 use heapless::Vec as HVec;
 
@@ -90,6 +91,8 @@ pub fn solve_pnp_ransac(
         && p.refine_cutoff_factor.is_finite()
         && p.refine_cauchy_factor >= 0.0
         && p.refine_cauchy_factor.is_finite()
+        && p.stop_band_factor >= 1.0
+        && p.stop_band_factor.is_finite()
         && (p.solver == MinimalSolver::P3p || (4..=MAX_SAMPLE).contains(&p.epnp_sample_size));
     if !params_ok {
         return Err(PnpError::InvalidParams);
@@ -111,6 +114,8 @@ pub fn solve_pnp_ransac(
         return Err(PnpError::Degenerate);
     }
     let thr2 = p.threshold_px * p.threshold_px;
+    let stop_thr = p.threshold_px * p.stop_band_factor;
+    let stop_thr2 = stop_thr * stop_thr;
 
     let mut rng = SplitMix64::new(p.seed);
     let mut idx = [0usize; MAX_SAMPLE];
@@ -174,7 +179,14 @@ pub fn solve_pnp_ransac(
             };
             if better {
                 best = Some((cand, cand_cost, cand_inl));
-                budget = needed_iterations(cand_inl, n, s, p.confidence, p.max_iterations);
+                let counted = if p.stop_band_factor > 1.0 {
+                    let (_, wide) =
+                        msac_cost(model_mm, image_px, camera, &cand, stop_thr2, f64::INFINITY);
+                    wide.max(cand_inl)
+                } else {
+                    cand_inl
+                };
+                budget = needed_iterations(counted, n, s, p.confidence, p.max_iterations);
             }
         }
     }

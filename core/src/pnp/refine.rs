@@ -13,6 +13,11 @@ use super::{CameraIntrinsics, Pose};
 /// Depth below which a camera-frame point counts as behind the camera (mm).
 pub(crate) const MIN_DEPTH_MM: f64 = 1e-9;
 
+/// LM stops when a step is smaller than this, squared (rad², and relative for the translation).
+const STEP_TOL2: f64 = 1e-18;
+/// LM stops when an accepted step lowers the cost by no more than this fraction.
+const REL_DECREASE_TOL: f64 = 1e-10;
+
 /// MSAC cost (px²) and inlier count of `pose`. Stops early, returning a cost above `bail`, as
 /// soon as the partial cost exceeds `bail`.
 #[inline]
@@ -258,10 +263,19 @@ pub(crate) fn lm(
                 continue;
             };
             let neg = [-step[0], -step[1], -step[2], -step[3], -step[4], -step[5]];
+            // A step below ~1e-9 rad / 1e-9 relative translation cannot change the cost beyond
+            // rounding: stop without the evaluations a failing step would cost (up to 8).
+            let rot2 = neg[0] * neg[0] + neg[1] * neg[1] + neg[2] * neg[2];
+            let tr2 = neg[3] * neg[3] + neg[4] * neg[4] + neg[5] * neg[5];
+            if rot2 < STEP_TOL2 && tr2 < STEP_TOL2 * (linalg::norm_sq(pose.translation_mm) + 1.0) {
+                converged = true;
+                accepted = true;
+                break;
+            }
             let cand = apply(&pose, &neg);
             let (c, n) = robust_cost(model, image, k, &cand, loss);
             if c < cost {
-                converged = cost - c <= 1e-10 * cost;
+                converged = cost - c <= REL_DECREASE_TOL * cost;
                 pose = cand;
                 cost = c;
                 inliers = n;

@@ -296,6 +296,47 @@ fn ransac_noise_sweep_bounds() {
 }
 
 #[test]
+fn stop_band_cuts_iterations_under_heavy_noise_not_accuracy() {
+    // σ = 2 px against a 3 px threshold: the textbook stop counts a third of the true inliers as
+    // outliers; the 2x band counts them and stops much earlier with the same pose quality.
+    let textbook = RansacParams {
+        stop_band_factor: 1.0,
+        ..RansacParams::default()
+    };
+    let banded = RansacParams::default();
+    assert_eq!(banded.stop_band_factor, 2.0);
+    let (mut it_t, mut it_b) = (0u32, 0u32);
+    let (mut te_t, mut te_b) = (Vec::new(), Vec::new());
+    for rep in 0..20 {
+        let s = scene(777 + rep, 200, 2.0, 0.4, false);
+        let a = solve_pnp_ransac(&s.model, &s.image, &K, &textbook, None).unwrap();
+        let b = solve_pnp_ransac(&s.model, &s.image, &K, &banded, None).unwrap();
+        it_t += a.iterations;
+        it_b += b.iterations;
+        te_t.push(trans_err(&a.translation_mm, &s.pose.translation_mm));
+        te_b.push(trans_err(&b.translation_mm, &s.pose.translation_mm));
+    }
+    assert!(
+        2 * it_b < it_t,
+        "iterations: banded {it_b}, textbook {it_t}"
+    );
+    te_t.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    te_b.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    assert!(
+        te_b[10] < 1.2 * te_t[10] + 0.5,
+        "median te: banded {} textbook {}",
+        te_b[10],
+        te_t[10]
+    );
+    assert!(
+        te_b[19] < 10.0 * te_b[10] + 5.0,
+        "worst te {} vs median {}",
+        te_b[19],
+        te_b[10]
+    );
+}
+
+#[test]
 fn ransac_outlier_sweep_success_rates() {
     let p = RansacParams::default();
     for (outliers, min_rate) in [(0.0, 1.0), (0.2, 0.95), (0.4, 0.95), (0.6, 0.9)] {
@@ -522,6 +563,14 @@ fn degenerate_and_invalid_inputs_are_errors() {
         RansacParams {
             solver: MinimalSolver::Epnp,
             epnp_sample_size: 3,
+            ..p
+        },
+        RansacParams {
+            stop_band_factor: 0.5,
+            ..p
+        },
+        RansacParams {
+            stop_band_factor: f64::INFINITY,
             ..p
         },
     ] {
