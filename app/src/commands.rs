@@ -483,30 +483,36 @@ pub fn eval<P: BackendProvider>(provider: &P, a: &EvalArgs) -> anyhow::Result<()
             let (Some(info), Some(model)) = (infos.get(obj_id), models.get(obj_id)) else {
                 bail!("models_info or model missing for object {obj_id}");
             };
-            let est = report
+            // Every estimate of the object (best score first) against every ground-truth
+            // instance of it: several instances of one object are matched, as BOP does.
+            let ests: Vec<_> = report
                 .objects
                 .iter()
-                .find(|o| o.obj_id == *obj_id)
-                .and_then(|o| o.poses.first());
+                .filter(|o| o.obj_id == *obj_id)
+                .flat_map(|o| o.poses.iter())
+                .collect();
+            let inst: Vec<_> = gts.iter().filter(|g| g.obj_id == *obj_id).collect();
             let tally = tallies.entry(*obj_id).or_default();
-            let Some(gt) = gts.iter().find(|g| g.obj_id == *obj_id) else {
-                continue;
-            };
-            let scores = match est {
-                Some(p) => Some(
-                    metrics::score_pose(
-                        &Pose { r: p.r, t: p.t },
-                        &Pose { r: gt.r, t: gt.t },
-                        model,
-                        info,
-                        obj,
-                    )
-                    .with_context(|| format!("scoring object {obj_id} in image {im_id}"))?,
-                ),
-                None => None,
-            };
-            tally.add(scores.as_ref());
-            if let Some(p) = est {
+            let matched = metrics::match_instances(ests.len(), inst.len(), |e, g| {
+                metrics::score_pose(
+                    &Pose {
+                        r: ests[e].r,
+                        t: ests[e].t,
+                    },
+                    &Pose {
+                        r: inst[g].r,
+                        t: inst[g].t,
+                    },
+                    model,
+                    info,
+                    obj,
+                )
+            })
+            .with_context(|| format!("scoring object {obj_id} in image {im_id}"))?;
+            for scores in &matched {
+                tally.add(scores.as_ref());
+            }
+            for p in &ests {
                 rows.push(ResultRow {
                     scene_id: a.scene,
                     im_id: *im_id,

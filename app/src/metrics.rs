@@ -81,6 +81,36 @@ pub fn score_pose(
     })
 }
 
+/// Matches the estimates of one object in one image to its ground-truth instances: estimates in
+/// the given order (best score first) each take the still unmatched instance they fit best
+/// (lowest ADD(-S)), as BOP's evaluation matches several instances. Returns one entry per
+/// ground-truth instance, in its order: the scores of the estimate matched to it, or `None`
+/// (missed). Estimates beyond the instance count are false positives and do not change recall.
+pub fn match_instances<E>(
+    n_estimates: usize,
+    n_gt: usize,
+    mut score: impl FnMut(usize, usize) -> Result<PoseScores, E>,
+) -> Result<Vec<Option<PoseScores>>, E> {
+    let mut out: Vec<Option<PoseScores>> = vec![None; n_gt];
+    for e in 0..n_estimates {
+        let mut best: Option<(usize, PoseScores)> = None;
+        for (g, slot) in out.iter().enumerate() {
+            if slot.is_some() {
+                continue;
+            }
+            let s = score(e, g)?;
+            if best.as_ref().is_none_or(|(_, b)| s.add_or_s < b.add_or_s) {
+                best = Some((g, s));
+            }
+        }
+        match best {
+            Some((g, s)) => out[g] = Some(s),
+            None => break, // every instance is matched
+        }
+    }
+    Ok(out)
+}
+
 /// Counts of one object over a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ObjectTally {
@@ -388,6 +418,34 @@ mod tests {
                 .adds_prime
                 .is_none()
         );
+    }
+
+    #[test]
+    fn instances_are_matched_to_their_best_estimate() {
+        let sc = |err: f64| PoseScores {
+            add: err,
+            adds: err,
+            adds_prime: None,
+            add_or_s: err,
+            diameter: 100.0,
+        };
+        // error of estimate e against instance g: estimate 0 fits instance 1, estimate 1 fits 0
+        let err = [[50.0, 1.0], [2.0, 60.0]];
+        let m = match_instances::<()>(2, 2, |e, g| Ok(sc(err[e][g]))).unwrap();
+        assert_eq!(m, vec![Some(sc(2.0)), Some(sc(1.0))]);
+        // one estimate for two instances: one scored, one missed
+        let m = match_instances::<()>(1, 2, |e, g| Ok(sc(err[e][g]))).unwrap();
+        assert_eq!(m, vec![None, Some(sc(1.0))]);
+        // more estimates than instances: the best-ranked one takes the instance
+        let m = match_instances::<()>(2, 1, |e, _| Ok(sc([30.0, 1.0][e]))).unwrap();
+        assert_eq!(m, vec![Some(sc(30.0))]);
+        // no estimates
+        assert_eq!(
+            match_instances::<()>(0, 2, |_, _| Ok(sc(0.0))).unwrap(),
+            vec![None, None]
+        );
+        // errors pass through
+        assert_eq!(match_instances(1, 1, |_, _| Err("bad")), Err("bad"));
     }
 
     #[test]

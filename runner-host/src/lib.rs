@@ -2,8 +2,10 @@
 //! with tract; the `sccn` binary is the shared CLI of `sccn-app` over it.
 #![deny(missing_docs)]
 
+pub mod depthwise;
 pub mod tract_backend;
 
 pub use tract_backend::{
-    KernelSet, Precision, TractBackend, TractBackendError, TractOptions, TractProvider,
+    DepthwiseImpl, KernelSet, Precision, TractBackend, TractBackendError, TractOptions,
+    TractProvider,
 };

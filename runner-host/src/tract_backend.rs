@@ -148,6 +148,17 @@ impl KernelSet {
     }
 }
 
+/// Which code runs the nets' depthwise convolutions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DepthwiseImpl {
+    /// tract's own `DepthWiseConv` (the default: measured faster, benches/README.md).
+    Tract,
+    /// sccn's op ([`crate::depthwise`]): auto-vectorised rows, fixed summation order. Measured
+    /// 1.2-1.7x slower per layer than tract's on the shipped nets (2026-12-17), so opt-in: it
+    /// is the starting point for an explicit-SIMD kernel, not a speed-up yet.
+    Sccn,
+}
+
 /// Settings of the tract backend (the host runner's backend flags).
 #[derive(Debug, Clone, clap::Args)]
 pub struct TractOptions {
@@ -161,6 +172,9 @@ pub struct TractOptions {
     /// The environment variable TRACT_CPU_ISA, when set, takes precedence.
     #[arg(long, value_enum, default_value_t = KernelSet::Native, global = true)]
     pub kernels: KernelSet,
+    /// Depthwise convolutions: tract (tract's own, the default) or sccn (sccn's op, slower today).
+    #[arg(long, value_enum, default_value_t = DepthwiseImpl::Tract, global = true)]
+    pub depthwise: DepthwiseImpl,
 }
 
 impl Default for TractOptions {
@@ -169,6 +183,7 @@ impl Default for TractOptions {
             precision: Precision::Auto,
             threads: 1,
             kernels: KernelSet::Native,
+            depthwise: DepthwiseImpl::Tract,
         }
     }
 }
@@ -194,6 +209,7 @@ pub fn cpu_has_int8_dot() -> bool {
 pub struct TractBackend {
     path: PathBuf,
     int8: bool,
+    depthwise_ops: usize,
     input: TensorShape,
     output: TensorShape,
     state: TypedSimpleState,
@@ -215,12 +231,24 @@ fn dims(s: TensorShape) -> [usize; 4] {
 
 impl TractBackend {
     /// Loads `path`, fixes its input to `input`, optimises, and checks that the output is
-    /// `output`; `threads > 1` uses a private thread pool for the matrix products.
+    /// `output`; `threads > 1` uses a private thread pool for the matrix products. Depthwise
+    /// convolutions run on tract's op ([`DepthwiseImpl::Tract`]).
     pub fn load(
         path: &Path,
         input: TensorShape,
         output: TensorShape,
         threads: usize,
+    ) -> Result<Self, TractBackendError> {
+        Self::load_with(path, input, output, threads, DepthwiseImpl::Tract)
+    }
+
+    /// [`Self::load`] with the choice of depthwise convolution code.
+    pub fn load_with(
+        path: &Path,
+        input: TensorShape,
+        output: TensorShape,
+        threads: usize,
+        depthwise: DepthwiseImpl,
     ) -> Result<Self, TractBackendError> {
         let load_err = |e: TractError| TractBackendError::Load {
             path: path.to_path_buf(),
@@ -255,10 +283,17 @@ impl TractBackend {
         let fact =
             InferenceFact::dt_shape(f32::datum_type(), tvec!(input.n, input.c, input.h, input.w));
         model.set_input_fact(0, fact).map_err(load_err)?;
-        let typed = model.into_optimized().map_err(|e| {
-            // A static shape in the graph that disagrees with the fixed input fails here.
-            load_err(e)
-        })?;
+        // A static shape in the graph that disagrees with the fixed input fails here.
+        let mut typed = model
+            .into_typed()
+            .and_then(|m| m.into_decluttered())
+            .map_err(load_err)?;
+        let mut depthwise_ops = 0;
+        if depthwise == DepthwiseImpl::Sccn {
+            depthwise_ops =
+                crate::depthwise::replace_depthwise_convs(&mut typed).map_err(load_err)?;
+        }
+        let typed = typed.into_optimized().map_err(load_err)?;
         let out_fact = typed.output_fact(0).map_err(load_err)?;
         match out_fact.shape.as_concrete() {
             Some(d) if d == dims(output) => {}
@@ -283,6 +318,7 @@ impl TractBackend {
         Ok(Self {
             path: path.to_path_buf(),
             int8: false,
+            depthwise_ops,
             input,
             output,
             state,
@@ -297,6 +333,11 @@ impl TractBackend {
     /// True when this net was loaded from the package's int8 file.
     pub fn is_int8(&self) -> bool {
         self.int8
+    }
+
+    /// How many of the net's depthwise convolutions run on sccn's op.
+    pub fn sccn_depthwise_ops(&self) -> usize {
+        self.depthwise_ops
     }
 }
 
@@ -405,11 +446,12 @@ impl BackendProvider for TractProvider {
             }
             _ => (request.onnx, false),
         };
-        let mut net = TractBackend::load(
+        let mut net = TractBackend::load_with(
             path,
             request.input,
             request.output,
             usize::from(self.options.threads),
+            self.options.depthwise,
         )?;
         net.int8 = int8;
         Ok(net)
@@ -433,11 +475,13 @@ impl BackendProvider for TractProvider {
 
     fn describe_net(&self, net: &TractBackend) -> String {
         format!(
-            "tract {TRACT_VERSION} {} {}, {} thread{}",
+            "tract {TRACT_VERSION} {} {}, {} thread{}, {} depthwise conv{} on sccn's op",
             if net.int8 { "int8" } else { "fp32" },
             net.path.display(),
             self.options.threads,
             if self.options.threads == 1 { "" } else { "s" },
+            net.depthwise_ops,
+            if net.depthwise_ops == 1 { "" } else { "s" },
         )
     }
 }

@@ -174,3 +174,32 @@ fn bad_files_are_typed_errors() {
         .is_err()
     );
 }
+
+/// sccn's depthwise op in place of tract's, on the mini UNet of the jetson runner's tests (dw 5x5
+/// stride 2, upsampling, concat): the rewrite finds the depthwise conv and the outputs agree.
+#[test]
+fn sccn_depthwise_op_agrees_with_tracts() {
+    use sccn_host::DepthwiseImpl;
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../runner-jetson/tests/fixtures/mini_unet.onnx");
+    let (si, so) = (
+        TensorShape::nchw(1, 5, 16, 16),
+        TensorShape::nchw(1, 6, 16, 16),
+    );
+    let mut tract = TractBackend::load_with(&path, si, so, 1, DepthwiseImpl::Tract).unwrap();
+    let mut sccn = TractBackend::load_with(&path, si, so, 1, DepthwiseImpl::Sccn).unwrap();
+    assert_eq!(tract.sccn_depthwise_ops(), 0);
+    assert!(sccn.sccn_depthwise_ops() >= 1, "no depthwise conv replaced");
+    let input: Vec<f32> = (0..5 * 16 * 16)
+        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
+        .collect();
+    let (mut a, mut b) = (vec![0.0; 6 * 256], vec![0.0; 6 * 256]);
+    tract.run(&input, &mut a).unwrap();
+    sccn.run(&input, &mut b).unwrap();
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "max abs diff {worst}");
+}
