@@ -1,9 +1,9 @@
 //! `sccn-app`: the std half shared by the sccn runners.
 //!
 //! Model packages ([`package`]), cameras ([`camera`]), image files ([`imageio`]), BOP datasets
-//! and results ([`bop`]), PLY meshes ([`mesh`]), pictures ([`draw`]), the backend seam
-//! ([`backend`]) and, generic over it, the one-frame session ([`session`]) and the shared CLI
-//! subcommands ([`cli`]).
+//! and results ([`bop`]), PLY meshes ([`mesh`], the workspace's one PLY reader, also used by
+//! `sccn-synth`), pictures ([`draw`]), the backend seam ([`backend`]) and, generic over it, the
+//! one-frame session ([`session`]) and the shared CLI subcommands ([`cli`]).
 #![deny(missing_docs)]
 
 /// `println!` that ignores write errors (a closed pipe, e.g. `sccn ... | head`, must not panic).

@@ -10,7 +10,8 @@ use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sccn_synth::dataset::{
-    PngKind, coord_bytes, encode_png, load_distractors, load_objects, load_photos,
+    PngKind, encode_coord_png, encode_mask_png, encode_png, load_distractors, load_objects,
+    load_photos,
 };
 use sccn_synth::mesh::Mesh;
 use sccn_synth::raster::Camera;
@@ -74,15 +75,13 @@ fn bench(c: &mut Criterion) {
                 return 0;
             };
             let (w, h) = (im.width, im.height);
-            let mut bytes = 0;
-            let mut add =
-                |data: &[u8], kind| bytes += encode_png(data, w, h, kind).map_or(0, |v| v.len());
-            add(&im.rgb, PngKind::Rgb8);
-            add(&im.contour, PngKind::Gray8);
+            let len = |r: Result<Vec<u8>, _>| r.map_or(0, |v: Vec<u8>| v.len());
+            let mut bytes = len(encode_png(&im.rgb, w, h, PngKind::Rgb8));
+            bytes += len(encode_png(&im.contour, w, h, PngKind::Gray8));
             for inst in &im.instances {
-                add(&inst.mask, PngKind::Gray8);
-                add(&inst.mask_visib, PngKind::Gray8);
-                add(&coord_bytes(&inst.coord), PngKind::Rgb16BigEndian);
+                bytes += len(encode_mask_png(&inst.mask));
+                bytes += len(encode_mask_png(&inst.mask_visib));
+                bytes += len(encode_coord_png(&inst.coord));
             }
             bytes
         })

@@ -58,10 +58,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             sym_axes: axes,
         };
         for i in 0..n {
-            if inst.mask_visib[i] == 0 {
+            if inst.mask_visib.at(i) == 0 {
                 continue;
             }
-            let q = &inst.coord[3 * i..3 * i + 3];
+            let q = inst.coord.at(i);
             let mut x = [0f32; 3];
             for c in 0..3 {
                 coord_rgb[3 * i + c] = (q[c] >> 8) as u8;

@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use rayon::prelude::*;
 
 use crate::bop::{self, GtPose};
+use crate::boximage::BoxImage;
 use crate::mesh::{Mesh, MeshError};
 use crate::raster::Camera;
 use crate::rng::{hash_str, mix_seed};
@@ -183,22 +184,30 @@ pub fn load_objects(
     if wanted.is_empty() {
         return Err(SynthError::Config("no objects selected".into()));
     }
-    let mut objects = Vec::new();
+    let mut chosen = Vec::with_capacity(wanted.len());
     for id in wanted {
         let info = infos
             .iter()
             .find(|m| m.obj_id == id)
             .ok_or_else(|| SynthError::Config(format!("object {id} is not in models_info.json")))?;
-        let mesh = Mesh::load(&models_dir.join(format!("obj_{id:06}.ply")), [1.0; 3])?;
-        let radius = f64::from(mesh.radius());
-        objects.push(SceneObject {
-            obj_id: id,
-            mesh,
-            box_min: info.min,
-            box_size: info.size,
-            radius,
-        });
+        chosen.push((id, info));
     }
+    // Parsing the (ASCII) PLYs: one mesh per core, in order.
+    let loaded: Vec<Result<SceneObject, SynthError>> = chosen
+        .par_iter()
+        .map(|&(id, info)| {
+            let mesh = Mesh::load(&models_dir.join(format!("obj_{id:06}.ply")), [1.0; 3])?;
+            let radius = f64::from(mesh.radius());
+            Ok(SceneObject {
+                obj_id: id,
+                mesh,
+                box_min: info.min,
+                box_size: info.size,
+                radius,
+            })
+        })
+        .collect();
+    let objects = loaded.into_iter().collect::<Result<Vec<_>, _>>()?;
     Ok((infos, objects))
 }
 
@@ -218,31 +227,42 @@ pub fn load_photos(dir: &Path) -> Result<Vec<Photo>, SynthError> {
         })
         .collect();
     paths.sort();
-    let mut out = Vec::new();
-    for p in paths {
-        let img = image::open(&p).map_err(|e| SynthError::Image {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
-        let mut rgb = img.to_rgb8();
-        let (w, h) = rgb.dimensions();
-        if w.max(h) > MAX_PHOTO_SIDE {
-            let s = f64::from(MAX_PHOTO_SIDE) / f64::from(w.max(h));
-            let nw = ((f64::from(w) * s) as u32).max(2);
-            let nh = ((f64::from(h) * s) as u32).max(2);
-            rgb = image::imageops::resize(&rgb, nw, nh, image::imageops::FilterType::Triangle);
+    // Decoding and resizing are the slow part of start-up: one photo per core, kept in name
+    // order (and the first error in name order is the one reported).
+    let loaded: Vec<Result<Option<Photo>, SynthError>> =
+        paths.par_iter().map(|p| load_photo(p)).collect();
+    let mut out = Vec::with_capacity(loaded.len());
+    for photo in loaded {
+        if let Some(photo) = photo? {
+            out.push(photo);
         }
-        let (w, h) = rgb.dimensions();
-        if w < 2 || h < 2 {
-            continue;
-        }
-        out.push(Photo {
-            width: w as usize,
-            height: h as usize,
-            data: rgb.into_raw(),
-        });
     }
     Ok(out)
+}
+
+/// One background photo as RGB, reduced to [`MAX_PHOTO_SIDE`]; `None` when smaller than 2 x 2.
+fn load_photo(p: &Path) -> Result<Option<Photo>, SynthError> {
+    let img = image::open(p).map_err(|e| SynthError::Image {
+        path: p.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut rgb = img.to_rgb8();
+    let (w, h) = rgb.dimensions();
+    if w.max(h) > MAX_PHOTO_SIDE {
+        let s = f64::from(MAX_PHOTO_SIDE) / f64::from(w.max(h));
+        let nw = ((f64::from(w) * s) as u32).max(2);
+        let nh = ((f64::from(h) * s) as u32).max(2);
+        rgb = image::imageops::resize(&rgb, nw, nh, image::imageops::FilterType::Triangle);
+    }
+    let (w, h) = rgb.dimensions();
+    if w < 2 || h < 2 {
+        return Ok(None);
+    }
+    Ok(Some(Photo {
+        width: w as usize,
+        height: h as usize,
+        data: rgb.into_raw(),
+    }))
 }
 
 /// Scale (mm per file unit, x y z) of the bundled extra objects, by folder name. The robosuite
@@ -395,11 +415,15 @@ pub struct LoadedInputs {
 /// Loads the inputs of a config.
 pub fn load_inputs(config: &DatasetConfig) -> Result<LoadedInputs, SynthError> {
     let camera = read_camera(&config.camera_file)?;
-    let (infos, objects) = load_objects(&config.models_dir, config.objects.as_deref())?;
-    let photos = match &config.backgrounds_dir {
-        Some(d) => load_photos(d)?,
-        None => Vec::new(),
-    };
+    let (objects, photos) = rayon::join(
+        || load_objects(&config.models_dir, config.objects.as_deref()),
+        || match &config.backgrounds_dir {
+            Some(d) => load_photos(d),
+            None => Ok(Vec::new()),
+        },
+    );
+    let (infos, objects) = objects?;
+    let photos = photos?;
     let (distractors, skipped_distractors) = match &config.distractors_dir {
         Some(d) => load_distractors(d)?,
         None => (Vec::new(), Vec::new()),
@@ -432,8 +456,38 @@ pub enum PngKind {
     Rgb16BigEndian,
 }
 
-/// Encodes an image as PNG (fast deflate; the row filter chosen per kind for speed: `Up` for
-/// RGB and coord images, `Sub` for binary masks).
+/// The png crate's colour type, bit depth and row filter for a kind. The filter is `Up` for
+/// every kind: with the fastest deflate it was the fastest and gave the smallest files of
+/// `NoFilter`, `Sub`, `Up`, `Paeth` on rendered RGB, mask and coord images (measured).
+fn png_format(kind: PngKind) -> (png::ColorType, png::BitDepth, png::Filter) {
+    match kind {
+        PngKind::Rgb8 => (png::ColorType::Rgb, png::BitDepth::Eight, png::Filter::Up),
+        PngKind::Gray8 => (
+            png::ColorType::Grayscale,
+            png::BitDepth::Eight,
+            png::Filter::Up,
+        ),
+        PngKind::Rgb16BigEndian => (png::ColorType::Rgb, png::BitDepth::Sixteen, png::Filter::Up),
+    }
+}
+
+fn png_encoder(
+    buf: &mut Vec<u8>,
+    w: usize,
+    h: usize,
+    kind: PngKind,
+) -> png::Encoder<'_, &mut Vec<u8>> {
+    let mut enc = png::Encoder::new(buf, w as u32, h as u32);
+    let (color, depth, filter) = png_format(kind);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    // `Fast` and `Fastest` are the same deflate in png 0.18 (fdeflate's ultra-fast mode).
+    enc.set_compression(png::Compression::Fastest);
+    enc.set_filter(filter);
+    enc
+}
+
+/// Encodes an image as PNG (the png crate's fastest deflate).
 pub fn encode_png(
     data: &[u8],
     w: usize,
@@ -442,46 +496,74 @@ pub fn encode_png(
 ) -> Result<Vec<u8>, png::EncodingError> {
     let mut buf = Vec::new();
     {
-        let mut enc = png::Encoder::new(&mut buf, w as u32, h as u32);
-        let (color, depth, filter) = match kind {
-            PngKind::Rgb8 => (png::ColorType::Rgb, png::BitDepth::Eight, png::Filter::Up),
-            PngKind::Gray8 => (
-                png::ColorType::Grayscale,
-                png::BitDepth::Eight,
-                png::Filter::Sub,
-            ),
-            PngKind::Rgb16BigEndian => {
-                (png::ColorType::Rgb, png::BitDepth::Sixteen, png::Filter::Up)
-            }
-        };
-        enc.set_color(color);
-        enc.set_depth(depth);
-        enc.set_compression(png::Compression::Fast);
-        enc.set_filter(filter);
-        let mut wr = enc.write_header()?;
+        let mut wr = png_encoder(&mut buf, w, h, kind).write_header()?;
         wr.write_image_data(data)?;
         wr.finish()?;
     }
     Ok(buf)
 }
 
-/// Coord samples as PNG bytes (big endian).
-pub fn coord_bytes(coord: &[u16]) -> Vec<u8> {
-    let mut bytes = vec![0u8; 2 * coord.len()];
-    for (b, v) in bytes.chunks_exact_mut(2).zip(coord) {
-        b.copy_from_slice(&v.to_be_bytes());
-    }
-    bytes
+thread_local! {
+    /// A full-size all-zero image buffer per thread, for [`encode_box_png`]: the box is copied in,
+    /// the PNG encoded, the box zeroed again (so no full-size buffer is made or cleared per file).
+    static ZEROS: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-fn write_png(
-    path: &Path,
-    data: &[u8],
-    w: usize,
-    h: usize,
+/// Encodes a box image as a full-size PNG; `bytes_per_px` bytes per pixel, written by
+/// `put(pixels, out)` for one stored row.
+fn encode_box_png<T: Copy + Default + PartialEq>(
+    img: &BoxImage<T>,
     kind: PngKind,
-) -> Result<(), SynthError> {
-    let bytes = encode_png(data, w, h, kind).map_err(|e| SynthError::Image {
+    bytes_per_px: usize,
+    put: impl Fn(&[T], &mut [u8]),
+) -> Result<Vec<u8>, png::EncodingError> {
+    let (w, h) = (img.width, img.height);
+    let len = bytes_per_px * w * h;
+    ZEROS.with(|z| {
+        let mut full = z.borrow_mut();
+        if full.len() < len {
+            full.clear();
+            full.resize(len, 0);
+        }
+        let stride = bytes_per_px * w;
+        let span = |v: usize| {
+            let o = v * stride + bytes_per_px * img.x0;
+            o..o + bytes_per_px * img.box_w
+        };
+        for v in img.y0..img.y0 + img.box_h {
+            if let (Some((_, r)), Some(out)) = (img.row(v), full.get_mut(span(v))) {
+                put(r, out);
+            }
+        }
+        let result = encode_png(&full[..len], w, h, kind);
+        for v in img.y0..img.y0 + img.box_h {
+            if let Some(out) = full.get_mut(span(v)) {
+                out.fill(0);
+            }
+        }
+        result
+    })
+}
+
+/// Encodes a 0/255 mask stored over a box as a full-size 8-bit grey PNG.
+pub fn encode_mask_png(mask: &BoxImage<u8>) -> Result<Vec<u8>, png::EncodingError> {
+    encode_box_png(mask, PngKind::Gray8, 1, |r, out| out.copy_from_slice(r))
+}
+
+/// Encodes a coord image stored over a box as a full-size 16-bit RGB PNG (big-endian
+/// samples, zeros outside the box).
+pub fn encode_coord_png(coord: &BoxImage<[u16; 3]>) -> Result<Vec<u8>, png::EncodingError> {
+    encode_box_png(coord, PngKind::Rgb16BigEndian, 6, |r, out| {
+        for (b, px) in out.chunks_exact_mut(6).zip(r) {
+            b[0..2].copy_from_slice(&px[0].to_be_bytes());
+            b[2..4].copy_from_slice(&px[1].to_be_bytes());
+            b[4..6].copy_from_slice(&px[2].to_be_bytes());
+        }
+    })
+}
+
+fn write_file(path: &Path, bytes: Result<Vec<u8>, png::EncodingError>) -> Result<(), SynthError> {
+    let bytes = bytes.map_err(|e| SynthError::Image {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
@@ -496,42 +578,27 @@ pub fn write_image_files(
 ) -> Result<(), SynthError> {
     let (w, h) = (img.width, img.height);
     let file = format!("{im:06}.png");
-    write_png(
+    write_file(
         &scene_dir.join("rgb").join(&file),
-        &img.rgb,
-        w,
-        h,
-        PngKind::Rgb8,
+        encode_png(&img.rgb, w, h, PngKind::Rgb8),
     )?;
-    write_png(
+    write_file(
         &scene_dir.join("contour").join(&file),
-        &img.contour,
-        w,
-        h,
-        PngKind::Gray8,
+        encode_png(&img.contour, w, h, PngKind::Gray8),
     )?;
     for (k, inst) in img.instances.iter().enumerate() {
         let name = format!("{im:06}_{k:06}.png");
-        write_png(
+        write_file(
             &scene_dir.join("mask").join(&name),
-            &inst.mask,
-            w,
-            h,
-            PngKind::Gray8,
+            encode_mask_png(&inst.mask),
         )?;
-        write_png(
+        write_file(
             &scene_dir.join("mask_visib").join(&name),
-            &inst.mask_visib,
-            w,
-            h,
-            PngKind::Gray8,
+            encode_mask_png(&inst.mask_visib),
         )?;
-        write_png(
+        write_file(
             &scene_dir.join("coord").join(&name),
-            &coord_bytes(&inst.coord),
-            w,
-            h,
-            PngKind::Rgb16BigEndian,
+            encode_coord_png(&inst.coord),
         )?;
     }
     Ok(())

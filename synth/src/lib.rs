@@ -1,8 +1,10 @@
 //! Software renderer writing BOP datasets with colour-code ground truth for sccn training.
 //!
-//! - [`mesh`]: PLY (ASCII / binary, vertex colours) and OBJ + MTL (UV textures) loading.
+//! - [`mesh`]: PLY (via `sccn_app::mesh`, the workspace's PLY reader) and OBJ + MTL (UV textures).
+//! - [`boximage`]: full-size masks and coord images stored over the object's box only.
 //! - [`raster`]: projection with the BOP K, z-buffer, exact fixed-point coverage, silhouettes.
 //! - [`scene`]: one image: pose sampling, backgrounds, shading, occluders, camera effects, GT.
+//! - [`jpeg`]: the JPEG artefact model of the camera effects (pure integer / f32 arithmetic).
 //! - [`bop`]: BOP json files byte-compatible with the BOP toolkit's writer.
 //! - [`dataset`]: inputs and the on-disk dataset (INTERFACES.md), parallel over images.
 //! - [`objects`]: `sccn_objects.json` (colour-code settings per object).
@@ -12,7 +14,9 @@
 //! same bytes whatever the number of threads.
 
 pub mod bop;
+pub mod boximage;
 pub mod dataset;
+pub mod jpeg;
 pub mod mesh;
 pub mod objects;
 pub mod raster;

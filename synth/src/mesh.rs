@@ -1,5 +1,6 @@
-//! Triangle meshes: PLY (ASCII and binary, vertex colours, the BOP object models) and OBJ + MTL
-//! (UV textures, the extra distractor objects).
+//! Triangle meshes: PLY (ASCII and binary, vertex colours, the BOP object models; read with
+//! `sccn_app::mesh`, the workspace's one PLY reader) and OBJ + MTL (UV textures, the extra
+//! distractor objects).
 //!
 //! Every mesh is checked on load: finite vertices, at least one face, face indices in range,
 //! textures present. Non-manifold meshes are accepted (the renderer does not need manifoldness).
@@ -20,16 +21,19 @@ pub enum MeshError {
         /// The I/O error.
         source: std::io::Error,
     },
-    /// The file is not a mesh this loader understands (bad header, bad number, short data).
+    /// The file is not a mesh this loader understands (bad number, bad face, unknown extension).
     #[error("{path}: parse error at line {line}: {message}")]
     Parse {
-        /// The mesh file.
+        /// The mesh (or material) file.
         path: PathBuf,
-        /// 1-based line (PLY header / ASCII body, OBJ), 0 for binary data.
+        /// 1-based line (OBJ, MTL), 0 where no line applies.
         line: usize,
         /// What is wrong.
         message: String,
     },
+    /// A PLY file could not be read or parsed (`sccn_app::mesh`, the workspace's PLY reader).
+    #[error(transparent)]
+    Ply(#[from] sccn_app::mesh::MeshError),
     /// A vertex coordinate (or normal, or scale) is NaN or infinite.
     #[error("{path}: vertex {index} is not finite (NaN or infinity)")]
     NonFiniteVertex {
@@ -382,336 +386,13 @@ fn orient_faces_to_normals(positions: &[[f32; 3]], normals: &[[f32; 3]], faces: 
 }
 
 // ---------------------------------------------------------------------------------------------
-// PLY
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum PlyScalar {
-    I8,
-    U8,
-    I16,
-    U16,
-    I32,
-    U32,
-    F32,
-    F64,
-}
-
-impl PlyScalar {
-    fn parse(s: &str) -> Option<Self> {
-        Some(match s {
-            "char" | "int8" => Self::I8,
-            "uchar" | "uint8" => Self::U8,
-            "short" | "int16" => Self::I16,
-            "ushort" | "uint16" => Self::U16,
-            "int" | "int32" => Self::I32,
-            "uint" | "uint32" => Self::U32,
-            "float" | "float32" => Self::F32,
-            "double" | "float64" => Self::F64,
-            _ => return None,
-        })
-    }
-    fn size(self) -> usize {
-        match self {
-            Self::I8 | Self::U8 => 1,
-            Self::I16 | Self::U16 => 2,
-            Self::I32 | Self::U32 | Self::F32 => 4,
-            Self::F64 => 8,
-        }
-    }
-}
-
-#[derive(Clone, Debug)]
-enum PlyProp {
-    Scalar(String, PlyScalar),
-    List(String, PlyScalar, PlyScalar),
-}
-
-#[derive(Clone, Debug)]
-struct PlyElement {
-    name: String,
-    count: usize,
-    props: Vec<PlyProp>,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum PlyFormat {
-    Ascii,
-    BinLe,
-    BinBe,
-}
-
-/// Reads values of one element, in whatever encoding the file has.
-struct PlyReader<'a> {
-    path: &'a Path,
-    format: PlyFormat,
-    data: &'a [u8],
-    pos: usize,
-    /// ASCII: tokens of the current line and the line number.
-    tokens: Vec<&'a str>,
-    tok: usize,
-    line: usize,
-}
-
-impl<'a> PlyReader<'a> {
-    fn err(&self, message: impl Into<String>) -> MeshError {
-        MeshError::Parse {
-            path: self.path.to_path_buf(),
-            line: if self.format == PlyFormat::Ascii {
-                self.line
-            } else {
-                0
-            },
-            message: message.into(),
-        }
-    }
-
-    /// ASCII: moves to the next non-empty line (one element per line).
-    fn start_row(&mut self) -> Result<(), MeshError> {
-        if self.format != PlyFormat::Ascii {
-            return Ok(());
-        }
-        loop {
-            if self.pos >= self.data.len() {
-                return Err(self.err("unexpected end of file"));
-            }
-            let rest = &self.data[self.pos..];
-            let end = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
-            let line = std::str::from_utf8(&rest[..end]).map_err(|_| self.err("not UTF-8"))?;
-            self.pos += end + 1;
-            self.line += 1;
-            let toks: Vec<&'a str> = line.split_ascii_whitespace().collect();
-            if !toks.is_empty() {
-                self.tokens = toks;
-                self.tok = 0;
-                return Ok(());
-            }
-        }
-    }
-
-    fn value(&mut self, t: PlyScalar) -> Result<f64, MeshError> {
-        match self.format {
-            PlyFormat::Ascii => {
-                let Some(s) = self.tokens.get(self.tok) else {
-                    return Err(self.err("too few values on the line"));
-                };
-                self.tok += 1;
-                s.parse::<f64>()
-                    .map_err(|_| self.err(format!("bad number '{s}'")))
-            }
-            PlyFormat::BinLe | PlyFormat::BinBe => {
-                let n = t.size();
-                if self.pos + n > self.data.len() {
-                    return Err(self.err("unexpected end of binary data"));
-                }
-                let mut b = [0u8; 8];
-                b[..n].copy_from_slice(&self.data[self.pos..self.pos + n]);
-                self.pos += n;
-                if self.format == PlyFormat::BinBe {
-                    b[..n].reverse();
-                }
-                Ok(match t {
-                    PlyScalar::I8 => f64::from(b[0] as i8),
-                    PlyScalar::U8 => f64::from(b[0]),
-                    PlyScalar::I16 => f64::from(i16::from_le_bytes([b[0], b[1]])),
-                    PlyScalar::U16 => f64::from(u16::from_le_bytes([b[0], b[1]])),
-                    PlyScalar::I32 => f64::from(i32::from_le_bytes([b[0], b[1], b[2], b[3]])),
-                    PlyScalar::U32 => f64::from(u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
-                    PlyScalar::F32 => f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
-                    PlyScalar::F64 => f64::from_le_bytes(b),
-                })
-            }
-        }
-    }
-}
+// PLY (the workspace's one PLY reader, `sccn_app::mesh`)
 
 fn load_ply(path: &Path) -> Result<Mesh, MeshError> {
-    let bytes = fs::read(path).map_err(|source| MeshError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let perr = |line: usize, message: String| MeshError::Parse {
-        path: path.to_path_buf(),
-        line,
-        message,
-    };
-    // Header: ASCII lines up to "end_header".
-    let mut pos = 0usize;
-    let mut line_no = 0usize;
-    let mut format = None;
-    let mut elements: Vec<PlyElement> = Vec::new();
-    loop {
-        if pos >= bytes.len() {
-            return Err(perr(line_no, "no end_header".into()));
-        }
-        let rest = &bytes[pos..];
-        let end = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
-        let line = std::str::from_utf8(&rest[..end])
-            .map_err(|_| perr(line_no + 1, "header is not text".into()))?
-            .trim();
-        pos += end + 1;
-        line_no += 1;
-        let toks: Vec<&str> = line.split_ascii_whitespace().collect();
-        if line_no == 1 {
-            if toks.first() != Some(&"ply") {
-                return Err(perr(1, "not a PLY file (no 'ply' magic)".into()));
-            }
-            continue;
-        }
-        match toks.first().copied() {
-            Some("format") => {
-                format = Some(match toks.get(1).copied() {
-                    Some("ascii") => PlyFormat::Ascii,
-                    Some("binary_little_endian") => PlyFormat::BinLe,
-                    Some("binary_big_endian") => PlyFormat::BinBe,
-                    other => return Err(perr(line_no, format!("unknown format {other:?}"))),
-                })
-            }
-            Some("element") => {
-                let (Some(name), Some(count)) = (toks.get(1), toks.get(2)) else {
-                    return Err(perr(line_no, "bad element line".into()));
-                };
-                let count = count
-                    .parse::<usize>()
-                    .map_err(|_| perr(line_no, format!("bad element count '{count}'")))?;
-                elements.push(PlyElement {
-                    name: (*name).to_string(),
-                    count,
-                    props: Vec::new(),
-                });
-            }
-            Some("property") => {
-                let Some(el) = elements.last_mut() else {
-                    return Err(perr(line_no, "property before any element".into()));
-                };
-                let prop = if toks.get(1) == Some(&"list") {
-                    let (Some(ct), Some(it), Some(name)) = (
-                        toks.get(2).and_then(|s| PlyScalar::parse(s)),
-                        toks.get(3).and_then(|s| PlyScalar::parse(s)),
-                        toks.get(4),
-                    ) else {
-                        return Err(perr(line_no, format!("bad list property '{line}'")));
-                    };
-                    PlyProp::List((*name).to_string(), ct, it)
-                } else {
-                    let (Some(t), Some(name)) =
-                        (toks.get(1).and_then(|s| PlyScalar::parse(s)), toks.get(2))
-                    else {
-                        return Err(perr(line_no, format!("bad property '{line}'")));
-                    };
-                    PlyProp::Scalar((*name).to_string(), t)
-                };
-                el.props.push(prop);
-            }
-            Some("end_header") => break,
-            _ => {} // comment, obj_info, empty
-        }
-    }
-    let Some(format) = format else {
-        return Err(perr(line_no, "no format line".into()));
-    };
-    let mut rd = PlyReader {
-        path,
-        format,
-        data: &bytes,
-        pos,
-        tokens: Vec::new(),
-        tok: 0,
-        line: line_no,
-    };
-    let mut positions = Vec::new();
-    let mut normals = Vec::new();
-    let mut colors = Vec::new();
-    let mut has_normals = false;
-    let mut has_colors = false;
-    let mut faces: Vec<[u32; 3]> = Vec::new();
-    let mut n_vertices = 0usize;
-    for el in &elements {
-        let is_vertex = el.name == "vertex";
-        let is_face = el.name == "face";
-        if is_vertex {
-            n_vertices = el.count;
-            let names: Vec<&str> = el
-                .props
-                .iter()
-                .map(|p| match p {
-                    PlyProp::Scalar(n, _) | PlyProp::List(n, _, _) => n.as_str(),
-                })
-                .collect();
-            has_normals = ["nx", "ny", "nz"].iter().all(|n| names.contains(n));
-            has_colors = ["red", "green", "blue"].iter().all(|n| names.contains(n));
-            positions.reserve(el.count);
-        }
-        for row in 0..el.count {
-            rd.start_row()?;
-            let mut p = [0.0f32; 3];
-            let mut nrm = [0.0f32; 3];
-            let mut col = [1.0f32; 3];
-            for prop in &el.props {
-                match prop {
-                    PlyProp::Scalar(name, t) => {
-                        let v = rd.value(*t)?;
-                        if is_vertex {
-                            let color = |v: f64| -> f32 {
-                                if matches!(t, PlyScalar::F32 | PlyScalar::F64) {
-                                    v as f32
-                                } else {
-                                    v as f32 / 255.0
-                                }
-                            };
-                            match name.as_str() {
-                                "x" => p[0] = v as f32,
-                                "y" => p[1] = v as f32,
-                                "z" => p[2] = v as f32,
-                                "nx" => nrm[0] = v as f32,
-                                "ny" => nrm[1] = v as f32,
-                                "nz" => nrm[2] = v as f32,
-                                "red" => col[0] = color(v),
-                                "green" => col[1] = color(v),
-                                "blue" => col[2] = color(v),
-                                _ => {}
-                            }
-                        }
-                    }
-                    PlyProp::List(name, ct, it) => {
-                        let n = rd.value(*ct)?;
-                        if !(0.0..=1.0e6).contains(&n) {
-                            return Err(rd.err(format!("bad list length {n}")));
-                        }
-                        let n = n as usize;
-                        let mut idx = Vec::with_capacity(n);
-                        for _ in 0..n {
-                            idx.push(rd.value(*it)?);
-                        }
-                        if is_face && (name == "vertex_indices" || name == "vertex_index") {
-                            for k in 1..n.saturating_sub(1) {
-                                let tri = [idx[0], idx[k], idx[k + 1]];
-                                let mut f = [0u32; 3];
-                                for (j, &v) in tri.iter().enumerate() {
-                                    if v < 0.0 || v >= n_vertices as f64 {
-                                        return Err(MeshError::IndexOutOfRange {
-                                            path: path.to_path_buf(),
-                                            face: row,
-                                            index: v as i64,
-                                            count: n_vertices,
-                                        });
-                                    }
-                                    f[j] = v as u32;
-                                }
-                                faces.push(f);
-                            }
-                        }
-                    }
-                }
-            }
-            if is_vertex {
-                positions.push(p);
-                normals.push(nrm);
-                colors.push(col);
-            }
-        }
-    }
+    let ply = sccn_app::mesh::read_ply(path)?;
+    let (positions, mut faces) = (ply.positions, ply.faces);
     validate(path, &positions, &faces)?;
-    if has_normals {
+    if let Some(normals) = &ply.normals {
         if let Some(index) = normals
             .iter()
             .position(|n| !n.iter().all(|c| c.is_finite()))
@@ -721,13 +402,14 @@ fn load_ply(path: &Path) -> Result<Mesh, MeshError> {
                 index,
             });
         }
-        orient_faces_to_normals(&positions, &normals, &mut faces);
+        orient_faces_to_normals(&positions, normals, &mut faces);
     }
+    let has_colors = ply.colors.is_some();
     let mut mesh = Mesh::from_parts(
         path,
         positions,
-        if has_normals { normals } else { Vec::new() },
-        if has_colors { colors } else { Vec::new() },
+        ply.normals.unwrap_or_default(),
+        ply.colors.unwrap_or_default(),
         faces,
         true,
     )?;

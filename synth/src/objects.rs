@@ -42,11 +42,15 @@ fn short(x: f32) -> f64 {
 /// asymmetric with null mirror numbers.
 pub fn choose_colorcode(info: &ModelInfo, obj: &SceneObject) -> ColorCodeChoice {
     use sccn_core::colorcode::symmetry::{
-        MirrorFitParams, fit_mirror_symmetry, is_mirror_symmetric,
+        MirrorFitParams, fit_mirror_symmetry_with_scratch, is_mirror_symmetric,
     };
     use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec, IDENTITY};
     let points = &obj.mesh.positions;
-    let fit = fit_mirror_symmetry(points, &MirrorFitParams::default()).ok();
+    // The scratch (a copy of the vertices sorted by x) speeds up the nearest-vertex search; the
+    // core guarantees the same fit, bit for bit, as `fit_mirror_symmetry`.
+    let mut scratch = vec![[0.0f32; 3]; points.len()];
+    let fit =
+        fit_mirror_symmetry_with_scratch(points, &MirrorFitParams::default(), &mut scratch).ok();
     let symmetric = fit
         .as_ref()
         .filter(|f| is_mirror_symmetric(f, MIRROR_TOLERANCE_MM));
@@ -110,7 +114,7 @@ pub fn sccn_objects_json(
     contour_threshold: u32,
 ) -> String {
     use rayon::prelude::*;
-    // The mirror fits take about a second per LM-O mesh: one object per core, in order.
+    // One mirror fit per object, in parallel (tens of ms per LM-O mesh), results in order.
     let choices: Vec<Option<(&SceneObject, &ModelInfo, ColorCodeChoice)>> = objects
         .par_iter()
         .map(|o| {

@@ -7,6 +7,7 @@
 //! coverage is exact: a shared edge is covered by both of its triangles (never a crack), and the
 //! result is the same on every machine. Pixel (u, v) is sampled at its centre (u + 0.5, v + 0.5).
 
+use crate::boximage::BoxImage;
 use crate::mesh::Mesh;
 
 /// Fixed-point sub-pixel bits of screen positions.
@@ -116,8 +117,9 @@ pub struct RenderItem<'a> {
 /// The full silhouette of one item, as if rendered alone.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Silhouette {
-    /// In-image mask, `width * height`, 1 = covered.
-    pub mask: Vec<u8>,
+    /// In-image mask (`width x height`, stored over a box that holds every covered pixel),
+    /// 255 = covered, 0 = not.
+    pub mask: BoxImage<u8>,
     /// Covered pixels on the 3x canvas (includes the part outside the image).
     pub px_count_all: u64,
     /// Covered pixels inside the image.
@@ -172,22 +174,38 @@ impl Frame {
         items: &[RenderItem<'_>],
         i: usize,
     ) -> Option<Fragment> {
+        let (u, v) = ((i % self.width) as f64 + 0.5, (i / self.width) as f64 + 0.5);
+        let ray = [
+            (u - camera.cx) / camera.fx,
+            (v - camera.cy) / camera.fy,
+            1.0,
+        ];
+        self.fragment_on_ray(items, i, ray)
+    }
+
+    /// [`Frame::fragment`] with the ray direction of the pixel given: `[(u + 0.5 - cx) / fx,
+    /// (v + 0.5 - cy) / fy, 1]` (what [`pixel_rays`] computes once per column and row).
+    #[inline]
+    pub fn fragment_on_ray(
+        &self,
+        items: &[RenderItem<'_>],
+        i: usize,
+        d: [f64; 3],
+    ) -> Option<Fragment> {
         let it = *self.item.get(i)?;
         if it == NO_ITEM {
             return None;
         }
         let item = it as usize;
-        let face = *items.get(item)?.mesh.faces.get(self.face[i] as usize)?;
-        let cam = &self.cam_vertices[item];
-        let (u, v) = ((i % self.width) as f64 + 0.5, (i / self.width) as f64 + 0.5);
-        let d = [
-            (u - camera.cx) / camera.fx,
-            (v - camera.cy) / camera.fy,
-            1.0,
-        ];
-        let p0 = cam[face[0] as usize];
-        let p1 = cam[face[1] as usize];
-        let p2 = cam[face[2] as usize];
+        let face = *items
+            .get(item)?
+            .mesh
+            .faces
+            .get(*self.face.get(i)? as usize)?;
+        let cam = self.cam_vertices.get(item)?;
+        let p0 = *cam.get(face[0] as usize)?;
+        let p1 = *cam.get(face[1] as usize)?;
+        let p2 = *cam.get(face[2] as usize)?;
         let e1 = sub(p1, p0);
         let e2 = sub(p2, p0);
         // Moller-Trumbore with the ray origin at the camera centre.
@@ -209,6 +227,18 @@ impl Frame {
             weights_f64: [b0, b1, b2],
         })
     }
+}
+
+/// The x and y components of the rays through the pixel centres: `(u + 0.5 - cx) / fx` for
+/// every column u and `(v + 0.5 - cy) / fy` for every row v (the ray is `[x, y, 1]`).
+pub fn pixel_rays(camera: &Camera) -> (Vec<f64>, Vec<f64>) {
+    let xs = (0..camera.width)
+        .map(|u| (u as f64 + 0.5 - camera.cx) / camera.fx)
+        .collect();
+    let ys = (0..camera.height)
+        .map(|v| (v as f64 + 0.5 - camera.cy) / camera.fy)
+        .collect();
+    (xs, ys)
 }
 
 #[inline]
@@ -233,11 +263,26 @@ fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 /// Scratch silhouette canvas of 3W x 3H (offset W, H), reused between items.
 struct Canvas {
     w3: usize,
-    h3: usize,
     ox: i64,
     oy: i64,
     data: Vec<u8>,
 }
+
+/// A vertex in screen space: fixed-point position (1/256 px; |x|, |y| < 2^31 because projected
+/// positions beyond [`MAX_SCREEN_PX`] are dropped). `x == i32::MIN` marks a vertex that is too
+/// near the camera or too far off screen (its triangles are dropped). 8 bytes, so that the face
+/// pass over a large mesh touches few cache lines; 1/z is kept apart.
+#[derive(Clone, Copy, Debug)]
+struct ScreenVertex {
+    x: i32,
+    y: i32,
+}
+
+const DROPPED: i32 = i32::MIN;
+const DROPPED_VERTEX: ScreenVertex = ScreenVertex {
+    x: DROPPED,
+    y: DROPPED,
+};
 
 /// Rasterises the items in order into one frame (nearest surface wins; ties keep the earlier
 /// item). Items drawn later never change earlier silhouettes.
@@ -254,141 +299,60 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
         silhouettes: Vec::with_capacity(items.len()),
     };
     let need_canvas = items.iter().any(|it| it.silhouette);
+    // The canvas comes back all zero (each silhouette clears what it set), so it is kept per
+    // thread and reused; one that is missing (first use, or lost to a panic) or of another size
+    // is made afresh.
+    let mut data = if need_canvas {
+        CANVAS.with(|c| std::mem::take(&mut *c.borrow_mut()))
+    } else {
+        Vec::new()
+    };
+    if need_canvas && data.len() != 9 * n {
+        data = vec![0u8; 9 * n];
+    }
     let mut canvas = Canvas {
         w3: 3 * w,
-        h3: 3 * h,
         ox: w as i64,
         oy: h as i64,
-        data: if need_canvas {
-            vec![0u8; 9 * n]
-        } else {
-            Vec::new()
-        },
+        data,
     };
-    let mut sx: Vec<i64> = Vec::new();
-    let mut sy: Vec<i64> = Vec::new();
-    let mut wz: Vec<f32> = Vec::new();
+    let (mut screen, mut inv_z, mut kept) = SCRATCH.with(|s| std::mem::take(&mut *s.borrow_mut()));
     for (index, it) in items.iter().enumerate().take(NO_ITEM as usize) {
         let mesh = it.mesh;
-        let nv = mesh.positions.len();
-        let mut cam = Vec::with_capacity(nv);
-        sx.clear();
-        sy.clear();
-        wz.clear();
-        for p in &mesh.positions {
-            let c = it
-                .pose
-                .apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
-            cam.push(c);
-            if c[2] >= NEAR_MM {
-                let uv = camera.project(c);
-                if uv[0].abs() < MAX_SCREEN_PX && uv[1].abs() < MAX_SCREEN_PX {
-                    sx.push(fixed_round(uv[0] * SUBPIXEL));
-                    sy.push(fixed_round(uv[1] * SUBPIXEL));
-                    wz.push((1.0 / c[2]) as f32);
-                    continue;
-                }
-            }
-            sx.push(i64::MIN);
-            sy.push(i64::MIN);
-            wz.push(0.0);
-        }
-        // Region of pixels this item may touch: the 3x canvas for silhouettes, else the image.
-        let (rx0, ry0, rx1, ry1) = if it.silhouette {
-            (-(w as i64), -(h as i64), 2 * w as i64, 2 * h as i64)
+        let mut cam = Vec::with_capacity(mesh.positions.len());
+        screen.clear();
+        cam.extend(mesh.positions.iter().map(|p| {
+            it.pose
+                .apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+        }));
+        // Projection, branch-free (the divisions vectorise): vertices too near the camera or
+        // projected too far off screen are dropped afterwards.
+        screen.extend(cam.iter().map(|&c| {
+            let uv = camera.project(c);
+            let usable =
+                c[2] >= NEAR_MM && uv[0].abs() < MAX_SCREEN_PX && uv[1].abs() < MAX_SCREEN_PX;
+            let sv = ScreenVertex {
+                x: fixed_round(uv[0] * SUBPIXEL) as i32,
+                y: fixed_round(uv[1] * SUBPIXEL) as i32,
+            };
+            if usable { sv } else { DROPPED_VERTEX }
+        }));
+        inv_z.clear();
+        inv_z.extend(cam.iter().map(|c| (1.0 / c[2]) as f32));
+        let raster = if it.silhouette {
+            raster_faces::<true>
         } else {
-            (0, 0, w as i64, h as i64)
+            raster_faces::<false>
         };
-        let mut touched = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
-        for (fi, f) in mesh.faces.iter().enumerate() {
-            let mut idx = [f[0] as usize, f[1] as usize, f[2] as usize];
-            if idx.iter().any(|&k| sx[k] == i64::MIN) {
-                continue;
-            }
-            let (x0, y0) = (sx[idx[0]], sy[idx[0]]);
-            let (x1, y1) = (sx[idx[1]], sy[idx[1]]);
-            let (x2, y2) = (sx[idx[2]], sy[idx[2]]);
-            let area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0);
-            if area == 0 {
-                continue;
-            }
-            // With y down, a counter-clockwise (outward) face seen from the front has area < 0.
-            let swapped = area < 0;
-            if !swapped && mesh.cull_back_faces {
-                continue;
-            }
-            if swapped {
-                idx.swap(1, 2);
-            }
-            let area = area.abs();
-            let (x0, y0) = (sx[idx[0]], sy[idx[0]]);
-            let (x1, y1) = (sx[idx[1]], sy[idx[1]]);
-            let (x2, y2) = (sx[idx[2]], sy[idx[2]]);
-            let minx = x0.min(x1).min(x2);
-            let maxx = x0.max(x1).max(x2);
-            let miny = y0.min(y1).min(y2);
-            let maxy = y0.max(y1).max(y2);
-            // Pixels whose centre u*256+128 lies in [min, max].
-            let u0 = (minx - HALF + (1 << SUBPIXEL_BITS) - 1).div_euclid(1 << SUBPIXEL_BITS);
-            let u1 = (maxx - HALF).div_euclid(1 << SUBPIXEL_BITS);
-            let v0 = (miny - HALF + (1 << SUBPIXEL_BITS) - 1).div_euclid(1 << SUBPIXEL_BITS);
-            let v1 = (maxy - HALF).div_euclid(1 << SUBPIXEL_BITS);
-            let u0 = u0.max(rx0);
-            let u1 = u1.min(rx1 - 1);
-            let v0 = v0.max(ry0);
-            let v1 = v1.min(ry1 - 1);
-            if u0 > u1 || v0 > v1 {
-                continue;
-            }
-            let inv_area = 1.0 / area as f32;
-            let (w0, w1, w2) = (wz[idx[0]], wz[idx[1]], wz[idx[2]]);
-            // Edge functions E_ab(p) = (bx - ax)(py - ay) - (by - ay)(px - ax), at the centre of
-            // pixel (u0, v): all >= 0 inside (area > 0 after the swap).
-            let px0 = (u0 << SUBPIXEL_BITS) + HALF;
-            let step = 1i64 << SUBPIXEL_BITS;
-            let e12_dx = -(y2 - y1) * step;
-            let e20_dx = -(y0 - y2) * step;
-            let e01_dx = -(y1 - y0) * step;
-            let mut row_touched = false;
-            for v in v0..=v1 {
-                let py = (v << SUBPIXEL_BITS) + HALF;
-                let mut e12 = (x2 - x1) * (py - y1) - (y2 - y1) * (px0 - x1);
-                let mut e20 = (x0 - x2) * (py - y2) - (y0 - y2) * (px0 - x2);
-                let mut e01 = (x1 - x0) * (py - y0) - (y1 - y0) * (px0 - x0);
-                let in_rows = v >= 0 && v < h as i64;
-                for u in u0..=u1 {
-                    if e12 >= 0 && e20 >= 0 && e01 >= 0 {
-                        row_touched = true;
-                        if it.silhouette {
-                            let ci =
-                                (v + canvas.oy) as usize * canvas.w3 + (u + canvas.ox) as usize;
-                            canvas.data[ci] = 1;
-                        }
-                        if in_rows && u >= 0 && u < w as i64 {
-                            let l0 = e12 as f32 * inv_area;
-                            let l1 = e20 as f32 * inv_area;
-                            let l2 = e01 as f32 * inv_area;
-                            let iz = l0 * w0 + l1 * w1 + l2 * w2;
-                            let pi = v as usize * w + u as usize;
-                            if iz > frame.inv_z[pi] {
-                                frame.inv_z[pi] = iz;
-                                frame.item[pi] = index as u16;
-                                frame.face[pi] = fi as u32;
-                            }
-                        }
-                    }
-                    e12 += e12_dx;
-                    e20 += e20_dx;
-                    e01 += e01_dx;
-                }
-            }
-            if row_touched {
-                touched.0 = touched.0.min(u0);
-                touched.1 = touched.1.min(v0);
-                touched.2 = touched.2.max(u1);
-                touched.3 = touched.3.max(v1);
-            }
-        }
+        let touched = raster(
+            mesh,
+            (&screen, &inv_z),
+            &mut kept,
+            index as u16,
+            (w, h),
+            &mut frame,
+            &mut canvas,
+        );
         let sil = if it.silhouette {
             Some(collect_silhouette(&mut canvas, touched, w, h))
         } else {
@@ -397,7 +361,168 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
         frame.silhouettes.push(sil);
         frame.cam_vertices.push(cam);
     }
+    if need_canvas {
+        CANVAS.with(|c| *c.borrow_mut() = canvas.data);
+    }
+    SCRATCH.with(|s| *s.borrow_mut() = (screen, inv_z, kept));
     frame
+}
+
+thread_local! {
+    /// The all-zero 3x silhouette canvas of [`rasterize`], reused per thread.
+    static CANVAS: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// Per-item scratch of [`rasterize`] (screen vertices, their 1/z, kept faces), reused per
+    /// thread.
+    #[allow(clippy::type_complexity)]
+    static SCRATCH: std::cell::RefCell<(Vec<ScreenVertex>, Vec<f32>, Vec<u32>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+}
+
+/// The pixel box (u0, v0, u1, v1) of the centres u*256+128, v*256+128 that lie in the fixed-point
+/// bounding box of a triangle, clipped to the region [rx0, rx1) x [ry0, ry1) (empty when
+/// u0 > u1 or v0 > v1).
+#[inline(always)]
+fn pixel_box(
+    [(x0, y0), (x1, y1), (x2, y2)]: [(i64, i64); 3],
+    (rx0, ry0, rx1, ry1): (i64, i64, i64, i64),
+) -> (i64, i64, i64, i64) {
+    let (minx, maxx) = (x0.min(x1).min(x2), x0.max(x1).max(x2));
+    let (miny, maxy) = (y0.min(y1).min(y2), y0.max(y1).max(y2));
+    let u0 = (minx - HALF + (1 << SUBPIXEL_BITS) - 1) >> SUBPIXEL_BITS;
+    let u1 = (maxx - HALF) >> SUBPIXEL_BITS;
+    let v0 = (miny - HALF + (1 << SUBPIXEL_BITS) - 1) >> SUBPIXEL_BITS;
+    let v1 = (maxy - HALF) >> SUBPIXEL_BITS;
+    (u0.max(rx0), v0.max(ry0), u1.min(rx1 - 1), v1.min(ry1 - 1))
+}
+
+/// Rasterises the faces of one item into the frame (and, with `SIL`, its silhouette into the
+/// 3x canvas). Returns the box (u0, v0, u1, v1) of the triangles that covered a pixel.
+///
+/// First a branch-free pass lists the faces that can cover a pixel centre (both vertices
+/// usable, non-degenerate, front-facing or two-sided, non-empty pixel box): most faces of a
+/// detailed mesh are culled or smaller than a pixel, and deciding that without branches avoids
+/// a misprediction per face. Then the listed faces are rasterised in order.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn raster_faces<const SIL: bool>(
+    mesh: &Mesh,
+    (screen, inv_z): (&[ScreenVertex], &[f32]),
+    kept: &mut Vec<u32>,
+    index: u16,
+    (w, h): (usize, usize),
+    frame: &mut Frame,
+    canvas: &mut Canvas,
+) -> (i64, i64, i64, i64) {
+    // Region of pixels this item may touch: the 3x canvas for silhouettes, else the image.
+    let region = if SIL {
+        (-(w as i64), -(h as i64), 2 * w as i64, 2 * h as i64)
+    } else {
+        (0, 0, w as i64, h as i64)
+    };
+    let (wi, hi) = (w as i64, h as i64);
+    let vertex = |k: u32| *screen.get(k as usize).unwrap_or(&DROPPED_VERTEX);
+    // Pass 1 (branch-free). Wrapping arithmetic: with a dropped vertex the numbers are garbage
+    // (and the face is not kept); with usable ones nothing overflows (|x|, |y| < 2^28).
+    kept.clear();
+    kept.resize(mesh.faces.len(), 0);
+    let mut nk = 0usize;
+    for (fi, f) in mesh.faces.iter().enumerate() {
+        let (s0, s1, s2) = (vertex(f[0]), vertex(f[1]), vertex(f[2]));
+        let usable = (s0.x != DROPPED) & (s1.x != DROPPED) & (s2.x != DROPPED);
+        let (x0, y0) = (i64::from(s0.x), i64::from(s0.y));
+        let (x1, y1) = (i64::from(s1.x), i64::from(s1.y));
+        let (x2, y2) = (i64::from(s2.x), i64::from(s2.y));
+        let area = (x1.wrapping_sub(x0))
+            .wrapping_mul(y2.wrapping_sub(y0))
+            .wrapping_sub((x2.wrapping_sub(x0)).wrapping_mul(y1.wrapping_sub(y0)));
+        // With y down, a counter-clockwise (outward) face seen from the front has area < 0.
+        let facing = (area < 0) | (!mesh.cull_back_faces & (area != 0));
+        let (u0, v0, u1, v1) = pixel_box([(x0, y0), (x1, y1), (x2, y2)], region);
+        let keep = usable & facing & (u0 <= u1) & (v0 <= v1);
+        if let Some(slot) = kept.get_mut(nk) {
+            *slot = fi as u32;
+        }
+        nk += usize::from(keep);
+    }
+    kept.truncate(nk);
+    // Pass 2: the listed faces, in order.
+    let mut touched = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+    for &fi in kept.iter() {
+        let Some(f) = mesh.faces.get(fi as usize) else {
+            continue;
+        };
+        let (s0, s1, s2) = (vertex(f[0]), vertex(f[1]), vertex(f[2]));
+        let (x0, y0) = (i64::from(s0.x), i64::from(s0.y));
+        let (x1, y1) = (i64::from(s1.x), i64::from(s1.y));
+        let (x2, y2) = (i64::from(s2.x), i64::from(s2.y));
+        let area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0);
+        let swapped = area < 0;
+        let (i1, i2, x1, y1, x2, y2) = if swapped {
+            (f[2], f[1], x2, y2, x1, y1)
+        } else {
+            (f[1], f[2], x1, y1, x2, y2)
+        };
+        let area = area.abs();
+        let (u0, v0, u1, v1) = pixel_box([(x0, y0), (x1, y1), (x2, y2)], region);
+        let inv_area = 1.0 / area as f32;
+        let z = |k: u32| inv_z.get(k as usize).copied().unwrap_or(0.0);
+        let (w0, w1, w2) = (z(f[0]), z(i1), z(i2));
+        // Edge functions E_ab(p) = (bx - ax)(py - ay) - (by - ay)(px - ax), at the centre of
+        // pixel (u0, v): all >= 0 inside (area > 0 after the swap).
+        let px0 = (u0 << SUBPIXEL_BITS) + HALF;
+        let step = 1i64 << SUBPIXEL_BITS;
+        let e12_dx = -(y2 - y1) * step;
+        let e20_dx = -(y0 - y2) * step;
+        let e01_dx = -(y1 - y0) * step;
+        // Columns of the box inside the image (the z-buffer part).
+        let (iu0, iu1) = (u0.max(0), u1.min(wi - 1));
+        let mut row_touched = false;
+        for v in v0..v1 + 1 {
+            let py = (v << SUBPIXEL_BITS) + HALF;
+            let mut e12 = (x2 - x1) * (py - y1) - (y2 - y1) * (px0 - x1);
+            let mut e20 = (x0 - x2) * (py - y2) - (y0 - y2) * (px0 - x2);
+            let mut e01 = (x1 - x0) * (py - y0) - (y1 - y0) * (px0 - x0);
+            let in_rows = v >= 0 && v < hi;
+            let crow = if SIL {
+                (v + canvas.oy) as usize * canvas.w3
+            } else {
+                0
+            };
+            let zrow = if in_rows { v as usize * w } else { 0 };
+            for u in u0..u1 + 1 {
+                if e12 >= 0 && e20 >= 0 && e01 >= 0 {
+                    row_touched = true;
+                    if SIL && let Some(c) = canvas.data.get_mut(crow + (u + canvas.ox) as usize) {
+                        *c = 1;
+                    }
+                    if in_rows && u >= iu0 && u <= iu1 {
+                        let l0 = e12 as f32 * inv_area;
+                        let l1 = e20 as f32 * inv_area;
+                        let l2 = e01 as f32 * inv_area;
+                        let iz = l0 * w0 + l1 * w1 + l2 * w2;
+                        let pi = zrow + u as usize;
+                        if let Some(z) = frame.inv_z.get_mut(pi)
+                            && iz > *z
+                        {
+                            *z = iz;
+                            frame.item[pi] = index;
+                            frame.face[pi] = fi;
+                        }
+                    }
+                }
+                e12 += e12_dx;
+                e20 += e20_dx;
+                e01 += e01_dx;
+            }
+        }
+        if row_touched {
+            touched.0 = touched.0.min(u0);
+            touched.1 = touched.1.min(v0);
+            touched.2 = touched.2.max(u1);
+            touched.3 = touched.3.max(v1);
+        }
+    }
+    touched
 }
 
 /// Counts and clears the canvas region an item touched; returns its silhouette.
@@ -407,31 +532,37 @@ fn collect_silhouette(
     w: usize,
     h: usize,
 ) -> Silhouette {
-    let mut mask = vec![0u8; w * h];
+    let mut mask = BoxImage::zeros(w, h, touched.0, touched.1, touched.2, touched.3);
     let mut all = 0u64;
     let mut valid = 0u64;
     let (mut bx0, mut by0, mut bx1, mut by1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
     if touched.0 <= touched.2 {
         for v in touched.1..=touched.3 {
             let row = (v + canvas.oy) as usize * canvas.w3;
-            for u in touched.0..=touched.2 {
-                let ci = row + (u + canvas.ox) as usize;
-                if canvas.data[ci] != 0 {
-                    canvas.data[ci] = 0;
+            let lo = row + (touched.0 + canvas.ox) as usize;
+            let hi = row + (touched.2 + canvas.ox) as usize;
+            let Some(cells) = canvas.data.get_mut(lo..=hi) else {
+                continue;
+            };
+            let in_rows = v >= 0 && (v as usize) < h;
+            for (u, c) in (touched.0..).zip(cells.iter_mut()) {
+                if *c != 0 {
+                    *c = 0;
                     all += 1;
                     bx0 = bx0.min(u);
                     by0 = by0.min(v);
                     bx1 = bx1.max(u);
                     by1 = by1.max(v);
-                    if u >= 0 && v >= 0 && (u as usize) < w && (v as usize) < h {
+                    if in_rows && u >= 0 && (u as usize) < w {
                         valid += 1;
-                        mask[v as usize * w + u as usize] = 1;
+                        if let Some(i) = mask.index(u as usize, v as usize) {
+                            mask.data[i] = 255;
+                        }
                     }
                 }
             }
         }
     }
-    let _ = canvas.h3;
     let bbox_obj = if all > 0 {
         [bx0, by0, bx1 - bx0, by1 - by0]
     } else {
@@ -587,7 +718,7 @@ pub(crate) mod tests {
             for u in 0..w {
                 let c = [u as f64 + 0.5, v as f64 + 0.5];
                 let d = hull_distance(&h, c);
-                let m = sil.mask[v * w + u] != 0;
+                let m = sil.mask.pixel(u, v) != 0;
                 let visible = frame.item[v * w + u] != NO_ITEM;
                 assert_eq!(m, visible, "full mask and z-buffer disagree at ({u}, {v})");
                 if d > 0.01 {
@@ -685,7 +816,7 @@ pub(crate) mod tests {
         let visible0 = frame.item.iter().filter(|&&i| i == 0).count() as u64;
         assert!(visible0 < s0.px_count_valid);
         let hidden = (0..frame.item.len())
-            .filter(|&i| s0.mask[i] != 0 && frame.item[i] == 1)
+            .filter(|&i| s0.mask.at(i) != 0 && frame.item[i] == 1)
             .count() as u64;
         assert_eq!(visible0 + hidden, s0.px_count_valid);
     }

@@ -6,8 +6,9 @@
 //! depends only on its seed (not on the thread that renders it).
 
 use crate::bop::{GtInfo, calc_2d_bbox};
+use crate::boximage::BoxImage;
 use crate::mesh::Mesh;
-use crate::raster::{Camera, NO_ITEM, Pose, RenderItem, rasterize};
+use crate::raster::{Camera, NO_ITEM, Pose, RenderItem, pixel_rays, rasterize};
 use crate::rng::Rng;
 
 /// Why an image could not be made.
@@ -23,9 +24,6 @@ pub enum SceneError {
     /// The contour stage of the core refused the image.
     #[error("contour map failed: {0}")]
     Contour(String),
-    /// JPEG encoding/decoding of the augmentation failed.
-    #[error("jpeg augmentation failed: {0}")]
-    Jpeg(String),
 }
 
 /// A ground-truth object: a BOP model with its id and the box its coord image spans.
@@ -151,12 +149,12 @@ pub struct InstanceGt {
     pub obj_id: u32,
     /// Model-to-camera pose.
     pub pose: Pose,
-    /// Full silhouette, 0/255, width x height.
-    pub mask: Vec<u8>,
-    /// Visible part, 0/255.
-    pub mask_visib: Vec<u8>,
-    /// Coord image, 3 x u16 per pixel (INTERFACES.md), 0 outside mask_visib.
-    pub coord: Vec<u16>,
+    /// Full silhouette, 0/255, width x height (stored over the silhouette's box).
+    pub mask: BoxImage<u8>,
+    /// Visible part, 0/255 (same box as `mask`).
+    pub mask_visib: BoxImage<u8>,
+    /// Coord image, 3 x u16 per pixel (INTERFACES.md), 0 outside mask_visib (same box).
+    pub coord: BoxImage<[u16; 3]>,
     /// BOP `scene_gt_info` entry.
     pub info: GtInfo,
 }
@@ -326,25 +324,59 @@ fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut 
     let (x0, y0) = (x0 as f32, y0 as f32);
     let maxx = (photo.width - 1) as f32;
     let maxy = (photo.height - 1) as f32;
-    for v in 0..h {
-        let fy = (y0 + (v as f32 + 0.5) * sy - 0.5).clamp(0.0, maxy);
-        let yi = fy as usize;
-        let ay = fy - yi as f32;
-        let yj = (yi + 1).min(photo.height - 1);
-        for u in 0..w {
+    // Per output column: the two source columns (as sample offsets) and the weight.
+    let cols: Vec<(usize, usize, f32)> = (0..w)
+        .map(|u| {
             let uu = if flip { w - 1 - u } else { u };
             let fx = (x0 + (uu as f32 + 0.5) * sx - 0.5).clamp(0.0, maxx);
             let xi = fx as usize;
             let ax = fx - xi as f32;
             let xj = (xi + 1).min(photo.width - 1);
-            let p =
-                |x: usize, y: usize, c: usize| f32::from(photo.data[3 * (y * photo.width + x) + c]);
-            let o = 3 * (v * w + u);
+            (3 * xi, 3 * xj, ax)
+        })
+        .collect();
+    let stride = 3 * photo.width;
+    // Source row y interpolated horizontally at every output column: a + (b - a) * ax. Output
+    // rows mostly share source rows with their neighbours, so the last two are kept.
+    let horizontal = |y: usize, out: &mut [f32]| {
+        let Some(r) = photo.data.get(y * stride..(y + 1) * stride) else {
+            return;
+        };
+        for (o, &(xi, xj, ax)) in out.chunks_exact_mut(3).zip(&cols) {
+            let (Some(p), Some(q)) = (r.get(xi..xi + 3), r.get(xj..xj + 3)) else {
+                continue;
+            };
             for c in 0..3 {
-                let top = p(xi, yi, c) + (p(xj, yi, c) - p(xi, yi, c)) * ax;
-                let bot = p(xi, yj, c) + (p(xj, yj, c) - p(xi, yj, c)) * ax;
-                out[o + c] = top + (bot - top) * ay;
+                let (a, b) = (f32::from(p[c]), f32::from(q[c]));
+                o[c] = a + (b - a) * ax;
             }
+        }
+    };
+    let mut cache: [(usize, Vec<f32>); 2] = [
+        (usize::MAX, vec![0.0; 3 * w]),
+        (usize::MAX, vec![0.0; 3 * w]),
+    ];
+    for (v, orow) in out.chunks_exact_mut(3 * w).enumerate().take(h) {
+        let fy = (y0 + (v as f32 + 0.5) * sy - 0.5).clamp(0.0, maxy);
+        let yi = fy as usize;
+        let ay = fy - yi as f32;
+        let yj = (yi + 1).min(photo.height - 1);
+        let slot = |cache: &[(usize, Vec<f32>); 2], y: usize| cache.iter().position(|c| c.0 == y);
+        let ki = slot(&cache, yi).unwrap_or_else(|| {
+            let k = usize::from(cache[0].0 == yj);
+            horizontal(yi, &mut cache[k].1);
+            cache[k].0 = yi;
+            k
+        });
+        let kj = slot(&cache, yj).unwrap_or_else(|| {
+            let k = 1 - ki;
+            horizontal(yj, &mut cache[k].1);
+            cache[k].0 = yj;
+            k
+        });
+        let (top, bot) = (&cache[ki].1, &cache[kj].1);
+        for ((o, &t), &b) in orow.iter_mut().zip(top).zip(bot) {
+            *o = t + (b - t) * ay;
         }
     }
 }
@@ -366,25 +398,54 @@ fn value_noise(
     let grid: Vec<[f32; 3]> = (0..gw * gh).map(|_| random_color(rng)).collect();
     let scale = cells as f32 / w as f32;
     let off = if centred { 127.5 } else { 0.0 };
-    for v in 0..h {
+    // Per column: grid cell and weight (the same for every row).
+    let cols: Vec<(usize, f32)> = (0..w)
+        .map(|u| {
+            let gx = u as f32 * scale;
+            let xi = (gx as usize).min(gw - 2);
+            (xi, gx - xi as f32)
+        })
+        .collect();
+    // Grid row y interpolated horizontally at every column: a + (b - a) * ax (kept while the
+    // output rows stay in one grid cell).
+    let horizontal = |y: usize, out: &mut [f32]| {
+        let Some(g) = grid.get(y * gw..(y + 1) * gw) else {
+            return;
+        };
+        for (o, &(xi, ax)) in out.chunks_exact_mut(3).zip(&cols) {
+            let (a3, b3) = (g[xi], g[xi + 1]);
+            for c in 0..3 {
+                o[c] = a3[c] + (b3[c] - a3[c]) * ax;
+            }
+        }
+    };
+    let (mut top, mut bot) = (vec![0.0f32; 3 * w], vec![0.0f32; 3 * w]);
+    let mut cached = usize::MAX;
+    for (v, orow) in out.chunks_exact_mut(3 * w).enumerate().take(h) {
         let gy = v as f32 * scale;
         let yi = (gy as usize).min(gh - 2);
         let ay = gy - yi as f32;
-        for u in 0..w {
-            let gx = u as f32 * scale;
-            let xi = (gx as usize).min(gw - 2);
-            let ax = gx - xi as f32;
-            let o = 3 * (v * w + u);
-            for c in 0..3 {
-                let a = grid[yi * gw + xi][c];
-                let b = grid[yi * gw + xi + 1][c];
-                let d = grid[(yi + 1) * gw + xi][c];
-                let e = grid[(yi + 1) * gw + xi + 1][c];
-                let top = a + (b - a) * ax;
-                let bot = d + (e - d) * ax;
-                out[o + c] += amp * (top + (bot - top) * ay - off);
-            }
+        if yi != cached {
+            horizontal(yi, &mut top);
+            horizontal(yi + 1, &mut bot);
+            cached = yi;
         }
+        for ((o, &t), &b) in orow.iter_mut().zip(&top).zip(&bot) {
+            *o += amp * (t + (b - t) * ay - off);
+        }
+    }
+}
+
+/// `libm::floorf(x) as i64` for every f32 (NaN gives 0, out-of-range values saturate like the
+/// cast): the truncating cast, one less for negative non-integers; no call into the software
+/// `floorf`.
+#[inline]
+fn floor_i64(x: f32) -> i64 {
+    let t = x as i64;
+    if (t as f32) > x {
+        t.saturating_sub(1)
+    } else {
+        t
     }
 }
 
@@ -412,11 +473,8 @@ fn procedural_background(rng: &mut Rng, w: usize, h: usize, out: &mut [f32]) {
                     let q = -(u as f32) * sa + v as f32 * ca;
                     let t = match kind {
                         1 => (p / span + 0.5).clamp(0.0, 1.0),
-                        2 => (libm::floorf(p / period) as i64).rem_euclid(2) as f32,
-                        _ => {
-                            ((libm::floorf(p / period) as i64 + libm::floorf(q / period) as i64)
-                                .rem_euclid(2)) as f32
-                        }
+                        2 => floor_i64(p / period).rem_euclid(2) as f32,
+                        _ => ((floor_i64(p / period) + floor_i64(q / period)).rem_euclid(2)) as f32,
                     };
                     let o = 3 * (v * w + u);
                     for c in 0..3 {
@@ -474,6 +532,8 @@ fn inside_convex(poly: &[[f32; 2]], x: f32, y: f32) -> bool {
 // ---------------------------------------------------------------------------------------------
 // Camera effects.
 
+/// Separable Gaussian blur of an RGB f32 image (edges replicated). Each output sample is
+/// `sum_j k_j x_j` accumulated from 0 in tap order j = 0..=2r, rows first, then columns.
 #[inline(never)]
 fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
     let radius = libm::ceilf(2.5 * sigma).max(1.0) as usize;
@@ -486,33 +546,57 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
     let s: f32 = k.iter().sum();
     k.iter_mut().for_each(|x| *x /= s);
     let mut tmp = vec![0.0f32; img.len()];
+    let row_len = 3 * w;
+    // Rows: the row padded by `radius` replicated pixels on both sides, then one shifted
+    // multiply-add pass per tap over the whole row (vectorisable, same order per sample).
+    let mut pad = vec![0.0f32; 3 * (w + 2 * radius)];
+    for (src, dst) in img.chunks_exact(row_len).zip(tmp.chunks_exact_mut(row_len)) {
+        let (Some(first), Some(last)) = (src.get(..3), src.get(row_len.saturating_sub(3)..)) else {
+            continue;
+        };
+        for (j, p) in pad.chunks_exact_mut(3).enumerate() {
+            let s = if j < radius {
+                first
+            } else if j >= radius + w {
+                last
+            } else {
+                &src[3 * (j - radius)..3 * (j - radius) + 3]
+            };
+            p.copy_from_slice(s);
+        }
+        for (j, &kj) in k.iter().enumerate() {
+            for (d, &x) in dst.iter_mut().zip(&pad[3 * j..3 * j + row_len]) {
+                *d += kj * x;
+            }
+        }
+    }
+    // Columns: output row v accumulates the clamped rows v - r ..= v + r in tap order.
     let r = radius as isize;
-    for v in 0..h {
-        for u in 0..w {
-            let mut acc = [0.0f32; 3];
-            for (j, kj) in k.iter().enumerate() {
-                let uu = (u as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
-                let o = 3 * (v * w + uu);
-                acc[0] += kj * img[o];
-                acc[1] += kj * img[o + 1];
-                acc[2] += kj * img[o + 2];
+    for (v, dst) in img.chunks_exact_mut(row_len).enumerate() {
+        dst.iter_mut().for_each(|x| *x = 0.0);
+        for (j, &kj) in k.iter().enumerate() {
+            let vv = (v as isize + j as isize - r).clamp(0, h as isize - 1) as usize;
+            let src = &tmp[vv * row_len..(vv + 1) * row_len];
+            for (d, &x) in dst.iter_mut().zip(src) {
+                *d += kj * x;
             }
-            tmp[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
         }
     }
-    for v in 0..h {
-        for u in 0..w {
-            let mut acc = [0.0f32; 3];
-            for (j, kj) in k.iter().enumerate() {
-                let vv = (v as isize + j as isize - r).clamp(0, h as isize - 1) as usize;
-                let o = 3 * (vv * w + u);
-                acc[0] += kj * tmp[o];
-                acc[1] += kj * tmp[o + 1];
-                acc[2] += kj * tmp[o + 2];
-            }
-            img[3 * (v * w + u)..3 * (v * w + u) + 3].copy_from_slice(&acc);
-        }
-    }
+}
+
+/// `x.clamp(0.0, 255.0) as u8` (truncation; NaN gives 0), exactly, without the saturating
+/// float-to-int conversion (which does not vectorise): after the clamp (`max` maps NaN to 0),
+/// adding 2^23 puts round(c) into the low mantissa bits; one less where that rounded up is
+/// trunc(c).
+#[inline(always)]
+fn quantize(x: f32) -> u8 {
+    const TWO_23: f32 = 8_388_608.0;
+    // Not `clamp`: that keeps NaN, and NaN must become 0.
+    #[allow(clippy::manual_clamp)]
+    let c = x.max(0.0).min(255.0);
+    let y = c + TWO_23;
+    let rounded_up = u32::from(y - TWO_23 > c);
+    ((y.to_bits() & 0x1FF) - rounded_up) as u8
 }
 
 /// Approximately normal noise, unit variance: the sum of four uniforms (Irwin-Hall), one
@@ -521,22 +605,8 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
 fn fast_normal(rng: &mut Rng) -> f32 {
     let x = rng.next_u64();
     let s = (x & 0xFFFF) + ((x >> 16) & 0xFFFF) + ((x >> 32) & 0xFFFF) + (x >> 48);
-    (s as f32 * (1.0 / 65536.0) - 2.0) * 1.732_050_8
-}
-
-#[inline(never)]
-fn jpeg_roundtrip(rgb: &[u8], w: usize, h: usize, quality: u8) -> Result<Vec<u8>, SceneError> {
-    let mut buf = Vec::new();
-    let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, quality);
-    image::ImageEncoder::write_image(enc, rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
-        .map_err(|e| SceneError::Jpeg(e.to_string()))?;
-    let img = image::load_from_memory_with_format(&buf, image::ImageFormat::Jpeg)
-        .map_err(|e| SceneError::Jpeg(e.to_string()))?;
-    let rgb = img.to_rgb8();
-    if rgb.width() as usize != w || rgb.height() as usize != h {
-        return Err(SceneError::Jpeg("decoded size differs".into()));
-    }
-    Ok(rgb.into_raw())
+    // s < 2^18: exact through i32 (a plain conversion; u64 -> f32 is a slow path on x86).
+    (s as i32 as f32 * (1.0 / 65536.0) - 2.0) * 1.732_050_8
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -590,6 +660,67 @@ fn normalize_f32(a: [f32; 3]) -> [f32; 3] {
         [a[0] / n, a[1] / n, a[2] / n]
     } else {
         [0.0, 0.0, -1.0]
+    }
+}
+
+/// Shades one visible surface point: ambient + diffuse + Blinn-Phong specular of the material,
+/// albedo from the vertex colours (times the texture), written as RGB in [0, 255] (unclamped).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn shade_pixel(
+    fr: &crate::raster::Fragment,
+    it: &RenderItem<'_>,
+    cv: &[[f64; 3]],
+    r: &[[f32; 3]; 3],
+    m: &Material,
+    light_dir: [f32; 3],
+    light_col: [f32; 3],
+    out: &mut [f32],
+) {
+    let mesh = it.mesh;
+    let [a, b, c] = fr.face.map(|x| x as usize);
+    let [wa, wb, wc] = fr.weights;
+    let lerp3 = |p: &[[f32; 3]]| -> [f32; 3] {
+        [
+            wa * p[a][0] + wb * p[b][0] + wc * p[c][0],
+            wa * p[a][1] + wb * p[b][1] + wc * p[c][1],
+            wa * p[a][2] + wb * p[b][2] + wc * p[c][2],
+        ]
+    };
+    let mut albedo = lerp3(&mesh.colors);
+    if let (Some(tex), false) = (&mesh.texture, mesh.uvs.is_empty()) {
+        let uv = [
+            wa * mesh.uvs[a][0] + wb * mesh.uvs[b][0] + wc * mesh.uvs[c][0],
+            wa * mesh.uvs[a][1] + wb * mesh.uvs[b][1] + wc * mesh.uvs[c][1],
+        ];
+        let t = tex.sample(uv[0], uv[1]);
+        albedo = [albedo[0] * t[0], albedo[1] * t[1], albedo[2] * t[2]];
+    }
+    let nm = lerp3(&mesh.normals);
+    let mut nc = normalize_f32([dot3(r[0], nm), dot3(r[1], nm), dot3(r[2], nm)]);
+    let wf = fr.weights_f64;
+    let pc = [
+        (wf[0] * cv[a][0] + wf[1] * cv[b][0] + wf[2] * cv[c][0]) as f32,
+        (wf[0] * cv[a][1] + wf[1] * cv[b][1] + wf[2] * cv[c][1]) as f32,
+        (wf[0] * cv[a][2] + wf[1] * cv[b][2] + wf[2] * cv[c][2]) as f32,
+    ];
+    let view = normalize_f32([-pc[0], -pc[1], -pc[2]]);
+    if !mesh.cull_back_faces && dot3(nc, view) < 0.0 {
+        nc = [-nc[0], -nc[1], -nc[2]];
+    }
+    let diff = dot3(nc, light_dir).max(0.0);
+    let half = normalize_f32([
+        light_dir[0] + view[0],
+        light_dir[1] + view[1],
+        light_dir[2] + view[2],
+    ]);
+    let mut spec = dot3(nc, half).max(0.0);
+    for _ in 0..m.shininess_log2 {
+        spec *= spec;
+    }
+    let shade = m.ambient + m.diffuse * diff;
+    for (ch, o) in out.iter_mut().enumerate().take(3) {
+        *o = 255.0 * light_col[ch] * (albedo[ch] * m.tint[ch] * shade + m.specular * spec);
     }
 }
 
@@ -698,7 +829,7 @@ pub fn render_image(
     }
 
     // 4. Geometry.
-    let frame = rasterize(camera, &items);
+    let mut frame = rasterize(camera, &items);
 
     // 5. Cut-and-paste occluders over ground-truth objects.
     let mut occluders: Vec<Occluder> = Vec::new();
@@ -806,8 +937,14 @@ pub fn render_image(
 
     // 6. Shading and ground truth of visible pixels.
     let n_gt = gt_items.len();
-    let mut mask_visib: Vec<Vec<u8>> = vec![vec![0u8; n]; n_gt];
-    let mut coord: Vec<Vec<u16>> = vec![vec![0u16; 3 * n]; n_gt];
+    let empty = BoxImage::<u8>::empty(w, h);
+    let sil_box = |k: usize| frame.silhouettes[k].as_ref().map_or(&empty, |s| &s.mask);
+    let mut mask_visib: Vec<BoxImage<u8>> = (0..n_gt)
+        .map(|k| BoxImage::zeros_like(sil_box(k)))
+        .collect();
+    let mut coord: Vec<BoxImage<[u16; 3]>> = (0..n_gt)
+        .map(|k| BoxImage::zeros_like(sil_box(k)))
+        .collect();
     let mut visib_box: Vec<(i64, i64, i64, i64, u64)> =
         vec![(i64::MAX, i64::MAX, i64::MIN, i64::MIN, 0); n_gt];
     let rot32: Vec<[[f32; 3]; 3]> = items
@@ -821,91 +958,53 @@ pub fn render_image(
             ]
         })
         .collect();
-    for i in 0..n {
-        if occluded[i] {
-            continue;
-        }
-        let Some(fr) = frame.fragment(camera, &items, i) else {
-            continue;
-        };
-        let it = &items[fr.item];
-        let mesh = it.mesh;
-        let [a, b, c] = [
-            fr.face[0] as usize,
-            fr.face[1] as usize,
-            fr.face[2] as usize,
-        ];
-        let [wa, wb, wc] = fr.weights;
-        let lerp3 = |p: &[[f32; 3]]| -> [f32; 3] {
-            [
-                wa * p[a][0] + wb * p[b][0] + wc * p[c][0],
-                wa * p[a][1] + wb * p[b][1] + wc * p[c][1],
-                wa * p[a][2] + wb * p[b][2] + wc * p[c][2],
-            ]
-        };
-        let mut albedo = lerp3(&mesh.colors);
-        if let (Some(tex), false) = (&mesh.texture, mesh.uvs.is_empty()) {
-            let uv = [
-                wa * mesh.uvs[a][0] + wb * mesh.uvs[b][0] + wc * mesh.uvs[c][0],
-                wa * mesh.uvs[a][1] + wb * mesh.uvs[b][1] + wc * mesh.uvs[c][1],
-            ];
-            let t = tex.sample(uv[0], uv[1]);
-            albedo = [albedo[0] * t[0], albedo[1] * t[1], albedo[2] * t[2]];
-        }
-        let nm = lerp3(&mesh.normals);
-        let r = &rot32[fr.item];
-        let mut nc = normalize_f32([dot3(r[0], nm), dot3(r[1], nm), dot3(r[2], nm)]);
-        let cv = &frame.cam_vertices[fr.item];
-        let pc = [
-            (fr.weights_f64[0] * cv[a][0]
-                + fr.weights_f64[1] * cv[b][0]
-                + fr.weights_f64[2] * cv[c][0]) as f32,
-            (fr.weights_f64[0] * cv[a][1]
-                + fr.weights_f64[1] * cv[b][1]
-                + fr.weights_f64[2] * cv[c][1]) as f32,
-            (fr.weights_f64[0] * cv[a][2]
-                + fr.weights_f64[1] * cv[b][2]
-                + fr.weights_f64[2] * cv[c][2]) as f32,
-        ];
-        let view = normalize_f32([-pc[0], -pc[1], -pc[2]]);
-        if !mesh.cull_back_faces && dot3(nc, view) < 0.0 {
-            nc = [-nc[0], -nc[1], -nc[2]];
-        }
-        let m = &materials[fr.item];
-        let diff = dot3(nc, light_dir).max(0.0);
-        let half = normalize_f32([
-            light_dir[0] + view[0],
-            light_dir[1] + view[1],
-            light_dir[2] + view[2],
-        ]);
-        let mut spec = dot3(nc, half).max(0.0);
-        for _ in 0..m.shininess_log2 {
-            spec *= spec;
-        }
-        let shade = m.ambient + m.diffuse * diff;
-        for ch in 0..3 {
-            img[3 * i + ch] =
-                255.0 * light_col[ch] * (albedo[ch] * m.tint[ch] * shade + m.specular * spec);
-        }
-        if fr.item < n_gt {
-            let k = fr.item;
-            mask_visib[k][i] = 255;
-            let obj = &assets.objects[gt_items[k].0];
-            let wf = fr.weights_f64;
-            for ch in 0..3 {
-                let pm = wf[0] * f64::from(mesh.positions[a][ch])
-                    + wf[1] * f64::from(mesh.positions[b][ch])
-                    + wf[2] * f64::from(mesh.positions[c][ch]);
-                let q = (pm - obj.box_min[ch]) / obj.box_size[ch] * 65535.0;
-                coord[k][3 * i + ch] = (q.clamp(0.0, 65535.0) + 0.5) as u16;
+    let (ray_x, ray_y) = pixel_rays(camera);
+    for (v, &ry) in ray_y.iter().enumerate() {
+        for (u, &rx) in ray_x.iter().enumerate() {
+            let i = v * w + u;
+            if frame.item[i] == NO_ITEM || occluded[i] {
+                continue;
             }
-            let (u, v) = ((i % w) as i64, (i / w) as i64);
-            let bx = &mut visib_box[k];
-            bx.0 = bx.0.min(u);
-            bx.1 = bx.1.min(v);
-            bx.2 = bx.2.max(u);
-            bx.3 = bx.3.max(v);
-            bx.4 += 1;
+            let Some(fr) = frame.fragment_on_ray(&items, i, [rx, ry, 1.0]) else {
+                continue;
+            };
+            shade_pixel(
+                &fr,
+                &items[fr.item],
+                &frame.cam_vertices[fr.item],
+                &rot32[fr.item],
+                &materials[fr.item],
+                light_dir,
+                light_col,
+                &mut img[3 * i..3 * i + 3],
+            );
+            if fr.item < n_gt {
+                let k = fr.item;
+                let Some(bi) = mask_visib[k].index(u, v) else {
+                    continue;
+                };
+                mask_visib[k].data[bi] = 255;
+                let obj = &assets.objects[gt_items[k].0];
+                let positions = &items[k].mesh.positions;
+                let [a, b, c] = fr.face.map(|x| x as usize);
+                let wf = fr.weights_f64;
+                let mut q3 = [0u16; 3];
+                for (ch, q) in q3.iter_mut().enumerate() {
+                    let pm = wf[0] * f64::from(positions[a][ch])
+                        + wf[1] * f64::from(positions[b][ch])
+                        + wf[2] * f64::from(positions[c][ch]);
+                    let x = (pm - obj.box_min[ch]) / obj.box_size[ch] * 65535.0;
+                    *q = (x.clamp(0.0, 65535.0) + 0.5) as u16;
+                }
+                coord[k].data[bi] = q3;
+                let (u, v) = (u as i64, v as i64);
+                let bx = &mut visib_box[k];
+                bx.0 = bx.0.min(u);
+                bx.1 = bx.1.min(v);
+                bx.2 = bx.2.max(u);
+                bx.3 = bx.3.max(v);
+                bx.4 += 1;
+            }
         }
     }
 
@@ -925,41 +1024,47 @@ pub fn render_image(
     } else {
         0.0
     };
-    let white_balance = |px: &mut [f32]| {
-        for ch in 0..3 {
-            px[ch] = (px[ch] * gains[ch] - 127.5) * contrast + 127.5 + brightness;
-        }
-    };
-    // Quantisation rounds half up; the `as` cast saturates.
+    let white_balance = |x: f32, ch: usize| (x * gains[ch] - 127.5) * contrast + 127.5 + brightness;
     let mut rgb = vec![0u8; 3 * n];
     if let Some(sigma) = blur {
-        img.chunks_exact_mut(3).for_each(white_balance);
-        gaussian_blur(&mut img, w, h, sigma);
-        for (o, &x) in rgb.iter_mut().zip(&img) {
-            let nz = if noise > 0.0 {
-                noise * fast_normal(&mut rng)
-            } else {
-                0.0
-            };
-            *o = (x + nz + 0.5).clamp(0.0, 255.0) as u8;
+        for px in img.chunks_exact_mut(3) {
+            for (ch, x) in px.iter_mut().enumerate() {
+                *x = white_balance(*x, ch);
+            }
         }
-    } else {
-        for (o, px) in rgb.chunks_exact_mut(3).zip(img.chunks_exact_mut(3)) {
-            white_balance(px);
-            for ch in 0..3 {
-                let nz = if noise > 0.0 {
-                    noise * fast_normal(&mut rng)
-                } else {
-                    0.0
-                };
-                o[ch] = (px[ch] + nz + 0.5).clamp(0.0, 255.0) as u8;
+        gaussian_blur(&mut img, w, h, sigma);
+    }
+    // Without a blur the white balance is applied on the way to quantisation (one pass less).
+    let wb = blur.is_none();
+    // Quantisation rounds half up; out-of-range values saturate.
+    let mut nz = [0.0f32; 1536];
+    for (out, src) in rgb.chunks_mut(nz.len()).zip(img.chunks_mut(nz.len())) {
+        if wb {
+            for px in src.chunks_exact_mut(3) {
+                for (ch, x) in px.iter_mut().enumerate() {
+                    *x = white_balance(*x, ch);
+                }
+            }
+        }
+        if noise > 0.0 {
+            // One noise sample per channel in pixel order (the generator is sequential), then
+            // added and quantised in a separate, vectorisable loop.
+            for z in nz.iter_mut().take(src.len()) {
+                *z = noise * fast_normal(&mut rng);
+            }
+            for ((o, &x), &z) in out.iter_mut().zip(&*src).zip(&nz) {
+                *o = quantize(x + z + 0.5);
+            }
+        } else {
+            for (o, &x) in out.iter_mut().zip(&*src) {
+                *o = quantize(x + 0.5);
             }
         }
     }
     if rng.chance(params.p_jpeg) {
         let (lo, hi) = params.jpeg_quality;
         let q = lo.max(1) + rng.below(usize::from(hi.saturating_sub(lo)) + 1) as u8;
-        rgb = jpeg_roundtrip(&rgb, w, h, q.min(100))?;
+        rgb = crate::jpeg::jpeg_artefacts(&rgb, w, h, q.min(100));
     }
 
     // 8. Contour map of the final image (core, SPEC 1).
@@ -981,8 +1086,9 @@ pub fn render_image(
 
     // 9. Ground truth per instance, sorted by object id (stable).
     let mut instances = Vec::with_capacity(n_gt);
+    let mut silhouettes = std::mem::take(&mut frame.silhouettes);
     for (k, (oi, pose)) in gt_items.iter().enumerate() {
-        let Some(sil) = frame.silhouettes[k].as_ref() else {
+        let Some(sil) = silhouettes.get_mut(k).and_then(Option::take) else {
             continue;
         };
         let bx = visib_box[k];
@@ -1001,13 +1107,9 @@ pub fn render_image(
         instances.push(InstanceGt {
             obj_id: assets.objects[*oi].obj_id,
             pose: *pose,
-            mask: sil
-                .mask
-                .iter()
-                .map(|&m| if m != 0 { 255 } else { 0 })
-                .collect(),
-            mask_visib: std::mem::take(&mut mask_visib[k]),
-            coord: std::mem::take(&mut coord[k]),
+            mask: sil.mask,
+            mask_visib: std::mem::replace(&mut mask_visib[k], BoxImage::empty(w, h)),
+            coord: std::mem::replace(&mut coord[k], BoxImage::empty(w, h)),
             info,
         });
     }
@@ -1079,7 +1181,7 @@ mod tests {
                         let i = v * cam.width + u;
                         let c = [u as f64 + 0.5, v as f64 + 0.5];
                         let d = hull_distance(&hull, c);
-                        let m = inst.mask[i] == 255;
+                        let m = inst.mask.at(i) == 255;
                         all_in += u64::from(m);
                         if d > 0.01 {
                             assert!(
@@ -1092,10 +1194,10 @@ mod tests {
                                 "seed {seed} ({u}, {v}) outside the GT projection, in mask"
                             );
                         }
-                        if inst.mask_visib[i] == 255 {
+                        if inst.mask_visib.at(i) == 255 {
                             assert!(m, "mask_visib outside mask");
                             visib += 1;
-                            let q = &inst.coord[3 * i..3 * i + 3];
+                            let q = inst.coord.at(i);
                             let p: Vec<f64> = (0..3)
                                 .map(|k| f64::from(q[k]) / 65535.0 * side - side / 2.0)
                                 .collect();
@@ -1110,7 +1212,7 @@ mod tests {
                                 }
                             }
                         } else {
-                            assert_eq!(&inst.coord[3 * i..3 * i + 3], &[0, 0, 0]);
+                            assert_eq!(inst.coord.at(i), [0, 0, 0]);
                         }
                     }
                 }
@@ -1143,6 +1245,67 @@ mod tests {
             assert_eq!(x.pose, y.pose);
         }
         assert_ne!(a.rgb, c.rgb);
+    }
+
+    #[test]
+    fn floor_i64_is_floorf_cast() {
+        let special = [
+            0.0f32,
+            -0.0,
+            -0.5,
+            -1.0,
+            -1.000_000_1,
+            0.999_999_94,
+            2.5,
+            -2.5,
+            1e10,
+            -1e10,
+            1e30,
+            -1e30,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        for x in special {
+            assert_eq!(floor_i64(x), libm::floorf(x) as i64, "{x}");
+        }
+        for b in (0..u32::MAX).step_by(4099) {
+            let x = f32::from_bits(b);
+            assert_eq!(floor_i64(x), libm::floorf(x) as i64, "{x}");
+        }
+    }
+
+    #[test]
+    fn quantize_is_the_saturating_cast() {
+        let special = [
+            -1.0f32,
+            -0.0,
+            0.0,
+            0.499_999_97,
+            0.5,
+            1.5,
+            2.5,
+            127.499_99,
+            254.5,
+            254.999_98,
+            255.0,
+            255.5,
+            1e9,
+            -1e9,
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ];
+        for v in special {
+            assert_eq!(quantize(v), v.clamp(0.0, 255.0) as u8, "{v}");
+        }
+        // Every 97th f32 from -2 to -0 and from 0 to 258 (all binades, all kinds of fractions).
+        let negative = (-0.0f32).to_bits()..=(-2.0f32).to_bits();
+        let positive = 0..=258.0f32.to_bits();
+        for b in negative.step_by(97).chain(positive.step_by(97)) {
+            let v = f32::from_bits(b);
+            assert_eq!(quantize(v), v.clamp(0.0, 255.0) as u8, "{v}");
+        }
     }
 
     #[test]
