@@ -467,7 +467,8 @@ fn golden_pose_bits_with_generic_kernels() {
     assert!(o.status.success(), "{:?}", text(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(pose_bits_hash(&v), (0x7f65_e967_e6f3_1aa4, 48));
+    // Re-blessed 2026-12-17: EPnP eigen solver (QL) and the banded RANSAC stop changed the last bits.
+    assert_eq!(pose_bits_hash(&v), (0x8882_da6a_886d_d41c, 48));
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -499,5 +500,6 @@ fn golden_pose_bits_of_the_shipped_package() {
     assert!(o.status.success(), "{:?}", text(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(pose_bits_hash(&v), (0x9c6b_1b8c_2bee_3338, 240));
+    // Re-blessed 2026-12-17 with the retrained models/lmo (and the PnP changes).
+    assert_eq!(pose_bits_hash(&v), (0x9e81_3847_9686_1e9b, 312));
 }
