@@ -133,6 +133,7 @@ fn main() {
         precision: TractPrecision::Fp32,
         threads: 1,
         kernels: KernelSet::Native,
+        ..TractOptions::default()
     });
     for package in &packages {
         let a = frame_ms(

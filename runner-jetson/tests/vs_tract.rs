@@ -143,6 +143,7 @@ fn sample_frame_gives_the_same_detections_and_poses() {
         precision: TractPrecision::Fp32,
         threads: 1,
         kernels: KernelSet::Native,
+        ..TractOptions::default()
     });
     let mut packages = vec![root().join("fixtures/test-package")];
     let shipped = root().join("models/lmo");
