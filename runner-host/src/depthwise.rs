@@ -130,14 +130,7 @@ impl DepthwiseConv2d {
                 ox0 += B;
             }
             for (ox, o) in row.iter_mut().enumerate().skip(ox0) {
-                let mut acc = bias;
-                for ky in 0..kh {
-                    let r = &padded[base + ky * pw + ox * SX..];
-                    for kx in 0..kw {
-                        acc += k[ky * kw + kx] * r[kx];
-                    }
-                }
-                *o = acc;
+                *o = self.one_output(padded, pw, k, bias, base + ox * SX);
             }
         }
     }
@@ -154,20 +147,25 @@ impl DepthwiseConv2d {
         ho: usize,
         wo: usize,
     ) {
-        let [kh, kw] = self.kernel;
         let [sy, sx] = self.stride;
         for oy in 0..ho {
             for ox in 0..wo {
-                let mut acc = bias;
-                for ky in 0..kh {
-                    let r = &padded[(oy * sy + ky) * pw + ox * sx..];
-                    for kx in 0..kw {
-                        acc += k[ky * kw + kx] * r[kx];
-                    }
-                }
-                out[oy * wo + ox] = acc;
+                out[oy * wo + ox] = self.one_output(padded, pw, k, bias, oy * sy * pw + ox * sx);
             }
         }
+    }
+
+    /// One output: bias, then the taps row-major, reading the padded plane from `origin`.
+    fn one_output(&self, padded: &[f32], pw: usize, k: &[f32], bias: f32, origin: usize) -> f32 {
+        let [kh, kw] = self.kernel;
+        let mut acc = bias;
+        for ky in 0..kh {
+            let r = &padded[origin + ky * pw..];
+            for kx in 0..kw {
+                acc += k[ky * kw + kx] * r[kx];
+            }
+        }
+        acc
     }
 }
 

@@ -232,7 +232,13 @@ pub fn sym_eigen<const N: usize>(a: &[[f64; N]; N], n: usize) -> ([f64; N], [[f6
     for i in 0..n {
         w[i] = m[i][i];
     }
-    // Selection sort, ascending; ties keep the lower index first (deterministic).
+    sort_ascending(&mut w, &mut v, n);
+    (w, v)
+}
+
+/// Sorts eigenvalues ascending with their eigenvector columns (selection sort; ties keep the
+/// lower index first, so the order is deterministic).
+fn sort_ascending<const N: usize>(w: &mut [f64; N], v: &mut [[f64; N]; N], n: usize) {
     for i in 0..n {
         let mut best = i;
         for j in (i + 1)..n {
@@ -247,7 +253,6 @@ pub fn sym_eigen<const N: usize>(a: &[[f64; N]; N], n: usize) -> ([f64; N], [[f6
             }
         }
     }
-    (w, v)
 }
 
 /// Eigen decomposition of the leading `n x n` block of the symmetric matrix `a` by Householder
@@ -271,21 +276,7 @@ pub fn sym_eigen_ql<const N: usize>(a: &[[f64; N]; N], n: usize) -> ([f64; N], [
     if !tridiagonal_ql(&mut z, n, &mut d, &mut e) {
         return sym_eigen(a, n);
     }
-    // Selection sort, ascending; ties keep the lower index first (deterministic).
-    for i in 0..n {
-        let mut best = i;
-        for j in (i + 1)..n {
-            if d[j] < d[best] {
-                best = j;
-            }
-        }
-        if best != i {
-            d.swap(i, best);
-            for row in z.iter_mut().take(n) {
-                row.swap(i, best);
-            }
-        }
-    }
+    sort_ascending(&mut d, &mut z, n);
     for row in z.iter_mut().skip(n) {
         row.iter_mut().for_each(|x| *x = 0.0);
     }
