@@ -468,7 +468,7 @@ fn golden_pose_bits_with_generic_kernels() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // Re-blessed 2026-12-17: EPnP eigen solver (QL) and the banded RANSAC stop changed the last bits.
-    assert_eq!(pose_bits_hash(&v), (0x8882_da6a_886d_d41c, 48));
+    assert_eq!(pose_bits_hash(&v), (0xb404_71a9_4d28_2a18, 48));
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -501,5 +501,5 @@ fn golden_pose_bits_of_the_shipped_package() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // Re-blessed 2026-12-17 with the retrained models/lmo (and the PnP changes).
-    assert_eq!(pose_bits_hash(&v), (0x9e81_3847_9686_1e9b, 312));
+    assert_eq!(pose_bits_hash(&v), (0xe43e_ded8_f94f_6faf, 312));
 }

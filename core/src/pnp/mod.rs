@@ -1,6 +1,7 @@
 //! Pose from 2D-3D correspondences (SPEC 8): RANSAC over minimal solutions (Lambda Twist P3P or
-//! EPnP), MSAC scoring, local optimisation, an EPnP refit on the inliers and a final
-//! Levenberg-Marquardt refinement of the reprojection error.
+//! EPnP), MSAC scoring, local optimisation, an optional EPnP refit on the inliers and a final
+//! Levenberg-Marquardt refinement of the reprojection error (on a bounded point subset, then
+//! two steps on all points).
 //!
 //! Units and conventions: image points in px (continuous coordinates, in the caller's pixel
 //! convention; SPEC puts pixel centres at +0.5), model points in mm, pinhole K without
@@ -140,10 +141,12 @@ pub enum MinimalSolver {
 
 /// RANSAC settings.
 ///
-/// [`Default`] is the robust setting measured in `benches/README.md` (P3P samples, local
-/// optimisation, 3 px, ≤ 1000 iterations, confidence 0.99, EPnP refit, final Cauchy-weighted LM
-/// on the points within 3 × the threshold, adaptive stop counting inliers within 2 × the
-/// threshold). [`RansacParams::opencv_parity`]
+/// [`Default`] is the robust setting measured in `benches/README.md`: P3P samples, 5 LM steps
+/// of local optimisation per new best, 3 px, ≤ 1000 iterations, confidence 0.99, adaptive stop
+/// counting inliers within 2 × the threshold, final Cauchy-weighted LM (≤ 10 steps) on the
+/// points within 3 × the threshold; every LM on at most 128 points, then 2 steps on all; no
+/// EPnP refit (after the local optimisation it never changed an ADD outcome on the reference
+/// cases and cost 40-60% of the time at small N). [`RansacParams::opencv_parity`]
 /// mirrors what the SCCN paper's code gets from OpenCV's `solvePnPRansac` defaults. The shipped
 /// product takes `threshold_px`, `max_iterations`, `confidence` and `seed` from the model
 /// package's manifest.
@@ -183,6 +186,12 @@ pub struct RansacParams {
     /// inliers as outliers and runs 3-7x the iterations for no gain in accuracy: that was the
     /// whole p99 tail (benches/README.md).
     pub stop_band_factor: f64,
+    /// Upper bound on the points each LM step of the local optimisation and of the final
+    /// refinement looks at (0: all). With more candidate points than this, LM runs on every
+    /// k-th point (k = candidates / bound, a fixed stride: deterministic); the hypotheses are
+    /// still scored, and the final inliers counted, over all points. Pose precision grows only
+    /// as √N while LM time grows as N (benches/README.md: the trade measured on the cases).
+    pub refine_max_points: usize,
 }
 
 impl Default for RansacParams {
@@ -195,12 +204,13 @@ impl Default for RansacParams {
             seed: 0,
             solver: MinimalSolver::P3p,
             epnp_sample_size: 5,
-            local_optimization_iterations: 10,
-            epnp_refit: true,
-            refine_iterations: 25,
+            local_optimization_iterations: 5,
+            epnp_refit: false,
+            refine_iterations: 10,
             refine_cutoff_factor: 3.0,
             refine_cauchy_factor: 1.0,
             stop_band_factor: 2.0,
+            refine_max_points: 128,
         }
     }
 }
@@ -224,6 +234,7 @@ impl RansacParams {
             refine_cutoff_factor: 1.0,
             refine_cauchy_factor: 0.0,
             stop_band_factor: 1.0,
+            refine_max_points: 0,
         }
     }
 
@@ -465,7 +476,7 @@ pub fn refine_pose(
         return Err(PnpError::NonFinite);
     }
     let thr2 = threshold_px * threshold_px;
-    let r = refine::lm_truncated(model_mm, image_px, camera, start, thr2, max_iterations);
+    let r = refine::lm_truncated(model_mm, image_px, camera, start, thr2, max_iterations, 1);
     Ok(ransac::finish(
         model_mm, image_px, camera, &r.pose, thr2, 0, None,
     ))

@@ -14,9 +14,9 @@ use super::{CameraIntrinsics, Pose};
 pub(crate) const MIN_DEPTH_MM: f64 = 1e-9;
 
 /// LM stops when a step is smaller than this, squared (rad², and relative for the translation).
-const STEP_TOL2: f64 = 1e-18;
+const STEP_TOL2: f64 = 1e-12;
 /// LM stops when an accepted step lowers the cost by no more than this fraction.
-const REL_DECREASE_TOL: f64 = 1e-10;
+const REL_DECREASE_TOL: f64 = 1e-7;
 
 /// MSAC cost (px²) and inlier count of `pose`. Stops early, returning a cost above `bail`, as
 /// soon as the partial cost exceeds `bail`.
@@ -102,13 +102,14 @@ fn robust_cost(
     k: &CameraIntrinsics,
     pose: &Pose,
     loss: &Loss,
+    stride: usize,
 ) -> (f64, usize) {
-    if loss.cauchy_c2.is_none() {
+    if loss.cauchy_c2.is_none() && stride == 1 {
         return msac_cost(model, image, k, pose, loss.cutoff2, f64::INFINITY);
     }
     let mut cost = 0.0;
     let mut inl = 0;
-    for (x, u) in model.iter().zip(image.iter()) {
+    for (x, u) in model.iter().zip(image.iter()).step_by(stride) {
         let e = super::reprojection_sq(pose, k, *x, *u).unwrap_or(f64::INFINITY);
         if e < loss.cutoff2 {
             inl += 1;
@@ -125,20 +126,21 @@ pub(crate) struct Refined {
     pub inliers: usize,
 }
 
-/// Gauss-Newton normal equations (JᵀJ, Jᵀr) over the points with r² < thr2.
+/// Gauss-Newton normal equations (JᵀJ, Jᵀr) over every `stride`-th point with r² < thr2.
 fn normal_equations(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
     k: &CameraIntrinsics,
     pose: &Pose,
     loss: &Loss,
+    stride: usize,
 ) -> ([[f64; 6]; 6], [f64; 6], usize) {
     let r = &pose.rotation;
     let t = &pose.translation_mm;
     let mut h = [[0.0; 6]; 6];
     let mut g = [0.0; 6];
     let mut used = 0usize;
-    for (p, u) in model.iter().zip(image.iter()) {
+    for (p, u) in model.iter().zip(image.iter()).step_by(stride) {
         let p = *p;
         let x = linalg::add(linalg::mat_vec(r, p), *t);
         if !(x[2] > MIN_DEPTH_MM) {
@@ -214,7 +216,8 @@ fn apply(pose: &Pose, d: &[f64; 6]) -> Pose {
     }
 }
 
-/// Levenberg-Marquardt on the truncated (MSAC) cost, at most `max_iterations` accepted steps.
+/// Levenberg-Marquardt on the truncated (MSAC) cost, at most `max_iterations` accepted steps,
+/// over every `stride`-th point (the returned cost and inliers are those of that subset).
 pub(crate) fn lm_truncated(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
@@ -222,6 +225,7 @@ pub(crate) fn lm_truncated(
     start: &Pose,
     thr2: f64,
     max_iterations: u32,
+    stride: usize,
 ) -> Refined {
     lm(
         model,
@@ -230,11 +234,13 @@ pub(crate) fn lm_truncated(
         start,
         &Loss::truncated(thr2),
         max_iterations,
+        stride,
     )
 }
 
 /// Levenberg-Marquardt (IRLS weights for the Cauchy loss) on the robust cost of `loss`, at
-/// most `max_iterations` accepted steps.
+/// most `max_iterations` accepted steps, over every `stride`-th point (>= 1; the returned cost
+/// and inliers are those of that subset).
 pub(crate) fn lm(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
@@ -242,12 +248,14 @@ pub(crate) fn lm(
     start: &Pose,
     loss: &Loss,
     max_iterations: u32,
+    stride: usize,
 ) -> Refined {
+    let stride = stride.max(1);
     let mut pose = *start;
-    let (mut cost, mut inliers) = robust_cost(model, image, k, &pose, loss);
+    let (mut cost, mut inliers) = robust_cost(model, image, k, &pose, loss, stride);
     let mut lambda = 1e-4;
     for _ in 0..max_iterations {
-        let (h, g, used) = normal_equations(model, image, k, &pose, loss);
+        let (h, g, used) = normal_equations(model, image, k, &pose, loss, stride);
         if used < 3 {
             break;
         }
@@ -263,8 +271,8 @@ pub(crate) fn lm(
                 continue;
             };
             let neg = [-step[0], -step[1], -step[2], -step[3], -step[4], -step[5]];
-            // A step below ~1e-9 rad / 1e-9 relative translation cannot change the cost beyond
-            // rounding: stop without the evaluations a failing step would cost (up to 8).
+            // A step below 1e-6 rad / 1e-6 relative translation (1 um at 1 m) is far below any
+            // pixel noise: stop without the evaluations a failing step would cost (up to 8).
             let rot2 = neg[0] * neg[0] + neg[1] * neg[1] + neg[2] * neg[2];
             let tr2 = neg[3] * neg[3] + neg[4] * neg[4] + neg[5] * neg[5];
             if rot2 < STEP_TOL2 && tr2 < STEP_TOL2 * (linalg::norm_sq(pose.translation_mm) + 1.0) {
@@ -273,7 +281,7 @@ pub(crate) fn lm(
                 break;
             }
             let cand = apply(&pose, &neg);
-            let (c, n) = robust_cost(model, image, k, &cand, loss);
+            let (c, n) = robust_cost(model, image, k, &cand, loss, stride);
             if c < cost {
                 converged = cost - c <= REL_DECREASE_TOL * cost;
                 pose = cand;

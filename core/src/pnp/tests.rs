@@ -124,6 +124,11 @@ fn trans_err(a: &[f64; 3], b: &[f64; 3]) -> f64 {
 
 /// ADD over the 8 corners of a box of the scene's extent (as the reference scorer does).
 fn add_corners(s: &Scene, est: &Pose) -> f64 {
+    add_between(s, est, &s.pose)
+}
+
+/// ADD between two poses over the 8 corners of the scene's box.
+fn add_between(s: &Scene, a: &Pose, b: &Pose) -> f64 {
     let half = s.diameter / (2.0 * 3f64.sqrt());
     let mut sum = 0.0;
     for c in 0..8 {
@@ -132,7 +137,7 @@ fn add_corners(s: &Scene, est: &Pose) -> f64 {
             if c & 2 == 0 { -half } else { half },
             if c & 4 == 0 { -half } else { half },
         ];
-        sum += linalg::norm(linalg::sub(est.transform(x), s.pose.transform(x)));
+        sum += linalg::norm(linalg::sub(a.transform(x), b.transform(x)));
     }
     sum / 8.0
 }
@@ -670,5 +675,34 @@ proptest! {
         let (c_gt, _) = refine::msac_cost(&s.model, &s.image, &K, &s.pose, 9.0, f64::INFINITY);
         prop_assert!(add_corners(&s, &r.pose()) < 0.1 * s.diameter || c_est <= c_gt * 1.02,
             "add {} cost {} gt {}", add_corners(&s, &r.pose()), c_est, c_gt);
+    }
+}
+
+#[test]
+fn refinement_on_a_point_subset_stays_accurate() {
+    // LM on every k-th candidate (refine_max_points) then two steps on all points, against LM on
+    // all points: at N = 1000 with 30% outliers both pass ADD, agree within 0.5% of the diameter
+    // (measured <= 0.15 mm), and the inliers are counted over all points.
+    for rep in 0..5 {
+        let s = scene(900 + rep, 1000, 1.0, 0.3, false);
+        let all = RansacParams {
+            refine_max_points: 0,
+            ..RansacParams::default()
+        };
+        let sub = RansacParams {
+            refine_max_points: 64,
+            ..RansacParams::default()
+        };
+        let mut mask = [false; 1000];
+        let a = solve_pnp_ransac(&s.model, &s.image, &K, &all, None).unwrap();
+        let b = solve_pnp_ransac(&s.model, &s.image, &K, &sub, Some(&mut mask)).unwrap();
+        assert!(add_corners(&s, &a.pose()) < 0.1 * s.diameter);
+        assert!(add_corners(&s, &b.pose()) < 0.1 * s.diameter);
+        let d = add_between(&s, &a.pose(), &b.pose());
+        // without the two full-point LM steps at the end this was up to 7 mm (4.6% of the diameter)
+        assert!(d < 0.005 * s.diameter, "rep {rep}: subset vs all {d} mm");
+        // inliers are counted over every point, not the subset
+        assert_eq!(b.inliers, mask.iter().filter(|&&m| m).count());
+        assert!(b.inliers > 600, "rep {rep}: {} inliers", b.inliers);
     }
 }
