@@ -7,7 +7,7 @@
 //! cargo run --release -p sccn-host --example tract_profile -- models/lmo/cc.onnx 1x13x128x128 [runs] [sccn|tract]
 //! ```
 //!
-//! The last argument picks the depthwise convolution code as `--depthwise` does (default tract).
+//! The last argument picks the depthwise convolution code as `--depthwise` does (default sccn).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -51,8 +51,10 @@ fn run() -> Result<(), String> {
         .into_decluttered()
         .map_err(e)?;
     let replaced = match args.get(3).map(String::as_str) {
-        Some("sccn") => sccn_host::depthwise::replace_depthwise_convs(&mut typed).map_err(e)?,
-        None | Some("tract") => 0,
+        None | Some("sccn") => {
+            sccn_host::depthwise::replace_depthwise_convs(&mut typed).map_err(e)?
+        }
+        Some("tract") => 0,
         Some(o) => return Err(format!("depthwise: {o:?} is not sccn or tract")),
     };
     let plan = typed

@@ -3,14 +3,13 @@
 //! Why: tract 0.23.10 has a hand-vectorised depthwise kernel only for wasm; on x86_64 and aarch64
 //! its generic loops ran the shipped UNets' 11 depthwise convolutions 2.5-3.8x slower than ONNX
 //! Runtime (per-op profile in `benches/README.md`), and they were a third of each net's time.
-//! Status: this auto-vectorised version is correct (bit-exact against a naive sum, tested) but
-//! measured 1.2-1.7x slower per layer than tract's own, so it is not the default; it is the
-//! scaffold (graph rewrite, op, tests) for an explicit-SIMD kernel.
-//! This op copies each channel plane once into a zero-padded scratch plane and computes blocks
-//! of 16 outputs of a row at a time, accumulating in registers over the taps (the horizontal
-//! stride is a compile-time constant for 1 and 2), which the compiler vectorises; every output
-//! element still sums its bias and taps in one fixed order (bias, then row-major taps, padding
-//! taps as zeros), so the result is the same on every CPU and with or without SIMD.
+//!
+//! How: each channel plane is copied once into zero-padded "phase" planes (one per stride phase,
+//! so a stride-2 conv reads contiguous memory like a stride-1 one), then each output row is
+//! computed in register blocks of 32 and 8 outputs, accumulating over the taps. The code is
+//! compiled twice, for the baseline target and for AVX2 (picked at run time); neither uses FMA
+//! and every output sums its bias and then its taps in row-major order (padding taps as zeros),
+//! so the result is bit-identical on every CPU and path (tested against a naive sum).
 //!
 //! [`replace_depthwise_convs`] swaps the op into a decluttered model before `into_optimized`, for
 //! the convolutions it supports (f32, NCHW, OIHW kernel, group = channels, constant kernel and
@@ -21,8 +20,8 @@ use tract_onnx::tract_core::internal::*;
 use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, PaddingSpec};
 use tract_onnx::tract_core::ops::nn::DataFormat;
 
-/// Largest kernel (taps) of the vector path; larger kernels take the scalar path.
-const MAX_TAPS: usize = 49;
+/// Largest kernel (taps) the op takes; larger depthwise kernels keep tract's op.
+const MAX_TAPS: usize = 64;
 
 /// Geometry of one depthwise convolution (NCHW input, `[C, 1, kh, kw]` kernel, `[C]` bias).
 #[derive(Debug, Clone, Hash, PartialEq, Eq)]
@@ -52,7 +51,7 @@ impl DepthwiseConv2d {
 
     /// Runs the convolution on one plane: `input` is `h x w`, `out` is the output plane
     /// ([`Self::output_hw`]), `k` the `kh x kw` taps, `bias` the channel's bias; `scratch` holds
-    /// the zero-padded plane (resized as needed, so one buffer serves every call).
+    /// the zero-padded plane between calls (one buffer serves every call and geometry).
     #[allow(clippy::too_many_arguments)]
     pub fn run_plane(
         &self,
@@ -62,111 +61,218 @@ impl DepthwiseConv2d {
         k: &[f32],
         bias: f32,
         out: &mut [f32],
-        scratch: &mut Vec<f32>,
+        scratch: &mut PlaneScratch,
     ) {
         let Some([ho, wo]) = self.output_hw(h, w) else {
             return;
         };
+        let taps = self.kernel[0] * self.kernel[1];
+        if taps > MAX_TAPS || k.len() < taps || out.len() < ho * wo {
+            return;
+        }
         let (pt, pl) = (self.pad[0], self.pad[1]);
         let ph = h + pt + self.pad[2];
         let pw = w + pl + self.pad[3];
-        scratch.clear();
-        scratch.resize(ph * pw, 0.0);
-        for y in 0..h {
-            let dst = (y + pt) * pw + pl;
-            scratch[dst..dst + w].copy_from_slice(&input[y * w..(y + 1) * w]);
-        }
-        match self.stride[1] {
-            1 => self.rows::<1>(scratch, pw, k, bias, out, ho, wo),
-            2 => self.rows::<2>(scratch, pw, k, bias, out, ho, wo),
-            _ => self.rows_any(scratch, pw, k, bias, out, ho, wo),
-        }
-    }
-
-    /// Output rows for a horizontal stride `SX` known at compile time: blocks of 16 outputs
-    /// accumulate in registers over the taps (bias first, then taps row-major: the order of
-    /// every output element is fixed, whatever the vector width).
-    #[allow(clippy::too_many_arguments)]
-    fn rows<const SX: usize>(
-        &self,
-        padded: &[f32],
-        pw: usize,
-        k: &[f32],
-        bias: f32,
-        out: &mut [f32],
-        ho: usize,
-        wo: usize,
-    ) {
-        const B: usize = 16;
+        let [sy, sx] = self.stride;
         let [kh, kw] = self.kernel;
-        let sy = self.stride[0];
-        // every tap's weight replicated across a block, so the inner loop is load-multiply-add
-        // on whole vectors (no broadcast per tap and block)
-        let mut wv = [[0.0f32; B]; MAX_TAPS];
-        let taps = kh * kw;
-        if taps > MAX_TAPS {
-            return self.rows_any(padded, pw, k, bias, out, ho, wo);
+        // The zero-padded plane split into sy x sx phases (phase (qy, qx) holds the padded
+        // pixels (qy + sy r, qx + sx c)), each phq x pwq. Output (oy, ox), tap (ky, kx) then reads
+        // phase (ky % sy, kx % sx) at (oy + ky / sy, ox + kx / sx): for a run of outputs along a
+        // row every tap is one contiguous run of memory at a fixed offset, whatever the stride.
+        let phq = ph.div_ceil(sy);
+        let pwq = pw.div_ceil(sx);
+        let plane = phq * pwq;
+        // Every plane of one op writes the same positions, so the padding zeros of the first
+        // plane stay in place for the next ones: zero the buffer only when its size changes.
+        let need = plane * sy * sx;
+        let key = (h, w, self.clone());
+        if scratch.zeroed_for.as_ref() != Some(&key) || scratch.buf.len() != need {
+            scratch.buf.clear();
+            scratch.buf.resize(need, 0.0);
+            scratch.zeroed_for = Some(key);
         }
-        for (t, v) in wv.iter_mut().enumerate().take(taps) {
-            *v = [k[t]; B];
-        }
-        for oy in 0..ho {
-            let row = &mut out[oy * wo..(oy + 1) * wo];
-            let base = oy * sy * pw;
-            let mut ox0 = 0;
-            while ox0 + B <= wo {
-                let mut acc = [bias; B];
-                for ky in 0..kh {
-                    let r = &padded[base + ky * pw + ox0 * SX..];
-                    for kx in 0..kw {
-                        let wt = &wv[ky * kw + kx];
-                        let src = &r[kx..kx + (B - 1) * SX + 1];
-                        for j in 0..B {
-                            acc[j] += wt[j] * src[j * SX];
-                        }
+        let g = Geometry {
+            kernel: [kh, kw],
+            stride: [sy, sx],
+            pad_top_left: [pt, pl],
+            pwq,
+            plane,
+            ho,
+            wo,
+        };
+        plane_dispatch(&g, input, h, w, &mut scratch.buf, k, bias, out);
+    }
+}
+
+/// Copies the `h x w` input plane into the zero-padded phase planes (see `run_plane`).
+#[inline(always)]
+fn scatter(g: &Geometry, input: &[f32], h: usize, w: usize, phases: &mut [f32]) {
+    let [sy, sx] = g.stride;
+    let [pt, pl] = g.pad_top_left;
+    let (pwq, plane) = (g.pwq, g.plane);
+    for (y, src) in input.chunks_exact(w).take(h).enumerate() {
+        let py = y + pt;
+        let row0 = (py % sy) * sx * plane + (py / sy) * pwq;
+        match sx {
+            1 => phases[row0 + pl..row0 + pl + w].copy_from_slice(src),
+            2 => {
+                // pairs (x, x + 1) go to the two column phases, in the order the padding gives
+                let (first, second) = if pl % 2 == 0 { (0, 1) } else { (1, 0) };
+                let a = row0 + first * plane + pl / 2;
+                let b = row0 + second * plane + pl.div_ceil(2);
+                for (j, pr) in src.chunks_exact(2).enumerate() {
+                    phases[a + j] = pr[0];
+                    phases[b + j] = pr[1];
+                }
+                if w % 2 == 1 {
+                    phases[a + w / 2] = src[w - 1];
+                }
+            }
+            _ => {
+                for qx in 0..sx {
+                    let x0 = (qx + sx - pl % sx) % sx;
+                    if x0 >= w {
+                        continue;
+                    }
+                    let dst = row0 + qx * plane + (x0 + pl) / sx;
+                    let n = (w - x0).div_ceil(sx);
+                    for (d, &v) in phases[dst..dst + n]
+                        .iter_mut()
+                        .zip(src[x0..].iter().step_by(sx))
+                    {
+                        *d = v;
                     }
                 }
-                row[ox0..ox0 + B].copy_from_slice(&acc);
-                ox0 += B;
-            }
-            for (ox, o) in row.iter_mut().enumerate().skip(ox0) {
-                *o = self.one_output(padded, pw, k, bias, base + ox * SX);
             }
         }
     }
+}
 
-    /// Any horizontal stride, one output at a time (same order of operations).
-    #[allow(clippy::too_many_arguments)]
-    fn rows_any(
-        &self,
-        padded: &[f32],
-        pw: usize,
-        k: &[f32],
-        bias: f32,
-        out: &mut [f32],
-        ho: usize,
-        wo: usize,
-    ) {
-        let [sy, sx] = self.stride;
-        for oy in 0..ho {
-            for ox in 0..wo {
-                out[oy * wo + ox] = self.one_output(padded, pw, k, bias, oy * sy * pw + ox * sx);
-            }
-        }
-    }
+/// Scratch memory of [`DepthwiseConv2d::run_plane`]: the phase planes (whose padding zeros are
+/// written once per geometry and then kept).
+#[derive(Debug, Default)]
+pub struct PlaneScratch {
+    buf: Vec<f32>,
+    zeroed_for: Option<(usize, usize, DepthwiseConv2d)>,
+}
 
-    /// One output: bias, then the taps row-major, reading the padded plane from `origin`.
-    fn one_output(&self, padded: &[f32], pw: usize, k: &[f32], bias: f32, origin: usize) -> f32 {
-        let [kh, kw] = self.kernel;
-        let mut acc = bias;
-        for ky in 0..kh {
-            let r = &padded[origin + ky * pw..];
-            for kx in 0..kw {
-                acc += k[ky * kw + kx] * r[kx];
-            }
+/// What the kernels need to know about one plane.
+struct Geometry {
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    /// Zero padding above and left of the plane.
+    pad_top_left: [usize; 2],
+    /// Width of one phase row.
+    pwq: usize,
+    /// Length of one phase plane (with its slack).
+    plane: usize,
+    /// Output height and width.
+    ho: usize,
+    wo: usize,
+}
+
+/// Dispatch: the same Rust code (scatter and rows) compiled for AVX2 where the CPU has it
+/// (8-wide f32; no FMA, so every product and sum is rounded as in the baseline build and the
+/// bits do not depend on the path), else for the baseline target.
+// The one unsafe call of the crate: entering a `target_feature` function, which is sound once
+// the feature is detected at run time.
+#[allow(unsafe_code, clippy::too_many_arguments)]
+fn plane_dispatch(
+    g: &Geometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    phases: &mut [f32],
+    k: &[f32],
+    bias: f32,
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { plane_avx2(g, input, h, w, phases, k, bias, out) };
+            return;
         }
-        acc
     }
+    scatter(g, input, h, w, phases);
+    rows_body(g, phases, k, bias, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn plane_avx2(
+    g: &Geometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    phases: &mut [f32],
+    k: &[f32],
+    bias: f32,
+    out: &mut [f32],
+) {
+    scatter(g, input, h, w, phases);
+    rows_body(g, phases, k, bias, out);
+}
+
+/// Output rows: blocks of 32, then 8, outputs accumulate in registers over the taps (then single
+/// outputs); every output sums
+/// the bias and then the taps in row-major order (padding taps as zeros), whatever the block
+/// or vector width, so results are bit-identical on every CPU.
+#[inline(always)]
+fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]) {
+    let [kh, kw] = g.kernel;
+    let [sy, sx] = g.stride;
+    let (pwq, plane, wo) = (g.pwq, g.plane, g.wo);
+    let taps = kh * kw;
+    // each tap's offset into the phases, row-major (the summation order)
+    let mut offs = [0usize; MAX_TAPS];
+    for ky in 0..kh {
+        for kx in 0..kw {
+            offs[ky * kw + kx] = ((ky % sy) * sx + kx % sx) * plane + (ky / sy) * pwq + kx / sx;
+        }
+    }
+    let (offs, k) = (&offs[..taps], &k[..taps]);
+    for (oy, row) in out.chunks_exact_mut(wo).take(g.ho).enumerate() {
+        let base = oy * pwq;
+        let mut ox = 0;
+        while ox + 32 <= wo {
+            block::<32>(phases, offs, k, bias, base + ox, &mut row[ox..ox + 32]);
+            ox += 32;
+        }
+        while ox + 8 <= wo {
+            block::<8>(phases, offs, k, bias, base + ox, &mut row[ox..ox + 8]);
+            ox += 8;
+        }
+        for (j, o) in row.iter_mut().enumerate().skip(ox) {
+            let mut acc = bias;
+            for (&off, &wt) in offs.iter().zip(k) {
+                acc += wt * phases[off + base + j];
+            }
+            *o = acc;
+        }
+    }
+}
+
+/// `B` consecutive outputs of one row, starting at index `i0` of a phase row.
+#[inline(always)]
+fn block<const B: usize>(
+    phases: &[f32],
+    offs: &[usize],
+    k: &[f32],
+    bias: f32,
+    i0: usize,
+    out: &mut [f32],
+) {
+    let mut acc = [bias; B];
+    for (&o, &wt) in offs.iter().zip(k) {
+        let src = &phases[o + i0..o + i0 + B];
+        for j in 0..B {
+            acc[j] += wt * src[j];
+        }
+    }
+    out.copy_from_slice(&acc);
 }
 
 impl Op for DepthwiseConv2d {
@@ -224,7 +330,7 @@ impl EvalOp for DepthwiseConv2d {
         let out = view
             .as_slice_mut()
             .ok_or_else(|| format_err!("depthwise conv: output is not contiguous"))?;
-        let mut scratch = Vec::new();
+        let mut scratch = PlaneScratch::default();
         for (p, plane) in out.chunks_exact_mut(ho * wo).enumerate() {
             let ch = p % c;
             self.run_plane(
@@ -267,6 +373,7 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
         || conv.group != channels
         || ps.output_channels != channels
         || ps.kernel_shape.len() != 2
+        || ps.kernel_shape.iter().product::<usize>() > MAX_TAPS
         || node.inputs.len() != 3
     {
         return None;
@@ -389,10 +496,15 @@ mod tests {
 
     #[test]
     fn plane_matches_the_naive_sum_bit_for_bit() {
+        // one scratch for every geometry: a change of geometry must re-zero it
+        let mut scratch = PlaneScratch::default();
         for (kernel, stride, pad) in [
             ([3, 3], [1, 1], [1, 1, 1, 1]),
             ([5, 5], [2, 2], [2, 2, 2, 2]),
             ([5, 5], [2, 2], [2, 2, 1, 1]),
+            ([3, 3], [2, 2], [1, 1, 1, 1]),
+            ([5, 5], [2, 2], [1, 3, 2, 0]),
+            ([4, 4], [3, 3], [1, 2, 0, 1]),
             ([3, 3], [2, 1], [0, 1, 2, 0]),
             ([1, 1], [1, 1], [0, 0, 0, 0]),
             ([3, 5], [1, 3], [0, 0, 0, 0]),
@@ -402,21 +514,31 @@ mod tests {
                 stride,
                 pad,
             };
-            for (h, w) in [(8, 8), (7, 13), (16, 5), (5, 5), (9, 37), (20, 64)] {
-                let x = data(h * w, 1);
+            for (h, w) in [
+                (8, 8),
+                (7, 13),
+                (16, 5),
+                (5, 5),
+                (9, 37),
+                (20, 64),
+                (16, 16),
+            ] {
                 let k = data(kernel[0] * kernel[1], 7);
                 let Some([ho, wo]) = op.output_hw(h, w) else {
                     continue;
                 };
-                let mut out = vec![f32::NAN; ho * wo];
-                let mut scratch = vec![f32::NAN; 3];
-                op.run_plane(&x, h, w, &k, 0.25, &mut out, &mut scratch);
-                let want = reference(&op, &x, h, w, &k, 0.25);
-                let same = out
-                    .iter()
-                    .zip(&want)
-                    .all(|(a, b)| a.to_bits() == b.to_bits());
-                assert!(same, "{op:?} {h}x{w}");
+                // two planes in a row through the same scratch (the second reuses its zeros)
+                for seed in [1, 2] {
+                    let x = data(h * w, seed);
+                    let mut out = vec![f32::NAN; ho * wo];
+                    op.run_plane(&x, h, w, &k, 0.25, &mut out, &mut scratch);
+                    let want = reference(&op, &x, h, w, &k, 0.25);
+                    let same = out
+                        .iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "{op:?} {h}x{w} seed {seed}");
+                }
             }
         }
     }

@@ -151,11 +151,12 @@ impl KernelSet {
 /// Which code runs the nets' depthwise convolutions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum DepthwiseImpl {
-    /// tract's own `DepthWiseConv` (the default: measured faster, benches/README.md).
+    /// tract's own `DepthWiseConv` (generic loops on x86_64 and aarch64).
     Tract,
-    /// sccn's op ([`crate::depthwise`]): auto-vectorised rows, fixed summation order. Measured
-    /// 1.2-1.7x slower per layer than tract's on the shipped nets (2026-12-17), so opt-in: it
-    /// is the starting point for an explicit-SIMD kernel, not a speed-up yet.
+    /// sccn's op ([`crate::depthwise`], the default for f32 nets): phase-split padded planes,
+    /// register-blocked rows, AVX2 where the CPU has it, one fixed summation order and no FMA,
+    /// so the same bits on every CPU. Measured 1.5-1.7x faster than tract's on the colour-code
+    /// net and on par on the segmentation net (benches/README.md). int8 nets keep tract's op.
     Sccn,
 }
 
@@ -172,8 +173,9 @@ pub struct TractOptions {
     /// The environment variable TRACT_CPU_ISA, when set, takes precedence.
     #[arg(long, value_enum, default_value_t = KernelSet::Native, global = true)]
     pub kernels: KernelSet,
-    /// Depthwise convolutions: tract (tract's own, the default) or sccn (sccn's op, slower today).
-    #[arg(long, value_enum, default_value_t = DepthwiseImpl::Tract, global = true)]
+    /// Depthwise convolutions: sccn (sccn's op, the default: faster, same bits on every CPU) or
+    /// tract (tract's own).
+    #[arg(long, value_enum, default_value_t = DepthwiseImpl::Sccn, global = true)]
     pub depthwise: DepthwiseImpl,
 }
 
@@ -183,7 +185,7 @@ impl Default for TractOptions {
             precision: Precision::Auto,
             threads: 1,
             kernels: KernelSet::Native,
-            depthwise: DepthwiseImpl::Tract,
+            depthwise: DepthwiseImpl::Sccn,
         }
     }
 }

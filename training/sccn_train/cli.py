@@ -107,8 +107,9 @@ def train_one(a, net: str):
         return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
                          a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra,
                          init_onnx=init_path(a, "seg"))
-    samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode)
+    samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale)
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
+                 prob_downscale=a.downscale,
                  colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()})
     return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
                      a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, extra=extra,
@@ -149,10 +150,11 @@ def export_package(a, command: str | None = None):
                         f"torch {torch.__version__}"}
     # calibration / check inputs from the calibration split, no augmentation
     seg_s = SegSamples(cds, objs, seg_in[2:], d, augment=False)
-    cc_s = CCSamples(cds, objs, a.crop, augment=False, mode=a.cc_mode)
+    cc_s = CCSamples(cds, objs, a.crop, augment=False, mode=a.cc_mode, prob_downscale=a.downscale)
     cc_extra = cks["cc"].get("extra", {})
     info["n_frames"] = cc_extra.get("n_frames", len(ds.frames))
-    info["n_instances"] = cc_extra.get("n_instances") or len(CCSamples(ds, objs, a.crop, augment=False, mode=a.cc_mode))
+    info["n_instances"] = cc_extra.get("n_instances") or len(CCSamples(ds, objs, a.crop, augment=False, mode=a.cc_mode,
+                                                                        prob_downscale=a.downscale))
     rng = np.random.default_rng(123)
     n = min(a.calib, len(seg_s))
     seg_x = [seg_s.sample(int(i), rng)[0][None] for i in np.linspace(0, len(seg_s) - 1, n).astype(int)]

@@ -127,8 +127,13 @@ class CCSamples:
     """Colour-code crops around GT instances of the chosen objects."""
 
     def __init__(self, ds: BopDataset, obj_ids, crop_size=128, augment=True, mode=None, occluder_p=0.5,
-                 min_visib_fract=0.1):
+                 min_visib_fract=0.1, prob_downscale=2):
+        """prob_downscale: the segmentation net's downscale; the probability channels are built at that
+        resolution and sampled from it, as the core does at inference."""
         self.ds, self.obj_ids, self.S, self.augment = ds, list(obj_ids), crop_size, augment
+        if prob_downscale < 1:
+            raise ValueError(f"prob_downscale must be >= 1, got {prob_downscale}")
+        self.d = int(prob_downscale)
         self.threshold = ds.contour_threshold
         self.items = ds.instances(min_visib_fract=min_visib_fract)
         if not self.items:
@@ -151,7 +156,8 @@ class CCSamples:
         H_img, W_img = rgb_full.shape[:2]
         bx, by, bw, bh = g.bbox_visib
         m = int(0.3 * max(bw, bh)) + 16
-        wx0, wy0 = max(0, bx - m) // 2 * 2, max(0, by - m) // 2 * 2
+        d = self.d
+        wx0, wy0 = max(0, bx - m) // d * d, max(0, by - m) // d * d
         wx1, wy1 = min(W_img, bx + bw + m), min(H_img, by + bh + m)
         rgb = rgb_full[wy0:wy1, wx0:wx1]
         mask = read_mask(fr.path("mask_visib", g.gt_index))[wy0:wy1, wx0:wx1]
@@ -213,9 +219,8 @@ class CCSamples:
         X1, Y1 = min(X1, wx1), min(Y1, wy1)
         cm = crop_map((X0 - wx0, Y0 - wy0, X1 - wx0, Y1 - wy0), self.S)
         pstr = 1.0 if self.augment else 0.0
-        # probabilities live at the seg net's resolution (half here) and are sampled at p / 2, as in the
-        # core; the window origin is even-aligned so that half-res cells match the image's
-        d = 2
+        # probabilities live at the seg net's resolution (1 / d) and are sampled at p / d, as in the
+        # core; the window origin is aligned to d so that the low-res cells match the image's
         c_rgb = crop_rgb_tensor(rgb, cm)
         c_cont = crop_nearest(contour, cm).astype(np.float32)
         c_mask = crop_nearest(mask, cm)

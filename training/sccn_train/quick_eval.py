@@ -57,7 +57,8 @@ def main(argv=None):
     ck = load_checkpoint(a.runs, "cc")
     if ck is not None:
         m = model_from_checkpoint(ck)
-        s = CCSamples(ds, objs, m_crop(ck), augment=False)
+        s = CCSamples(ds, objs, m_crop(ck), augment=False,
+                      prob_downscale=int(ck.get("extra", {}).get("prob_downscale", 2)))
         trained = ck.get("extra", {}).get("colorcode")
         if trained:
             from .colorcode import ColorCodeSpec
