@@ -91,6 +91,22 @@ def init_path(a, net: str):
     return p
 
 
+def check_seg_geometry(a, ds, hs: int, ws: int):
+    """The UNet needs every side a multiple of 2**depth: the training window and the full frame at
+    the downscale (the exported input). Fails before any training instead of mid-epoch."""
+    from .bop import read_rgb
+
+    m = 2 ** a.seg_depth
+    H, W = read_rgb(ds.frames[0].rgb_path).shape[:2]
+    full = (H // a.downscale, W // a.downscale)
+    if H % a.downscale or W % a.downscale:
+        raise ValueError(f"--downscale {a.downscale} does not divide the {W}x{H} images")
+    for name, (h, w) in (("--seg-size", (hs, ws)), (f"the {W}x{H} frame at --downscale {a.downscale}", full)):
+        if h % m or w % m:
+            raise ValueError(f"{name}: {h}x{w} net px is not a multiple of 2**seg_depth = {m} "
+                             f"(change --downscale, --seg-size or --seg-depth)")
+
+
 def train_one(a, net: str):
     from .bop import BopDataset
     from .data import CCSamples, SegSamples
@@ -102,6 +118,7 @@ def train_one(a, net: str):
     hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
     extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames)}
     if net == "seg":
+        check_seg_geometry(a, ds, hs, ws)
         samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr)
         return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,

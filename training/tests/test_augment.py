@@ -1,5 +1,6 @@
 """Augmentation keeps maps aligned; samples built from the tiny dataset are consistent."""
 import numpy as np
+import pytest
 
 from sccn_train import augment as A
 from sccn_train.bop import BopDataset
@@ -79,3 +80,20 @@ def test_cc_sample_targets_align_with_mask(tiny_bop):
         if g.obj_id == 2:  # symmetric about x: both signs appear on a wide enough crop
             if on.sum() > 50:
                 assert set(np.unique(sym[0, on])) == {-1.0, 1.0}
+
+
+def test_cc_probability_channel_follows_the_seg_downscale(tiny_bop):
+    """Without augmentation the probability channel is the GT mask sampled from the seg net's
+    resolution: at downscale 2 and 4 alike it covers the object (coarser at 4, never shifted)."""
+    ds = BopDataset(tiny_bop, "train_synth", [1, 2])
+    for d in (2, 4):
+        s = CCSamples(ds, [1, 2], crop_size=32, augment=False, prob_downscale=d)
+        ious = []
+        for i in range(len(s)):
+            x, _, sym, _ = s.sample(i, np.random.default_rng(0))
+            on, p = sym[0] != 0, x[4] > 0.5
+            if on.sum() > 20:
+                ious.append((on & p).sum() / (on | p).sum())
+        assert ious and np.mean(ious) > 0.7, (d, ious)
+    with pytest.raises(ValueError):
+        CCSamples(ds, [1, 2], crop_size=32, prob_downscale=0)

@@ -59,3 +59,30 @@ def test_one_command_package(tiny_bop, tmp_path):
             assert dims == m[key]["input"]
     card = open(os.path.join(out, "MODEL_CARD.md")).read()
     assert "Not measured yet" in card and "python -m sccn_train" in card
+
+
+def test_seg_geometry_is_checked_before_training(tmp_path):
+    """480 / 4 = 120 px is not a multiple of 2**4: a clear error, not a crash mid-epoch."""
+    import argparse
+
+    import pytest
+
+    from sccn_train.cli import check_seg_geometry
+
+    class Ds:  # a one-frame stand-in: only the image size matters
+        class F:
+            rgb_path = str(tmp_path / "f.png")
+
+        frames = [F()]
+
+    import numpy as np
+
+    from sccn_train.bop import write_png
+
+    write_png(Ds.F.rgb_path, np.zeros((480, 640, 3), np.uint8))
+    ok = argparse.Namespace(seg_depth=4, downscale=2)
+    check_seg_geometry(ok, Ds, 128, 160)
+    with pytest.raises(ValueError, match="multiple of 2"):
+        check_seg_geometry(argparse.Namespace(seg_depth=4, downscale=4), Ds, 128, 160)
+    with pytest.raises(ValueError, match="--seg-size"):
+        check_seg_geometry(ok, Ds, 120, 160)
