@@ -60,6 +60,8 @@ struct RawManifest {
     colorcode: RawNet,
     crop_size: usize,
     point_budget: usize,
+    #[serde(default)]
+    max_instances_per_object: usize,
     ransac: RansacSettings,
     objects: Vec<RawObject>,
 }
@@ -215,6 +217,9 @@ pub struct ModelPackage {
     pub crop_size: usize,
     /// Sparse-sampling point budget N.
     pub point_budget: usize,
+    /// Most instances estimated per object and frame (the largest regions), 0 = all; optional
+    /// in the manifest (default 0).
+    pub max_instances_per_object: usize,
     /// RANSAC settings.
     pub ransac: RansacSettings,
     /// Objects, sorted by class index (objects[k - 1] has class_index k).
@@ -406,6 +411,7 @@ impl ModelPackage {
             colorcode: cc,
             crop_size: s,
             point_budget: raw.point_budget,
+            max_instances_per_object: raw.max_instances_per_object,
             ransac: raw.ransac,
             objects,
         })
@@ -558,6 +564,14 @@ mod tests {
         assert_eq!(p.seg_downscale, 2);
         assert!(p.objects[0].is_symmetric());
         assert_eq!(p.object(1).map(|o| o.class_index), Some(2));
+        // optional field: absent means no limit; present, it is read
+        assert_eq!(p.max_instances_per_object, 0);
+        let with = manifest(2, 3, &[2, 1]).replace(
+            "\"point_budget\": 1000,",
+            "\"point_budget\": 1000, \"max_instances_per_object\": 1,",
+        );
+        let p = ModelPackage::from_json(&d, &d.join("manifest.json"), &with).expect("valid");
+        assert_eq!(p.max_instances_per_object, 1);
     }
 
     #[test]

@@ -223,6 +223,7 @@ pub fn estimator_config(package: &ModelPackage) -> anyhow::Result<EstimatorConfi
         },
         mask: MaskParams::default(),
         ransac,
+        max_instances_per_object: package.max_instances_per_object,
         objects,
     })
 }

@@ -168,6 +168,11 @@ pub struct EstimatorConfig {
     pub mask: MaskParams,
     /// RANSAC settings (SPEC 8).
     pub ransac: RansacParams,
+    /// Most instances kept per object and frame, 0 = all (up to [`MAX_INSTANCES`]). The largest
+    /// are kept (most cells at the high threshold, then most cells; ties in raster order), the
+    /// rest count as dropped. A package whose objects appear at most once per scene (LM-O)
+    /// uses 1: every further region is a false detection that would cost a colour-code run.
+    pub max_instances_per_object: usize,
     /// The objects, any order; class indices must be 1..=K, each once.
     pub objects: heapless::Vec<ObjectConfig, MAX_OBJECTS>,
 }
@@ -438,7 +443,8 @@ pub struct FrameResult {
     pub detections: heapless::Vec<Detection, MAX_DETECTIONS>,
     /// Objects asked for but absent (no cell at the seed threshold).
     pub absent: heapless::Vec<u32, MAX_OBJECTS>,
-    /// Instances beyond [`MAX_INSTANCES`] per object or [`MAX_DETECTIONS`] per frame, dropped.
+    /// Instances beyond [`EstimatorConfig::max_instances_per_object`] or [`MAX_INSTANCES`] per
+    /// object, or beyond [`MAX_DETECTIONS`] per frame, dropped.
     pub dropped_instances: usize,
     /// Contour pixels of the frame.
     pub contour_pixels: usize,
@@ -750,8 +756,10 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
                 let _ = result.absent.push(obj.obj_id);
                 continue;
             }
+            let keep = kept_instances(&mask.instances, cfg.max_instances_per_object);
             for (ii, inst) in mask.instances.iter().enumerate() {
-                if found.push((oi, ii, inst.bbox)).is_err() {
+                // over the per-object limit, or past the frame's capacity: dropped
+                if keep & (1 << ii) == 0 || found.push((oi, ii, inst.bbox)).is_err() {
                     result.dropped_instances += 1;
                 }
             }
@@ -834,6 +842,39 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
         result.timings = t;
         Ok(result)
     }
+}
+
+/// Bit set of the instances to keep (bit i = instance i): the `max` largest by (high cells,
+/// cells), ties to the earlier one in raster order; all of them when `max` is 0 or not less
+/// than their number.
+fn kept_instances(instances: &[crate::mask::ObjectInstance], max: usize) -> u64 {
+    let n = instances.len().min(64);
+    let all = if n == 64 { u64::MAX } else { (1u64 << n) - 1 };
+    if max == 0 || max >= n {
+        return all;
+    }
+    let mut keep = 0u64;
+    for _ in 0..max {
+        let mut best: Option<usize> = None;
+        for (i, inst) in instances.iter().enumerate().take(n) {
+            if keep & (1 << i) != 0 {
+                continue;
+            }
+            let better = match best {
+                None => true,
+                Some(b) => {
+                    (inst.high_cells, inst.cells) > (instances[b].high_cells, instances[b].cells)
+                }
+            };
+            if better {
+                best = Some(i);
+            }
+        }
+        if let Some(b) = best {
+            keep |= 1 << b;
+        }
+    }
+    keep
 }
 
 /// The segmentation net's input (SPEC 2): planes R, G, B as `x / 127.5 - 1` averaged over
@@ -1070,6 +1111,8 @@ mod tests {
         k: usize,
         fail: Option<NetworkErrorKind>,
         calls: usize,
+        /// Also answer class 1 on a small square away from the plane (a false second region).
+        blob: bool,
     }
     impl Network for FakeSeg {
         type Error = FakeError;
@@ -1090,7 +1133,8 @@ mod tests {
                 // + 0.5 gives its continuous coordinate (pixel centres at +0.5).
                 let u = (f64::from(input[i]) + 1.0) * 127.5 + 0.5;
                 let v = (f64::from(input[n + i]) + 1.0) * 127.5 + 0.5;
-                let on = plane_point(u, v).is_some();
+                let blob = self.blob && u < 12.0 && v < 12.0;
+                let on = plane_point(u, v).is_some() || blob;
                 output[i] = 0.0;
                 for c in 1..=self.k {
                     output[c * n + i] = if c == 1 && on { 10.0 } else { -10.0 };
@@ -1166,6 +1210,7 @@ mod tests {
             contour: ContourParams::default(),
             mask: MaskParams::default(),
             ransac: RansacParams::default(),
+            max_instances_per_object: 0,
             objects,
         }
     }
@@ -1227,6 +1272,7 @@ mod tests {
                 k,
                 fail: None,
                 calls: 0,
+                blob: false,
             },
             FakeCc {
                 s: 64,
@@ -1341,6 +1387,7 @@ mod tests {
                 k: 2,
                 fail: None,
                 calls: 0,
+                blob: false,
             },
             FakeCc { s: 64, channels: 5 },
             cfg,
@@ -1367,6 +1414,7 @@ mod tests {
                 k: 1,
                 fail: Some(NetworkErrorKind::NonFinite),
                 calls: 0,
+                blob: false,
             },
             FakeCc { s: 64, channels: 5 },
             cfg,
@@ -1401,5 +1449,69 @@ mod tests {
         assert_eq!(&out[6..], &[0.0, 1.0]);
         let mut short = [0f32; 7];
         assert!(segmentation_input::<(), ()>(&rgb, &contour, 2, &mut short).is_err());
+    }
+
+    #[test]
+    fn instance_limit_drops_the_smaller_region() {
+        let img = image();
+        let rgb = Rgb8View::packed(&img, W, H).unwrap();
+        for (limit, want) in [(0usize, 2usize), (1, 1)] {
+            let mut cfg = config(2);
+            cfg.max_instances_per_object = limit;
+            let cc = FakeCc {
+                s: 64,
+                channels: cfg.cc_input_channels(),
+            };
+            let seg = FakeSeg {
+                k: 2,
+                fail: None,
+                calls: 0,
+                blob: true,
+            };
+            let mut est = Estimator::new(seg, cc, cfg).expect("valid");
+            let mut bufs = Bufs::new(&est.layout());
+            let r = est
+                .frame(&rgb, &CAM, Some(&[11]), &mut bufs.ws(), &mut NullClock)
+                .expect("runs");
+            assert_eq!(
+                r.detections.len(),
+                want,
+                "limit {limit}: {:?}",
+                r.detections
+            );
+            assert_eq!(r.dropped_instances, 2 - want);
+            // the plane (the larger region) is always kept, and keeps its pose
+            let plane = r
+                .detections
+                .iter()
+                .find(|d| d.bbox.x1 > 40)
+                .expect("plane kept");
+            assert!(plane.pose.is_ok());
+        }
+    }
+
+    #[test]
+    fn instance_limit_keeps_the_largest_in_raster_order_ties() {
+        use crate::mask::ObjectInstance;
+        let inst = |high, cells| ObjectInstance {
+            bbox: ObjectBox {
+                x0: 0,
+                y0: 0,
+                x1: 8,
+                y1: 8,
+            },
+            cells,
+            high_cells: high,
+        };
+        let v = [inst(2, 10), inst(5, 6), inst(5, 9), inst(1, 40)];
+        assert_eq!(kept_instances(&v, 0), 0b1111);
+        assert_eq!(kept_instances(&v, 4), 0b1111);
+        assert_eq!(kept_instances(&v, 9), 0b1111);
+        assert_eq!(kept_instances(&v, 1), 0b0100); // (5, 9) beats (5, 6)
+        assert_eq!(kept_instances(&v, 2), 0b0110);
+        assert_eq!(kept_instances(&v, 3), 0b0111);
+        let tie = [inst(3, 3), inst(3, 3)];
+        assert_eq!(kept_instances(&tie, 1), 0b01);
+        assert_eq!(kept_instances(&[], 1), 0);
     }
 }

@@ -152,6 +152,7 @@ fn a_frame_allocates_nothing() {
         contour: ContourParams::default(),
         mask: MaskParams::default(),
         ransac: RansacParams::default(),
+        max_instances_per_object: 0,
         objects,
     };
     let mut est = Estimator::new(Seg, Cc, config).expect("valid");

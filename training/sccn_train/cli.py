@@ -52,6 +52,9 @@ def parse_args(argv=None):
     p.add_argument("--cc-mode", default=None, help="override every object's colour-code mode (ablation): standard|anisotropic|symmetric_anisotropic")
     p.add_argument("--only", choices=["seg", "cc"], default=None, help="train one net only (no export)")
     p.add_argument("--export-only", action="store_true", help="export the package from the latest checkpoints")
+    p.add_argument("--max-instances-per-object", type=int, default=None,
+                   help="most instances per object and frame the runner estimates (0 = all); default: the most "
+                        "instances of one object in any training frame (1 for LM-O-like data)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --runs")
     p.add_argument("--init-from", default=None, help="package dir whose fp32 seg.onnx / cc.onnx start the nets "
                    "(when there is no checkpoint to resume): go on from a shipped package, or fine-tune it")
@@ -208,7 +211,8 @@ def export_package(a, command: str | None = None):
     # the colour-code settings the cc net was trained with (the dataset's file may have changed since)
     trained_cc = cks["cc"].get("extra", {}).get("colorcode")
     m = manifest(a.name or os.path.basename(os.path.normpath(a.out)), ds, objs, seg_in, seg_out, cc_in, cc_out,
-                 a.crop, d, (W, H), a.cc_mode, int8=not a.no_int8, trained_colorcode=trained_cc)
+                 a.crop, d, (W, H), a.cc_mode, int8=not a.no_int8, trained_colorcode=trained_cc,
+                 max_instances=a.max_instances_per_object)
     write_manifest(a.out, m)
     model_card(a.out, m, info)
     return m

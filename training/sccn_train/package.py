@@ -8,8 +8,14 @@ import os
 
 def manifest(name: str, ds, obj_ids, seg_in, seg_out, cc_in, cc_out, crop_size: int, downscale: int,
              image_wh, cc_mode: str | None, point_budget: int = 1000, int8: bool = True,
-             trained_colorcode: dict | None = None) -> dict:
+             trained_colorcode: dict | None = None, max_instances: int | None = None) -> dict:
+    """max_instances: most instances per object and frame the runner estimates (0 = all); default:
+    the most instances of one object in any frame of `ds` (1 for LM-O-like data, where every object
+    appears at most once, so further regions are false detections)."""
     from .colorcode import ColorCodeSpec
+
+    if max_instances is None:
+        max_instances = max_instances_in(ds, obj_ids)
 
     objs = []
     for k, o in enumerate(obj_ids):
@@ -32,8 +38,21 @@ def manifest(name: str, ds, obj_ids, seg_in, seg_out, cc_in, cc_out, crop_size: 
             "image": {"width": int(image_wh[0]), "height": int(image_wh[1])},
             "contour_threshold": int(ds.contour_threshold),
             "segmentation": seg, "colorcode": cc, "crop_size": int(crop_size), "point_budget": int(point_budget),
+            "max_instances_per_object": int(max_instances),
             "ransac": {"threshold_px": 5.0, "max_iterations": 1000, "confidence": 0.99, "seed": 0},
             "objects": objs}
+
+
+def max_instances_in(ds, obj_ids) -> int:
+    """The most GT instances of one of `obj_ids` in any frame of `ds` (at least 1)."""
+    most = 1
+    for fr in ds.frames:
+        counts = {}
+        for g in fr.gts:
+            if g.obj_id in obj_ids:
+                counts[g.obj_id] = counts.get(g.obj_id, 0) + 1
+        most = max([most, *counts.values()])
+    return most
 
 
 def write_manifest(out_dir: str, m: dict) -> str:

@@ -52,6 +52,7 @@ def test_one_command_package(tiny_bop, tmp_path):
     assert m["colorcode"]["input"] == [1, 7, 32, 32] and m["colorcode"]["output"] == [1, 6, 32, 32]
     assert [o["obj_id"] for o in m["objects"]] == [1, 2] and [o["class_index"] for o in m["objects"]] == [1, 2]
     assert m["objects"][1]["colorcode"]["sym_axes"] == ["x"] and m["contour_threshold"] == 5760
+    assert m["max_instances_per_object"] == 1  # the tiny data has each object at most once per frame
     for key in ("segmentation", "colorcode"):
         for f in ("onnx", "onnx_int8"):
             g = onnx.load(os.path.join(out, m[key][f]))
@@ -86,3 +87,15 @@ def test_seg_geometry_is_checked_before_training(tmp_path):
         check_seg_geometry(argparse.Namespace(seg_depth=4, downscale=4), Ds, 128, 160)
     with pytest.raises(ValueError, match="--seg-size"):
         check_seg_geometry(ok, Ds, 120, 160)
+
+
+def test_max_instances_comes_from_the_data():
+    from types import SimpleNamespace as NS
+
+    from sccn_train.package import max_instances_in
+
+    g = lambda o: NS(obj_id=o)  # noqa: E731
+    ds = NS(frames=[NS(gts=[g(1), g(2)]), NS(gts=[g(1), g(1), g(5), g(1)])])
+    assert max_instances_in(ds, [1, 2]) == 3
+    assert max_instances_in(ds, [2, 5]) == 1
+    assert max_instances_in(NS(frames=[]), [1]) == 1
