@@ -3,6 +3,15 @@
 DATASET/camera.json, models/models_info.json, sccn_objects.json,
 DATASET/SPLIT/SCENE/{rgb,mask,mask_visib,coord,contour}/..., scene_gt.json, scene_camera.json, scene_gt_info.json.
 16-bit coordinate PNGs are read with OpenCV (Pillow truncates 16-bit RGB to 8 bits).
+
+Decoded-frame cache (`BopDataset.enable_cache(DIR)`, `python -m sccn_train --cache DIR`): decoding PNGs
+was over half of a training sample's time (a colour-code sample read ~9 PNGs: the frame, the target's
+mask and coord image, every other instance's mask, an occluder frame). With a cache, each frame is
+decoded once into DIR/SPLIT/SCENE/IMAGE.npz: the RGB, one visible-instance map (visible masks of one
+frame are disjoint, so a map of gt index + 1 holds them all) and each instance's coordinates over its
+visible box (they only matter on the visible mask). Frames whose visible masks overlap are not cached
+(read from the PNGs as without a cache). Files are written atomically, so parallel trainings can share
+a cache; samples are the same with and without it (tested).
 """
 
 from __future__ import annotations
@@ -178,6 +187,81 @@ class BopDataset:
         """16-bit coord image -> model points (mm), float32."""
         mn, sz = self.model_box(obj_id)
         return (mn + coord.astype(np.float64) / 65535.0 * sz).astype(np.float32)
+
+    # --- frame access, through the decoded-frame cache when enabled -------------------------------
+
+    def enable_cache(self, cache_dir: str | None):
+        self.cache_dir = cache_dir
+
+    def _cached(self, fi: int):
+        """The cache entry of frame `fi` (dict of arrays) or None (no cache, or not cacheable)."""
+        cache_dir = getattr(self, "cache_dir", None)
+        if not cache_dir:
+            return None
+        recent = self.__dict__.setdefault("_recent", [])  # the last two frames (sample, occluder)
+        for k, v in recent:
+            if k == fi:
+                return v
+        v = self._load_cached(fi, cache_dir)
+        recent.insert(0, (fi, v))
+        del recent[2:]
+        return v
+
+    def _load_cached(self, fi: int, cache_dir: str):
+        fr = self.frames[fi]
+        path = os.path.join(cache_dir, self.split, f"{fr.scene_id:06d}", f"{fr.im_id:06d}.npz")
+        if not os.path.exists(path):
+            entry = self._build_cache_entry(fr)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            tmp = f"{path}.{os.getpid()}.tmp.npz"
+            np.savez(tmp, **entry)
+            os.replace(tmp, path)
+        with np.load(path) as z:
+            if int(z["ok"]) == 0:
+                return None
+            return {k: z[k] for k in z.files}
+
+    def _build_cache_entry(self, fr) -> dict:
+        rgb = read_rgb(fr.rgb_path)
+        visib = np.zeros(rgb.shape[:2], np.uint16)
+        entry = {"rgb": rgb}
+        for g in fr.gts:
+            m = read_mask(fr.path("mask_visib", g.gt_index))
+            if np.any(visib[m] != 0):
+                return {"ok": np.array(0)}  # overlapping visible masks: not representable
+            visib[m] = g.gt_index + 1
+            ys, xs = np.nonzero(m)
+            if len(ys):
+                y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+                entry[f"c{g.gt_index}"] = read_coord(fr.path("coord", g.gt_index))[y0:y1, x0:x1]
+                entry[f"b{g.gt_index}"] = np.array([y0, x0], np.int64)
+        entry["visib"] = visib
+        entry["ok"] = np.array(1)
+        return entry
+
+    def frame_rgb(self, fi: int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of frame `fi`."""
+        c = self._cached(fi)
+        return c["rgb"] if c is not None else read_rgb(self.frames[fi].rgb_path)
+
+    def instance_mask(self, fi: int, gt_index: int) -> np.ndarray:
+        """(H, W) bool visible mask of GT instance `gt_index` of frame `fi`."""
+        c = self._cached(fi)
+        if c is None:
+            return read_mask(self.frames[fi].path("mask_visib", gt_index))
+        return c["visib"] == gt_index + 1
+
+    def instance_coord(self, fi: int, gt_index: int) -> np.ndarray:
+        """(H, W, 3) uint16 coordinate image of an instance; with the cache, zero off its visible mask's box."""
+        c = self._cached(fi)
+        if c is None:
+            return read_coord(self.frames[fi].path("coord", gt_index))
+        out = np.zeros(c["visib"].shape + (3,), np.uint16)
+        if f"c{gt_index}" in c:
+            y0, x0 = (int(v) for v in c[f"b{gt_index}"])
+            crop = c[f"c{gt_index}"]
+            out[y0:y0 + crop.shape[0], x0:x0 + crop.shape[1]] = crop
+        return out
 
     def instances(self, min_visib_fract: float = 0.1, min_px: int = 64):
         """(frame index, gt) pairs usable as colour-code crops."""

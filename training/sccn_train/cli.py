@@ -55,6 +55,9 @@ def parse_args(argv=None):
     p.add_argument("--max-instances-per-object", type=int, default=None,
                    help="most instances per object and frame the runner estimates (0 = all); default: the most "
                         "instances of one object in any training frame (1 for LM-O-like data)")
+    p.add_argument("--cache", default=None,
+                   help="decoded-frame cache dir (bop.py): each frame's PNGs decoded once, ~2x faster samples; "
+                        "shared by the parallel trainings; about 2 MB per frame")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --runs")
     p.add_argument("--init-from", default=None, help="package dir whose fp32 seg.onnx / cc.onnx start the nets "
                    "(when there is no checkpoint to resume): go on from a shipped package, or fine-tune it")
@@ -117,6 +120,7 @@ def train_one(a, net: str):
 
     objs = obj_list(a)
     ds = BopDataset(a.bop, a.split, objs, a.max_frames)
+    ds.enable_cache(a.cache)
     seg_cfg, cc_cfg = model_cfgs(a, len(objs))
     hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
     extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames)}

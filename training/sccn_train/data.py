@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import augment as A
-from .bop import BopDataset, read_coord, read_mask, read_rgb
+from .bop import BopDataset
 from .colorcode import ColorCodeSpec, code_targets
 from .contour import contour_map_np
 from .crop import crop_bilinear, crop_map, crop_nearest, crop_rgb_tensor
@@ -50,13 +50,13 @@ def downscale_labels(lab: np.ndarray, d: int, n_classes: int) -> np.ndarray:
     return counts.argmax(0).astype(np.int64)
 
 
-def frame_labels(ds: BopDataset, fr, obj_ids) -> np.ndarray:
+def frame_labels(ds: BopDataset, fi: int, obj_ids) -> np.ndarray:
     """(H, W) int64 class map from mask_visib (class k = index in obj_ids + 1)."""
     lab = None
-    for g in fr.gts:
+    for g in ds.frames[fi].gts:
         if g.obj_id not in obj_ids:
             continue
-        m = read_mask(fr.path("mask_visib", g.gt_index))
+        m = ds.instance_mask(fi, g.gt_index)
         if lab is None:
             lab = np.zeros(m.shape, np.int64)
         lab[m] = obj_ids.index(g.obj_id) + 1
@@ -74,9 +74,8 @@ class SegSamples:
         return len(self.ds.frames)
 
     def sample(self, i: int, rng: np.random.Generator):
-        fr = self.ds.frames[i]
-        rgb = read_rgb(fr.rgb_path)
-        lab = frame_labels(self.ds, fr, self.obj_ids)
+        rgb = self.ds.frame_rgb(i)
+        lab = frame_labels(self.ds, i, self.obj_ids)
         if lab is None:
             lab = np.zeros(rgb.shape[:2], np.int64)
         hh, ww = self.size[0] * self.d, self.size[1] * self.d
@@ -152,7 +151,7 @@ class CCSamples:
     def sample(self, i: int, rng: np.random.Generator):
         fi, g = self.items[i]
         fr = self.ds.frames[fi]
-        rgb_full = read_rgb(fr.rgb_path)
+        rgb_full = self.ds.frame_rgb(fi)
         H_img, W_img = rgb_full.shape[:2]
         bx, by, bw, bh = g.bbox_visib
         m = int(0.3 * max(bw, bh)) + 16
@@ -160,13 +159,13 @@ class CCSamples:
         wx0, wy0 = max(0, bx - m) // d * d, max(0, by - m) // d * d
         wx1, wy1 = min(W_img, bx + bw + m), min(H_img, by + bh + m)
         rgb = rgb_full[wy0:wy1, wx0:wx1]
-        mask = read_mask(fr.path("mask_visib", g.gt_index))[wy0:wy1, wx0:wx1]
-        coord = read_coord(fr.path("coord", g.gt_index))[wy0:wy1, wx0:wx1]
+        mask = self.ds.instance_mask(fi, g.gt_index)[wy0:wy1, wx0:wx1]
+        coord = self.ds.instance_coord(fi, g.gt_index)[wy0:wy1, wx0:wx1]
         others = []
         if self.multi:
             for o in fr.gts:
                 if o.obj_id in self.obj_ids and o.gt_index != g.gt_index:
-                    others.append((o.obj_id, read_mask(fr.path("mask_visib", o.gt_index))[wy0:wy1, wx0:wx1]))
+                    others.append((o.obj_id, self.ds.instance_mask(fi, o.gt_index)[wy0:wy1, wx0:wx1]))
         h, w = rgb.shape[:2]
         if self.augment and rng.random() < 0.5 and min(h, w) >= 16:
             Hm = A.random_homography(w, h, w, h, rng, scale=(0.9, 1.1), rot_deg=10.0, persp=0.04,
@@ -186,7 +185,7 @@ class CCSamples:
                 occ = cv2.warpAffine(occ.astype(np.uint8), M, (w, h), flags=cv2.INTER_NEAREST) > 0
             # texture: a random window of another frame, or a flat colour with noise
             if rng.random() < 0.7:
-                other = read_rgb(self.ds.frames[int(rng.integers(len(self.ds.frames)))].rgb_path)
+                other = self.ds.frame_rgb(int(rng.integers(len(self.ds.frames))))
                 oy = int(rng.integers(0, max(1, other.shape[0] - h)))
                 ox = int(rng.integers(0, max(1, other.shape[1] - w)))
                 tex = other[oy:oy + h, ox:ox + w]

@@ -97,3 +97,21 @@ def test_cc_probability_channel_follows_the_seg_downscale(tiny_bop):
         assert ious and np.mean(ious) > 0.7, (d, ious)
     with pytest.raises(ValueError):
         CCSamples(ds, [1, 2], crop_size=32, prob_downscale=0)
+
+
+def test_decoded_frame_cache_gives_the_same_samples(tiny_bop, tmp_path):
+    """Samples through the decoded-frame cache equal the samples read from the PNGs, for both nets,
+    on the first (cache-building) and the second (cache-reading) pass."""
+    plain = BopDataset(tiny_bop, "train_synth", [1, 2])
+    cached = BopDataset(tiny_bop, "train_synth", [1, 2])
+    cached.enable_cache(str(tmp_path / "cache"))
+    for make in (lambda ds: CCSamples(ds, [1, 2], crop_size=32, augment=True),
+                 lambda ds: SegSamples(ds, [1, 2], (16, 32), 2, augment=True)):
+        a, b = make(plain), make(cached)
+        for rep in range(2):
+            for i in range(len(a)):
+                xa = a.sample(i, np.random.default_rng([rep, i]))
+                xb = b.sample(i, np.random.default_rng([rep, i]))
+                for u, v in zip(xa, xb):
+                    assert np.array_equal(u, v), (rep, i)
+    assert any(p.suffix == ".npz" for p in (tmp_path / "cache").rglob("*"))
