@@ -743,9 +743,11 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
             if objects.is_some_and(|ids| !ids.contains(&obj.obj_id)) {
                 continue;
             }
-            let scores = ClassScores::Logits {
-                logits,
-                class: obj.class_index,
+            // The probabilities are computed once above (the crops need them); thresholding them
+            // costs no exponentials, where the logit form costs one or more per pixel and object.
+            let scores = ClassScores::Probability {
+                planes: probs,
+                channel: obj.class_index,
             };
             let mask = object_mask::<MAX_INSTANCES>(&scores, &geometry, &cfg.mask, ws.mask_scratch)
                 .map_err(EstimatorError::Mask)?;

@@ -501,5 +501,5 @@ fn golden_pose_bits_of_the_shipped_package() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // Re-blessed 2026-12-17 with the retrained models/lmo (and the PnP changes).
-    assert_eq!(pose_bits_hash(&v), (0xe43e_ded8_f94f_6faf, 312));
+    assert_eq!(pose_bits_hash(&v), (0x681b_fb07_1892_e90d, 312));
 }
