@@ -22,6 +22,8 @@ use tract_onnx::tract_core::ops::nn::DataFormat;
 
 /// Largest kernel (taps) the op takes; larger depthwise kernels keep tract's op.
 const MAX_TAPS: usize = 64;
+/// Channels computed together on narrow planes (one AVX2 register of f32).
+const LANES: usize = 8;
 
 /// Geometry of one depthwise convolution (NCHW input, `[C, 1, kh, kw]` kernel, `[C]` bias).
 #[derive(Debug, Clone, Hash, PartialEq, Eq)]
@@ -63,18 +65,85 @@ impl DepthwiseConv2d {
         out: &mut [f32],
         scratch: &mut PlaneScratch,
     ) {
+        self.run_planes(input, h, w, 1, k, &[bias], out, scratch);
+    }
+
+    /// Runs the convolution on consecutive planes of `channels` channels (any number of images):
+    /// plane p of `input` (`h x w` each) uses taps `k[c * taps..]` and `bias[c]`, c = p %
+    /// channels, and fills plane p of `out`. Planes that do not fit the slices are left as they
+    /// are. The geometry is set up once for all planes (what makes the deep 4x4 and 8x8 levels
+    /// with hundreds of channels cheap).
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_planes(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        channels: usize,
+        k: &[f32],
+        bias: &[f32],
+        out: &mut [f32],
+        scratch: &mut PlaneScratch,
+    ) {
         let Some([ho, wo]) = self.output_hw(h, w) else {
             return;
         };
-        let taps = self.kernel[0] * self.kernel[1];
-        if taps > MAX_TAPS || k.len() < taps || out.len() < ho * wo {
+        let [kh, kw] = self.kernel;
+        let taps = kh * kw;
+        if taps > MAX_TAPS
+            || channels == 0
+            || h * w == 0
+            || ho * wo == 0
+            || k.len() < taps * channels
+            || bias.len() < channels
+        {
             return;
         }
         let (pt, pl) = (self.pad[0], self.pad[1]);
         let ph = h + pt + self.pad[2];
         let pw = w + pl + self.pad[3];
         let [sy, sx] = self.stride;
-        let [kh, kw] = self.kernel;
+        let planes = (input.len() / (h * w)).min(out.len() / (ho * wo));
+        // Narrow outputs (the deep 4x4 .. 16x16 levels, hundreds of channels) go 8 channels at a
+        // time, interleaved; wide ones a plane at a time along rows. Same summation order, so
+        // the same bits either way.
+        let lanes = channels >= LANES && wo < 32;
+        let need = if lanes {
+            ph * pw * LANES
+        } else {
+            ph.div_ceil(sy) * pw.div_ceil(sx) * sy * sx
+        };
+        // Every plane writes the same positions, so the padding zeros of the first plane stay
+        // in place for the next ones: zero the buffer only when the geometry changes.
+        let key = (h, w, lanes, self.clone());
+        if scratch.zeroed_for.as_ref() != Some(&key) || scratch.buf.len() != need {
+            scratch.buf.clear();
+            scratch.buf.resize(need, 0.0);
+            scratch.zeroed_for = Some(key);
+        }
+        if lanes {
+            let g = LaneGeometry {
+                kernel: [kh, kw],
+                stride: [sy, sx],
+                pad_top_left: [pt, pl],
+                pw,
+                ho,
+                wo,
+            };
+            lanes_dispatch(
+                &g,
+                input,
+                h,
+                w,
+                channels,
+                planes,
+                &mut scratch.buf,
+                k,
+                bias,
+                out,
+            );
+            return;
+        }
         // The zero-padded plane split into sy x sx phases (phase (qy, qx) holds the padded
         // pixels (qy + sy r, qx + sx c)), each phq x pwq. Output (oy, ox), tap (ky, kx) then reads
         // phase (ky % sy, kx % sx) at (oy + ky / sy, ox + kx / sx): for a run of outputs along a
@@ -82,14 +151,12 @@ impl DepthwiseConv2d {
         let phq = ph.div_ceil(sy);
         let pwq = pw.div_ceil(sx);
         let plane = phq * pwq;
-        // Every plane of one op writes the same positions, so the padding zeros of the first
-        // plane stay in place for the next ones: zero the buffer only when its size changes.
-        let need = plane * sy * sx;
-        let key = (h, w, self.clone());
-        if scratch.zeroed_for.as_ref() != Some(&key) || scratch.buf.len() != need {
-            scratch.buf.clear();
-            scratch.buf.resize(need, 0.0);
-            scratch.zeroed_for = Some(key);
+        // each tap's offset into the phases, row-major (the summation order)
+        let mut offs = [0usize; MAX_TAPS];
+        for ky in 0..kh {
+            for kx in 0..kw {
+                offs[ky * kw + kx] = ((ky % sy) * sx + kx % sx) * plane + (ky / sy) * pwq + kx / sx;
+            }
         }
         let g = Geometry {
             kernel: [kh, kw],
@@ -99,8 +166,20 @@ impl DepthwiseConv2d {
             plane,
             ho,
             wo,
+            offs,
         };
-        plane_dispatch(&g, input, h, w, &mut scratch.buf, k, bias, out);
+        planes_dispatch(
+            &g,
+            input,
+            h,
+            w,
+            channels,
+            planes,
+            &mut scratch.buf,
+            k,
+            bias,
+            out,
+        );
     }
 }
 
@@ -153,7 +232,7 @@ fn scatter(g: &Geometry, input: &[f32], h: usize, w: usize, phases: &mut [f32]) 
 #[derive(Debug, Default)]
 pub struct PlaneScratch {
     buf: Vec<f32>,
-    zeroed_for: Option<(usize, usize, DepthwiseConv2d)>,
+    zeroed_for: Option<(usize, usize, bool, DepthwiseConv2d)>,
 }
 
 /// What the kernels need to know about one plane.
@@ -169,71 +248,221 @@ struct Geometry {
     /// Output height and width.
     ho: usize,
     wo: usize,
+    /// Each tap's offset into the phases, row-major.
+    offs: [usize; MAX_TAPS],
 }
 
-/// Dispatch: the same Rust code (scatter and rows) compiled for AVX2 where the CPU has it
-/// (8-wide f32; no FMA, so every product and sum is rounded as in the baseline build and the
-/// bits do not depend on the path), else for the baseline target.
+/// Dispatch, once per call: the same Rust code (scatter and rows) compiled for AVX2 where the
+/// CPU has it (8-wide f32; no FMA, so every product and sum is rounded as in the baseline build
+/// and the bits do not depend on the path), else for the baseline target.
 // The one unsafe call of the crate: entering a `target_feature` function, which is sound once
 // the feature is detected at run time.
 #[allow(unsafe_code, clippy::too_many_arguments)]
-fn plane_dispatch(
+fn planes_dispatch(
     g: &Geometry,
     input: &[f32],
     h: usize,
     w: usize,
+    channels: usize,
+    planes: usize,
     phases: &mut [f32],
     k: &[f32],
-    bias: f32,
+    bias: &[f32],
     out: &mut [f32],
 ) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { plane_avx2(g, input, h, w, phases, k, bias, out) };
+            unsafe { planes_avx2(g, input, h, w, channels, planes, phases, k, bias, out) };
             return;
         }
     }
-    scatter(g, input, h, w, phases);
-    rows_body(g, phases, k, bias, out);
+    planes_body(g, input, h, w, channels, planes, phases, k, bias, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-fn plane_avx2(
+fn planes_avx2(
     g: &Geometry,
     input: &[f32],
     h: usize,
     w: usize,
+    channels: usize,
+    planes: usize,
     phases: &mut [f32],
     k: &[f32],
-    bias: f32,
+    bias: &[f32],
     out: &mut [f32],
 ) {
-    scatter(g, input, h, w, phases);
-    rows_body(g, phases, k, bias, out);
+    planes_body(g, input, h, w, channels, planes, phases, k, bias, out);
 }
 
-/// Output rows: blocks of 32, then 8, outputs accumulate in registers over the taps (then single
-/// outputs); every output sums
-/// the bias and then the taps in row-major order (padding taps as zeros), whatever the block
-/// or vector width, so results are bit-identical on every CPU.
 #[inline(always)]
-fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+fn planes_body(
+    g: &Geometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    channels: usize,
+    planes: usize,
+    phases: &mut [f32],
+    k: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+) {
+    let taps = g.kernel[0] * g.kernel[1];
+    let (isz, osz) = (h * w, g.ho * g.wo);
+    for p in 0..planes {
+        let c = p % channels;
+        scatter(g, &input[p * isz..(p + 1) * isz], h, w, phases);
+        rows_body(
+            g,
+            phases,
+            &k[c * taps..(c + 1) * taps],
+            bias[c],
+            &mut out[p * osz..(p + 1) * osz],
+        );
+    }
+}
+
+/// Geometry of the channel-interleaved path.
+struct LaneGeometry {
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    pad_top_left: [usize; 2],
+    /// Padded plane width.
+    pw: usize,
+    ho: usize,
+    wo: usize,
+}
+
+// See `planes_dispatch`.
+#[allow(unsafe_code, clippy::too_many_arguments)]
+fn lanes_dispatch(
+    g: &LaneGeometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    channels: usize,
+    planes: usize,
+    buf: &mut [f32],
+    k: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { lanes_avx2(g, input, h, w, channels, planes, buf, k, bias, out) };
+            return;
+        }
+    }
+    lanes_body(g, input, h, w, channels, planes, buf, k, bias, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn lanes_avx2(
+    g: &LaneGeometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    channels: usize,
+    planes: usize,
+    buf: &mut [f32],
+    k: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+) {
+    lanes_body(g, input, h, w, channels, planes, buf, k, bias, out);
+}
+
+/// 8 channels at a time: their planes interleaved into one zero-padded buffer (pixel-major,
+/// 8 floats per pixel), then every output pixel accumulates the 8 channels in one register,
+/// bias first and then the taps in row-major order, as every other path does. Lanes past the
+/// last channel hold stale values and are not written out.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn lanes_body(
+    g: &LaneGeometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    channels: usize,
+    planes: usize,
+    buf: &mut [f32],
+    k: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+) {
     let [kh, kw] = g.kernel;
     let [sy, sx] = g.stride;
-    let (pwq, plane, wo) = (g.pwq, g.plane, g.wo);
+    let [pt, pl] = g.pad_top_left;
+    let (pw, ho, wo) = (g.pw, g.ho, g.wo);
     let taps = kh * kw;
-    // each tap's offset into the phases, row-major (the summation order)
+    let (isz, osz) = (h * w, ho * wo);
     let mut offs = [0usize; MAX_TAPS];
     for ky in 0..kh {
         for kx in 0..kw {
-            offs[ky * kw + kx] = ((ky % sy) * sx + kx % sx) * plane + (ky / sy) * pwq + kx / sx;
+            offs[ky * kw + kx] = (ky * pw + kx) * LANES;
         }
     }
-    let (offs, k) = (&offs[..taps], &k[..taps]);
+    let offs = &offs[..taps];
+    for img in 0..planes / channels {
+        for c0 in (0..channels).step_by(LANES) {
+            let nl = LANES.min(channels - c0);
+            let mut wl = [[0f32; LANES]; MAX_TAPS];
+            let mut bl = [0f32; LANES];
+            for j in 0..nl {
+                let c = c0 + j;
+                bl[j] = bias[c];
+                for (t, wt) in wl.iter_mut().enumerate().take(taps) {
+                    wt[j] = k[c * taps + t];
+                }
+                let src = &input[(img * channels + c) * isz..][..isz];
+                for (y, row) in src.chunks_exact(w).enumerate() {
+                    let d0 = ((y + pt) * pw + pl) * LANES + j;
+                    for (x, &v) in row.iter().enumerate() {
+                        buf[d0 + x * LANES] = v;
+                    }
+                }
+            }
+            let wl = &wl[..taps];
+            let ob = (img * channels + c0) * osz;
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    let base = (oy * sy * pw + ox * sx) * LANES;
+                    let mut acc = bl;
+                    for (&o, wt) in offs.iter().zip(wl) {
+                        let src = &buf[base + o..base + o + LANES];
+                        for j in 0..LANES {
+                            acc[j] += wt[j] * src[j];
+                        }
+                    }
+                    let at = oy * wo + ox;
+                    for (j, &a) in acc.iter().enumerate().take(nl) {
+                        out[ob + j * osz + at] = a;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Output rows: blocks of 32, then 8, outputs accumulate in registers over the taps (then single
+/// outputs); every output sums the bias and then the taps in row-major order (padding taps as
+/// zeros), whatever the block or vector width, so results are bit-identical on every CPU.
+#[inline(always)]
+fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]) {
+    let [kh, kw] = g.kernel;
+    let (pwq, wo) = (g.pwq, g.wo);
+    let taps = kh * kw;
+    let (offs, k) = (&g.offs[..taps], &k[..taps]);
     for (oy, row) in out.chunks_exact_mut(wo).take(g.ho).enumerate() {
         let base = oy * pwq;
         let mut ox = 0;
@@ -330,19 +559,12 @@ impl EvalOp for DepthwiseConv2d {
         let out = view
             .as_slice_mut()
             .ok_or_else(|| format_err!("depthwise conv: output is not contiguous"))?;
+        ensure!(
+            input.len() == n * c * h * w && kernel.len() == c * taps,
+            "depthwise conv: tensor sizes do not match the shapes"
+        );
         let mut scratch = PlaneScratch::default();
-        for (p, plane) in out.chunks_exact_mut(ho * wo).enumerate() {
-            let ch = p % c;
-            self.run_plane(
-                &input[p * h * w..(p + 1) * h * w],
-                h,
-                w,
-                &kernel[ch * taps..(ch + 1) * taps],
-                bias[ch],
-                plane,
-                &mut scratch,
-            );
-        }
+        self.run_planes(input, h, w, c, kernel, &bias, out, &mut scratch);
         drop(view);
         Ok(tvec!(output.into_tvalue()))
     }
@@ -410,11 +632,25 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
         Some(s) if s.len() == 2 && s.iter().all(|&x| x >= 1) => [s[0], s[1]],
         Some(_) => return None,
     };
-    Some(DepthwiseConv2d {
+    let op = DepthwiseConv2d {
         kernel: [ps.kernel_shape[0], ps.kernel_shape[1]],
         stride,
         pad,
-    })
+    };
+    // Where tract's own op measured faster (benches/README.md): stride 1 on wide planes (rows
+    // of 128 outputs or more: the segmentation net's first levels), which it runs without
+    // copying the input; on the 64-px colour-code net sccn's was faster at every level. Both sum in the same
+    // order (the shipped package's pose bits are the same either way), so mixing them changes
+    // no bit.
+    let shape = facts[0].map(|f| f.shape.as_concrete().map(|s| s.to_vec()));
+    if let Some(Some(s)) = shape
+        && s.len() == 4
+        && stride == [1, 1]
+        && op.output_hw(s[2], s[3]).is_some_and(|[_, wo]| wo >= 128)
+    {
+        return None;
+    }
+    Some(op)
 }
 
 /// Replaces every supported depthwise convolution of a decluttered model by
@@ -539,6 +775,86 @@ mod tests {
                         .all(|(a, b)| a.to_bits() == b.to_bits());
                     assert!(same, "{op:?} {h}x{w} seed {seed}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn many_planes_use_their_channel_taps() {
+        let op = DepthwiseConv2d {
+            kernel: [5, 5],
+            stride: [2, 2],
+            pad: [2, 2, 2, 2],
+        };
+        let (h, w, c, n) = (9, 12, 3, 2);
+        let [ho, wo] = op.output_hw(h, w).unwrap();
+        let x = data(n * c * h * w, 5);
+        let k = data(c * 25, 6);
+        let b = [0.5f32, -0.25, 1.0];
+        let mut out = vec![f32::NAN; n * c * ho * wo];
+        op.run_planes(&x, h, w, c, &k, &b, &mut out, &mut PlaneScratch::default());
+        for p in 0..n * c {
+            let ch = p % c;
+            let want = reference(
+                &op,
+                &x[p * h * w..(p + 1) * h * w],
+                h,
+                w,
+                &k[ch * 25..(ch + 1) * 25],
+                b[ch],
+            );
+            let got = &out[p * ho * wo..(p + 1) * ho * wo];
+            assert!(
+                got.iter()
+                    .zip(&want)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "plane {p}"
+            );
+        }
+    }
+
+    #[test]
+    fn narrow_planes_go_eight_channels_at_a_time_with_the_same_bits() {
+        // 11 channels = one full block of 8 and a tail of 3; two images; one shared scratch
+        let mut scratch = PlaneScratch::default();
+        for (kernel, stride, pad, h, w) in [
+            ([3, 3], [1, 1], [1, 1, 1, 1], 8, 8),
+            ([5, 5], [2, 2], [2, 2, 2, 2], 16, 16),
+            ([5, 5], [2, 2], [1, 3, 2, 0], 7, 13),
+            ([3, 5], [2, 1], [0, 2, 1, 1], 6, 9),
+            ([3, 3], [1, 1], [1, 1, 1, 1], 8, 8),
+        ] {
+            let op = DepthwiseConv2d {
+                kernel,
+                stride,
+                pad,
+            };
+            let (c, n) = (11, 2);
+            let taps = kernel[0] * kernel[1];
+            let [ho, wo] = op.output_hw(h, w).unwrap();
+            assert!(wo < 32);
+            let x = data(n * c * h * w, 8);
+            let k = data(c * taps, 9);
+            let b: Vec<f32> = (0..c).map(|i| i as f32 * 0.125 - 0.5).collect();
+            let mut out = vec![f32::NAN; n * c * ho * wo];
+            op.run_planes(&x, h, w, c, &k, &b, &mut out, &mut scratch);
+            for p in 0..n * c {
+                let ch = p % c;
+                let want = reference(
+                    &op,
+                    &x[p * h * w..(p + 1) * h * w],
+                    h,
+                    w,
+                    &k[ch * taps..(ch + 1) * taps],
+                    b[ch],
+                );
+                let got = &out[p * ho * wo..(p + 1) * ho * wo];
+                assert!(
+                    got.iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{op:?} plane {p}"
+                );
             }
         }
     }
