@@ -99,3 +99,22 @@ def test_max_instances_comes_from_the_data():
     assert max_instances_in(ds, [1, 2]) == 3
     assert max_instances_in(ds, [2, 5]) == 1
     assert max_instances_in(NS(frames=[]), [1]) == 1
+
+
+def test_overfit_check_fits_a_few_crops(tiny_bop):
+    """The sanity check's fresh net gets well under the per-crop-mean error on its own crops."""
+    import torch
+
+    from sccn_train.overfit_check import run
+
+    torch.manual_seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny net: threads only add overhead (and contention on a busy machine)
+    try:
+        r = run(tiny_bop, [1, 2], crops=4, steps=40, crop=32, base=8, lr=3e-3, batch=4, every=13, max_frames=None,
+                log=lambda *_: None)
+    finally:
+        torch.set_num_threads(threads)
+    first, last = r["history"][0][2], r["final_l1"]
+    assert last < first * 0.6, r["history"]
+    assert last < r["mean_predictor_l1"], (last, r["mean_predictor_l1"])
