@@ -15,14 +15,18 @@ pub fn splitmix64(state: &mut u64) -> u64 {
 }
 
 /// Mixes several 64-bit words into one seed (order matters), e.g. (seed, split, scene, image).
+///
+/// Each word is folded into the previous *hash* (h = mix(h ^ w)), never into SplitMix64's
+/// counter: the counter only moves by additions and xors, so folding words into it made
+/// different (scene, image) pairs land on the same counter and the same image (before
+/// 2026-12-17, 4000 rendered training frames held only 216 distinct images).
 pub fn mix_seed(words: &[u64]) -> u64 {
-    let mut state = 0x5CC0_5EED_0000_0001_u64;
-    let mut out = 0;
+    let mut h = 0x5CC0_5EED_0000_0001_u64;
     for &w in words {
-        state ^= w;
-        out = splitmix64(&mut state);
+        let mut state = h ^ w;
+        h = splitmix64(&mut state);
     }
-    out
+    h
 }
 
 /// FNV-1a hash of a string, for mixing names (split names) into seeds.
@@ -142,5 +146,26 @@ mod tests {
         let g: f64 = (0..10_000).map(|_| r.gaussian()).sum::<f64>() / 10_000.0;
         assert!(g.abs() < 0.05);
         assert_ne!(mix_seed(&[1, 2]), mix_seed(&[2, 1]));
+    }
+
+    #[test]
+    fn image_seeds_of_a_dataset_are_all_distinct() {
+        // (seed, split, scene, image) as the dataset writer mixes them: 100 scenes x 1000
+        // images of two splits and two master seeds, no two equal. The old counter-folding mix
+        // repeated a seed every few images (scene 0 image 3 = scene 1 image 4).
+        let mut seen = std::collections::HashSet::new();
+        for seed in [1u64, 2] {
+            for split in [hash_str("train_synth"), hash_str("test_synth")] {
+                for scene in 0..100u64 {
+                    for im in 0..1000u64 {
+                        assert!(
+                            seen.insert(mix_seed(&[seed, split, scene, im])),
+                            "seed collision at seed {seed} scene {scene} image {im}"
+                        );
+                    }
+                }
+            }
+        }
+        assert_eq!(seen.len(), 400_000);
     }
 }

@@ -139,6 +139,7 @@ class CCSamples:
             raise ValueError("no usable GT instances for the colour-code net")
         self.specs = {o: ColorCodeSpec.from_json(ds.object_entry(o), mode) for o in self.obj_ids}
         self.occluder_p = occluder_p
+        self.last_meta = None
         self.multi = len(self.obj_ids) > 1
 
     @property
@@ -217,6 +218,8 @@ class CCSamples:
         X0, Y0 = max(X0, wx0), max(Y0, wy0)
         X1, Y1 = min(X1, wx1), min(Y1, wy1)
         cm = crop_map((X0 - wx0, Y0 - wy0, X1 - wx0, Y1 - wy0), self.S)
+        # where this crop came from (read by pose_eval to map crop pixels back to the image)
+        self.last_meta = {"frame": fi, "gt": g, "crop": cm, "window_origin": (wx0, wy0)}
         pstr = 1.0 if self.augment else 0.0
         # probabilities live at the seg net's resolution (1 / d) and are sampled at p / d, as in the
         # core; the window origin is aligned to d so that the low-res cells match the image's
