@@ -27,7 +27,7 @@ SYMMETRIC_IDS = (10, 11)  # eggbox, glue: ADD-S in the LM-O tables
 def read_ply_vertices(path: str) -> np.ndarray:
     """Vertex positions (N, 3) float64 of an ASCII or binary little-endian PLY (x, y, z first)."""
     with open(path, "rb") as f:
-        header, props, n, fmt = [], [], 0, "ascii"
+        header, props, n, fmt, in_vertex = [], [], 0, "ascii", False
         while True:
             line = f.readline()
             if not line:
