@@ -501,6 +501,6 @@ fn golden_pose_bits_of_the_shipped_package() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // Re-blessed 2026-12-17 (afternoon): models/lmo retrained on the regenerated dataset, with
-    // max_instances_per_object 1 (6 poses on the sample frame instead of 26).
+    // max_instances_per_object 1 (6 poses on the sample frame; 22 without the cap).
     assert_eq!(pose_bits_hash(&v), (0x9a7b_f615_0798_1bca, 72));
 }

@@ -125,6 +125,7 @@ def main(argv=None):
     from .bop import BopDataset
     from .colorcode import ColorCodeSpec
     from .data import CCSamples
+    from .quick_eval import m_crop
     from .train import load_checkpoint, model_from_checkpoint
 
     ap = argparse.ArgumentParser()
@@ -168,7 +169,7 @@ def main(argv=None):
         if ck is None:
             raise SystemExit(f"pose_eval: no cc checkpoint in {a.runs}")
         m = model_from_checkpoint(ck).eval()
-        crop, epoch = int(ck.get("extra", {}).get("train_size", [128])[0]), ck["epoch"]
+        crop, epoch = m_crop(ck), ck["epoch"]
         prob_d = int(ck.get("extra", {}).get("prob_downscale", 2))
         trained = ck.get("extra", {}).get("colorcode")
 
