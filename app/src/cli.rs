@@ -27,7 +27,9 @@ Examples:
   # The contour map of SPEC 1 (0/255 PNG)
   sccn contours --image frame.png --threshold 5760 --out contours.png
   # Per-stage latency table over 200 frames
-  sccn bench --model models/lmo --image frame.png --frames 200";
+  sccn bench --model models/lmo --image frame.png --frames 200
+  # The same as a camera stream on 2 cores: 2 frames in flight, throughput FPS
+  sccn bench --model models/lmo --image frame.png --frames 200 --workers 2 --threads 1";
 
 /// The shared subcommands.
 #[derive(clap::Subcommand, Debug, Clone)]
@@ -151,10 +153,19 @@ pub struct BenchArgs {
     /// Objects to run (default: all).
     #[arg(long, value_name = "IDS", value_delimiter = ',')]
     pub objects: Option<Vec<u32>>,
+    /// Frames in flight at once, each on its own worker thread with its own loaded nets and
+    /// workspace (a camera stream on several cores; use `--threads 1` with it). 1 = one frame
+    /// at a time.
+    #[arg(long, default_value_t = 1)]
+    pub workers: usize,
 }
 
 /// Runs one shared subcommand with `provider`'s backend.
-pub fn run<P: BackendProvider>(provider: &P, command: &Command) -> anyhow::Result<()> {
+pub fn run<P>(provider: &P, command: &Command) -> anyhow::Result<()>
+where
+    P: BackendProvider,
+    P::Net: Send,
+{
     match command {
         Command::Contours(a) => contours(a),
         Command::Estimate(a) => crate::commands::estimate(provider, a),

@@ -306,41 +306,98 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
-/// `bench`.
-pub fn bench<P: BackendProvider>(provider: &P, a: &BenchArgs) -> anyhow::Result<()> {
+/// One bench worker's timed frames: total latency (ms) and the per-stage times of each.
+type WorkerFrames = Vec<(f64, sccn_core::estimator::StageTimings)>;
+
+/// `bench`: per-stage latency over `--frames` frames; with `--workers N`, N sessions (each its
+/// own nets and workspace) take frames from one queue, and the stream throughput is reported
+/// next to the latencies. Every timed frame must reproduce the warm-up frame's detections bit
+/// for bit (same image, same package): a worker that differs fails the run.
+pub fn bench<P>(provider: &P, a: &BenchArgs) -> anyhow::Result<()>
+where
+    P: BackendProvider,
+    P::Net: Send,
+{
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
     if a.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    let camera = camera_or_default(a.camera.as_deref())?;
-    let mut session = Session::open(provider, &a.model)?;
-    crate::cli::check_objects(session.package(), a.objects.as_deref())?;
-    let rgb = imageio::load_rgb(&a.image)?;
-    let noop = &mut sccn_core::estimator::NoObserver;
-    for _ in 0..a.warmup {
-        session.run_core(&rgb, &camera, a.objects.as_deref(), noop)?;
+    if a.workers == 0 {
+        bail!("--workers must be at least 1");
     }
+    let camera = camera_or_default(a.camera.as_deref())?;
+    let mut sessions = Vec::with_capacity(a.workers);
+    for _ in 0..a.workers {
+        sessions.push(Session::open(provider, &a.model)?);
+    }
+    crate::cli::check_objects(sessions[0].package(), a.objects.as_deref())?;
+    let rgb = imageio::load_rgb(&a.image)?;
+    let objects = a.objects.as_deref();
+    let noop = &mut sccn_core::estimator::NoObserver;
+    let reference = sessions[0].run_core(&rgb, &camera, objects, noop)?;
+    for session in sessions.iter_mut() {
+        for _ in 0..a.warmup {
+            session.run_core(&rgb, &camera, objects, noop)?;
+        }
+    }
+    let next = AtomicUsize::new(0);
+    let (rgb_ref, camera_ref, reference_ref, next_ref) = (&rgb, &camera, &reference, &next);
+    let t_all = Instant::now();
+    let outcomes: Vec<anyhow::Result<WorkerFrames>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = sessions
+            .iter_mut()
+            .map(|session| {
+                scope.spawn(move || -> anyhow::Result<WorkerFrames> {
+                    let noop = &mut sccn_core::estimator::NoObserver;
+                    let mut out = Vec::new();
+                    loop {
+                        let i = next_ref.fetch_add(1, Ordering::Relaxed);
+                        if i >= a.frames {
+                            return Ok(out);
+                        }
+                        let t0 = Instant::now();
+                        let r = session.run_core(rgb_ref, camera_ref, objects, noop)?;
+                        let ms = t0.elapsed().as_secs_f64() * 1e3;
+                        if r.detections != reference_ref.detections {
+                            bail!("frame {i}: the detections differ from the warm-up frame's");
+                        }
+                        out.push((ms, r.timings));
+                    }
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a bench worker panicked")))
+            })
+            .collect()
+    });
+    let wall_s = t_all.elapsed().as_secs_f64();
     let mut per_stage: Vec<Vec<f64>> = (0..Stage::COUNT)
         .map(|_| Vec::with_capacity(a.frames))
         .collect();
     let mut total = Vec::with_capacity(a.frames);
-    let mut detections = 0usize;
-    for _ in 0..a.frames {
-        let t0 = Instant::now();
-        let r = session.run_core(&rgb, &camera, a.objects.as_deref(), noop)?;
-        total.push(t0.elapsed().as_secs_f64() * 1e3);
-        detections = r.detections.len();
-        for s in Stage::ALL {
-            per_stage[s as usize].push(r.timings.get(s) as f64 / 1e6);
+    for outcome in outcomes {
+        for (ms, timings) in outcome? {
+            total.push(ms);
+            for s in Stage::ALL {
+                per_stage[s as usize].push(timings.get(s) as f64 / 1e6);
+            }
         }
     }
     say!(
-        "{} frames of {} ({}x{}), {} detections per frame, {}",
+        "{} frames of {} ({}x{}), {} detections per frame, {} worker{}, {}",
         a.frames,
         a.image.display(),
         rgb.width,
         rgb.height,
-        detections,
-        session.backend()
+        reference.detections.len(),
+        a.workers,
+        if a.workers == 1 { "" } else { "s" },
+        sessions[0].backend()
     );
     say!(
         "{:<12} {:>9} {:>9} {:>9}",
@@ -365,6 +422,14 @@ pub fn bench<P: BackendProvider>(provider: &P, a: &BenchArgs) -> anyhow::Result<
     row("total", &mut total);
     let p50 = percentile(&total, 0.5);
     say!("FPS (1000 / p50 total): {:.1}", 1000.0 / p50);
+    say!(
+        "throughput ({} frames / {:.2} s wall, {} worker{}): {:.1} FPS",
+        a.frames,
+        wall_s,
+        a.workers,
+        if a.workers == 1 { "" } else { "s" },
+        a.frames as f64 / wall_s
+    );
     Ok(())
 }
 

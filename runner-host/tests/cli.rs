@@ -179,6 +179,53 @@ fn bench_prints_a_percentile_table() {
 }
 
 #[test]
+fn bench_with_two_workers_reports_the_stream_throughput() {
+    // Two sessions run frames from one queue; each frame is checked against the warm-up
+    // frame's detections inside the bench (a mismatch fails the run).
+    let o = sccn(&[
+        "--threads",
+        "1",
+        "bench",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--frames",
+        "6",
+        "--warmup",
+        "1",
+        "--workers",
+        "2",
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}\n{err}");
+    assert!(
+        out.contains("6 frames of") && out.contains("2 workers"),
+        "{out}"
+    );
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("throughput (6 frames /"))
+        .unwrap_or_else(|| panic!("no throughput line: {out}"));
+    let fps: f64 = line
+        .rsplit(": ")
+        .next()
+        .and_then(|v| v.trim_end_matches(" FPS").parse().ok())
+        .unwrap_or_else(|| panic!("unparsable: {line}"));
+    assert!(fps > 0.0 && fps.is_finite(), "{line}");
+    let o = sccn(&[
+        "bench",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--workers",
+        "0",
+    ]);
+    assert_clean_failure(&o, "--workers must be at least 1");
+}
+
+#[test]
 fn truncated_and_unreadable_images_fail_cleanly() {
     let d = tmp("badimg");
     let bytes = std::fs::read(root().join(FRAME)).unwrap();

@@ -41,11 +41,12 @@ def parse_args(argv=None):
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--seg-lr", type=float, default=0.005, help="seg Adam lr (paper: 0.05; default 0.005)")
     p.add_argument("--cc-lr", type=float, default=0.001, help="cc Adam lr (paper: 0.001)")
-    p.add_argument("--seg-size", default="128x160", help="seg training window HxW at net resolution (default 128x160)")
-    p.add_argument("--downscale", type=int, default=2, help="seg net resolution = image / downscale (default 2)")
-    p.add_argument("--crop", type=int, default=128, help="colour-code crop size S (default 128)")
+    p.add_argument("--seg-size", default="96x128", help="seg training window HxW at net resolution (default 96x128)")
+    p.add_argument("--downscale", type=int, default=4,
+                   help="seg net resolution = image / downscale (default 4: 160x120 for 640x480; see the model card)")
+    p.add_argument("--crop", type=int, default=64, help="colour-code crop size S (default 64; the paper: 128)")
     p.add_argument("--seg-base", type=int, default=16)
-    p.add_argument("--seg-depth", type=int, default=4)
+    p.add_argument("--seg-depth", type=int, default=3, help="seg UNet levels (default 3)")
     p.add_argument("--cc-base", type=int, default=None, help="default 32 (one object) / 48 (several)")
     p.add_argument("--cc-depth", type=int, default=4)
     p.add_argument("--upsample", default="nearest", help="bilinear_ac|bilinear|nearest|nearest_dw|convt (default nearest)")
@@ -127,7 +128,7 @@ def train_one(a, net: str):
     if net == "seg":
         check_seg_geometry(a, ds, hs, ws)
         samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
-        extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr)
+        extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale)
         return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
                          a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra,
                          init_onnx=init_path(a, "seg"))

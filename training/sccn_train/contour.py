@@ -7,7 +7,8 @@ g3x, g3y (3x3) and g5x, g5y (5x5). Integer score per pixel
 
 and contour = score > T (T = 5760 by default, stored with the model).
 
-Two implementations: `sobel_responses_np` / `contour_map_np` (numpy int32, the reference) and
+Implementations: `sobel_responses_np` / `contour_score_reference` (numpy int32, the reference),
+`contour_score_np` / `contour_map_np` (OpenCV's Sobel, the fast path of the data loop) and
 `contour_map_torch` (float32 convolutions: every partial sum is an integer below 2**24, so float32
 is exact and the result is bit-identical; tests check both against the reference hashes).
 """
@@ -67,13 +68,32 @@ def sobel_responses_np(img: np.ndarray) -> dict[str, np.ndarray]:
     return outs
 
 
-def contour_score_np(rgb: np.ndarray) -> np.ndarray:
-    """SPEC 1 integer score (int32, HxW) of an HxWx3 uint8 RGB image."""
+def contour_score_reference(rgb: np.ndarray) -> np.ndarray:
+    """SPEC 1 integer score (int32, HxW) of an HxWx3 uint8 RGB image, from the numpy responses above
+    (the reference the fast path is tested against)."""
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise ValueError(f"contour: expected HxWx3 RGB, got shape {rgb.shape}")
     r = sobel_responses_np(rgb)
     s = 12 * (np.abs(r["k3_dx1_dy0"]) + np.abs(r["k3_dx0_dy1"])) + np.abs(r["k5_dx1_dy0"]) + np.abs(r["k5_dx0_dy1"])
     return s[:, :, 0] + s[:, :, 1] + s[:, :, 2]
+
+
+def contour_score_np(rgb: np.ndarray) -> np.ndarray:
+    """SPEC 1 integer score (int32, HxW) of an HxWx3 uint8 RGB image: OpenCV's Sobel (the kernels and
+    BORDER_REFLECT_101 of SPEC 1, int16 output: |g3| <= 1020, |g5| <= 12240, exact), per-channel
+    score in uint16 (<= 12 x 2040 + 24480 = 48960, exact), channel sum in int32. Bit-identical to
+    `contour_score_reference` (tested) and 4x faster: the training data loop runs it per sample."""
+    import cv2
+
+    if rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise ValueError(f"contour: expected HxWx3 RGB, got shape {rgb.shape}")
+    _check_image(rgb)
+    src = np.ascontiguousarray(rgb)
+    g = [np.abs(cv2.Sobel(src, cv2.CV_16S, dx, dy, ksize=k, borderType=cv2.BORDER_REFLECT_101)).view(np.uint16)
+         for k, dx, dy in ((3, 1, 0), (3, 0, 1), (5, 1, 0), (5, 0, 1))]
+    s = (g[0] + g[1]) * np.uint16(12) + g[2] + g[3]
+    # three adds rather than .sum(axis=2): numpy reduces a short trailing axis slowly
+    return s[:, :, 0].astype(np.int32) + s[:, :, 1] + s[:, :, 2]
 
 
 def contour_map_np(rgb: np.ndarray, threshold: int = DEFAULT_CONTOUR_THRESHOLD) -> np.ndarray:

@@ -140,13 +140,13 @@ def main(argv=None):
     ap.add_argument("--json", default=None, help="also write the result here")
     ap.add_argument("--oracle", action="store_true",
                     help="use the ground-truth codes instead of the net's (checks this tool: expect ~100%%)")
-    ap.add_argument("--crop", type=int, default=128, help="crop size for --oracle without a net (default 128)")
+    ap.add_argument("--crop", type=int, default=64, help="crop size for --oracle without a net (default 64)")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     objs = [int(v) for v in a.objects.split(",")]
     ds = BopDataset(a.bop, a.split, objs)
     if a.oracle and not (a.onnx or a.runs):
-        crop, epoch, prob_d, trained, net = a.crop, None, 2, None, None
+        crop, epoch, prob_d, trained, net = a.crop, None, 4, None, None
     elif a.onnx:
         import onnxruntime as ort
 

@@ -29,7 +29,8 @@ def main(argv=None):
     ap.add_argument("--split", default="test_synth")
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--crops", type=int, default=64)
-    ap.add_argument("--downscale", type=int, default=2)
+    ap.add_argument("--downscale", type=int, default=None,
+                    help="seg net downscale (default: the checkpoint's; 2 for checkpoints that do not record it)")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     objs = [int(v) for v in a.objects.split(",")]
@@ -39,7 +40,8 @@ def main(argv=None):
     if ck is not None:
         m = model_from_checkpoint(ck)
         h, w = read_rgb(ds.frames[0].rgb_path).shape[:2]
-        s = SegSamples(ds, objs, (h // a.downscale, w // a.downscale), a.downscale, augment=False)
+        d = a.downscale or int(ck.get("extra", {}).get("downscale", 2))
+        s = SegSamples(ds, objs, (h // d, w // d), d, augment=False)
         k = len(objs) + 1
         inter, union = np.zeros(k), np.zeros(k)
         rng = np.random.default_rng(0)
@@ -65,7 +67,7 @@ def main(argv=None):
 
             s.specs = {o: ColorCodeSpec.from_json(trained[str(o)]) for o in objs}
         rng = np.random.default_rng(0)
-        l1, ious, signs = [], [], []
+        l1, base, ious, signs = [], [], [], []
         for i in np.linspace(0, len(s) - 1, min(a.crops, len(s))).astype(int):
             x, cc, sym, _ = s.sample(int(i), rng)
             with torch.no_grad():
@@ -75,12 +77,17 @@ def main(argv=None):
             ious.append((fg & on).sum() / max(1, (fg | on).sum()))
             if on.sum():
                 l1.append(np.abs(o[:3] - cc)[:, on].mean())
+                # what a net that knew only each crop's mean code would score: the bar a net
+                # has to clear before its codes carry any surface structure
+                g = cc[:, on]
+                base.append(np.abs(g - g.mean(1, keepdims=True)).mean())
                 agree = []
                 for c in range(3):
                     v = np.sign(o[3 + c][on]) == sym[c][on]
                     agree.append(max(v.mean(), 1 - v.mean()))
                 signs.append(np.mean(agree))
         out["cc"] = {"epoch": ck["epoch"], "code_l1_on_object": round(float(np.mean(l1)), 4),
+                     "per_crop_mean_baseline_l1": round(float(np.mean(base)), 4),
                      "foreground_iou": round(float(np.mean(ious)), 3),
                      "sign_agreement_up_to_flip": round(float(np.mean(signs)), 3), "crops": len(ious)}
     print(json.dumps(out, indent=1))

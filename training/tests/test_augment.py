@@ -4,7 +4,7 @@ import pytest
 
 from sccn_train import augment as A
 from sccn_train.bop import BopDataset
-from sccn_train.data import CCSamples, SegSamples, downscale_labels
+from sccn_train.data import CCSamples, SegSamples, downscale_labels, downscale_rgb
 
 
 def test_warp_keeps_maps_aligned():
@@ -60,6 +60,55 @@ def test_seg_sample_labels_follow_objects(tiny_bop):
 def test_downscale_labels_majority():
     lab = np.array([[0, 1, 2, 2], [1, 1, 2, 0]])
     assert downscale_labels(lab, 2, 3).tolist() == [[1, 2]]
+    # against a per-class count loop, ties (to the lower class) included
+    rng = np.random.default_rng(2)
+    for d, k in ((2, 3), (4, 9), (3, 5)):
+        lab = rng.integers(0, k, (12 * d + 1, 8 * d + d - 1))  # partial blocks at the border are dropped
+        b = lab[: 12 * d, : 8 * d].reshape(12, d, 8, d)
+        want = np.stack([(b == c).sum(axis=(1, 3)) for c in range(k)], 0).argmax(0)
+        assert np.array_equal(downscale_labels(lab, d, k), want)
+    with pytest.raises(ValueError, match="labels must lie"):
+        downscale_labels(np.full((4, 4), 3), 2, 3)
+
+
+def test_downscale_rgb_is_the_block_mean():
+    rng = np.random.default_rng(4)
+    for d in (2, 3, 4):
+        rgb = rng.integers(0, 256, (6 * d + 1, 5 * d, 3), dtype=np.uint8)
+        want = rgb[: 6 * d].astype(np.float32).reshape(6, d, 5, d, 3).mean(axis=(1, 3))
+        got = downscale_rgb(rgb, d)
+        assert got.dtype == np.float32 and np.array_equal(got, want)
+
+
+def _color_jitter_stepwise(rgb, rng, brightness=0.35, contrast=0.35, saturation=0.4, hue=0.04):
+    """The jitter one step after the other (float32), as first written: the reference of the
+    composed one-pass version."""
+    x = rgb.astype(np.float32)
+    x *= rng.uniform(1 - brightness, 1 + brightness)
+    w = np.array([0.299, 0.587, 0.114], np.float32)
+    gray = x @ w
+    c = rng.uniform(1 - contrast, 1 + contrast)
+    x = (x - gray.mean()) * c + gray.mean()
+    gray = x @ w
+    s = rng.uniform(1 - saturation, 1 + saturation)
+    x = (x - gray[..., None]) * s + gray[..., None]
+    a = rng.uniform(-hue, hue) * 2 * np.pi
+    yiq = np.array([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]], np.float32)
+    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]], np.float32)
+    x = x @ (np.linalg.inv(yiq) @ rot @ yiq).T.astype(np.float32)
+    x *= rng.uniform(0.9, 1.1, size=3).astype(np.float32)
+    return np.clip(x + 0.5, 0, 255).astype(np.uint8)
+
+
+def test_composed_color_jitter_equals_the_stepwise_one():
+    rng = np.random.default_rng(9)
+    for seed in range(6):
+        rgb = rng.integers(0, 256, (30, 41, 3), dtype=np.uint8)
+        got = A.color_jitter(rgb, np.random.default_rng(seed))
+        want = _color_jitter_stepwise(rgb, np.random.default_rng(seed))
+        assert got.dtype == np.uint8 and got.shape == rgb.shape
+        # float rounding (and round-half-even against half-up) moves a value by at most one level
+        assert np.abs(got.astype(int) - want.astype(int)).max() <= 1
 
 
 def test_cc_sample_targets_align_with_mask(tiny_bop):

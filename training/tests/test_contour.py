@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sccn_train.contour import (DEFAULT_CONTOUR_THRESHOLD, contour_map_np, contour_map_torch, contour_score_np,
-                                sobel_responses_np)
+                                contour_score_reference, sobel_responses_np)
 
 W, H = 640, 480
 
@@ -168,3 +168,20 @@ def test_contour_map_equals_core_golden():
     m = contour_map_np(image_rgb())
     assert int(m.sum()) == CORE_GOLDEN_CONTOUR_COUNT
     assert sha(m) == CORE_GOLDEN_CONTOUR_SHA256
+
+
+def test_fast_score_equals_the_numpy_reference():
+    """The OpenCV path of the data loop against the numpy responses: random images of odd sizes,
+    the extremes (a 0/255 checkerboard: the largest responses, which must not saturate the int16
+    or uint16 intermediates) and the 3x3 minimum size."""
+    rng = np.random.default_rng(7)
+    imgs = [rng.integers(0, 256, (h, w, 3), dtype=np.uint8) for h, w in ((3, 3), (5, 7), (97, 131), (120, 160))]
+    y, x = np.mgrid[0:40, 0:44]
+    board = np.repeat((((y // 4 + x // 4) % 2) * 255).astype(np.uint8)[..., None], 3, axis=2)
+    imgs += [board, 255 - board, image_rgb(160, 120)]
+    for img in imgs:
+        fast, ref = contour_score_np(img), contour_score_reference(img)
+        assert fast.dtype == np.int32 and fast.shape == img.shape[:2]
+        assert np.array_equal(fast, ref), img.shape
+    # a full step edge in every channel: 3 x (12 x 1020 + 12240), the largest one-direction score
+    assert contour_score_reference(board).max() == 73440

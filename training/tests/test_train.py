@@ -48,7 +48,9 @@ def test_one_command_package(tiny_bop, tmp_path):
     assert rc == 0
     m = json.load(open(os.path.join(out, "manifest.json")))
     assert m["format"] == "sccn-package/1" and m["name"] == "pkg"
-    assert m["segmentation"]["input"] == [1, 4, 32, 48] and m["segmentation"]["output"] == [1, 3, 32, 48]
+    # the default downscale 4: the 96x64 tiny frames give a 24x16 seg input
+    assert m["segmentation"]["downscale"] == 4
+    assert m["segmentation"]["input"] == [1, 4, 16, 24] and m["segmentation"]["output"] == [1, 3, 16, 24]
     assert m["colorcode"]["input"] == [1, 7, 32, 32] and m["colorcode"]["output"] == [1, 6, 32, 32]
     assert [o["obj_id"] for o in m["objects"]] == [1, 2] and [o["class_index"] for o in m["objects"]] == [1, 2]
     assert m["objects"][1]["colorcode"]["sym_axes"] == ["x"] and m["contour_threshold"] == 5760
