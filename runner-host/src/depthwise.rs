@@ -637,16 +637,18 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
         stride,
         pad,
     };
-    // Where tract's own op measured faster (benches/README.md): stride 1 on wide planes (rows
-    // of 128 outputs or more: the segmentation net's first levels), which it runs without
-    // copying the input; on the 64-px colour-code net sccn's was faster at every level. Both sum in the same
-    // order (the shipped package's pose bits are the same either way), so mixing them changes
-    // no bit.
+    // Where tract's own op measured faster (benches/README.md): stride 1 on wide planes (rows of
+    // 256 outputs or more: the first levels of a segmentation net at 320 x 240), which it runs
+    // without copying the input. On 160-px rows (the 160 x 120 segmentation net's full-resolution
+    // upsampler, 16 channels) sccn's took 1.15-1.34 ms against tract's 0.89-2.55 ms (median 1.25
+    // against 2.35, five alternating runs), and on the 64-px colour-code net sccn's was faster at
+    // every level. Both sum in the same order (the shipped package's pose bits are the same
+    // either way), so mixing them changes no bit.
     let shape = facts[0].map(|f| f.shape.as_concrete().map(|s| s.to_vec()));
     if let Some(Some(s)) = shape
         && s.len() == 4
         && stride == [1, 1]
-        && op.output_hw(s[2], s[3]).is_some_and(|[_, wo]| wo >= 128)
+        && op.output_hw(s[2], s[3]).is_some_and(|[_, wo]| wo >= 256)
     {
         return None;
     }

@@ -120,3 +120,29 @@ def test_overfit_check_fits_a_few_crops(tiny_bop):
     first, last = r["history"][0][2], r["final_l1"]
     assert last < first * 0.6, r["history"]
     assert last < r["mean_predictor_l1"], (last, r["mean_predictor_l1"])
+
+
+def test_torchrun_ddp_two_processes(tiny_bop, tmp_path):
+    """The multi-GPU path, run on the CPU: torchrun with 2 processes (DDP over gloo,
+    DistributedSampler) trains one epoch of each net; rank 0 writes the checkpoint, whose epoch
+    counts the samples of both ranks."""
+    import subprocess
+    import sys
+
+    runs = tmp_path / "runs"
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    for net in ("seg", "cc"):
+        cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+               "-m", "sccn_train", "--bop", tiny_bop, "--objects", "1,2", "--out", str(tmp_path / "pkg"),
+               "--runs", str(runs), "--epochs", "1", "--only", net, "--seg-size", "16x16", "--crop", "32",
+               "--seg-base", "4", "--seg-depth", "2", "--cc-base", "4", "--cc-depth", "3", "--batch", "2",
+               "--seg-epoch-samples", "8", "--cc-epoch-samples", "8"]
+        r = subprocess.run(cmd, cwd=os.path.join(os.path.dirname(__file__), ".."), env=env, capture_output=True,
+                           text=True, timeout=300)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
+        ck = load_checkpoint(str(runs), net)
+        assert ck is not None and ck["epoch"] == 1
+        rec = ck["history"][-1]
+        # 8 samples per epoch split over 2 ranks (4 each), summed by the all-reduce
+        assert rec["samples"] == 8 and rec["loss"] == rec["loss"] and rec["loss"] > 0
+        assert not any(k.startswith("module.") for k in ck["model"])  # the bare net, not the DDP wrapper
