@@ -519,9 +519,10 @@ fn golden_pose_bits_with_generic_kernels() {
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
-/// generic kernels, fp32 -> pose bits. Checked by hand when blessed: 20 detections, the same
-/// boxes and inlier counts as with the native kernels, translations within 0.001 mm of the
-/// native run. Retraining the package changes these bits: re-bless with the new package.
+/// generic kernels, fp32 -> pose bits. Checked by hand when blessed (2026-12-17, 160 x 120 seg
+/// net, 64-px crops): 4 poses, the same boxes and inlier counts as with the native kernels,
+/// translations within 0.0005 mm of the native run. Retraining the package changes these bits:
+/// re-bless with the new package.
 #[test]
 fn golden_pose_bits_of_the_shipped_package() {
     if !cfg!(target_arch = "x86_64") {
@@ -547,7 +548,7 @@ fn golden_pose_bits_of_the_shipped_package() {
     assert!(o.status.success(), "{:?}", text(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    // Re-blessed 2026-12-17 (afternoon): models/lmo retrained on the regenerated dataset, with
-    // max_instances_per_object 1 (6 poses on the sample frame; 22 without the cap).
-    assert_eq!(pose_bits_hash(&v), (0x9a7b_f615_0798_1bca, 72));
+    // Re-blessed 2026-12-17 (evening): models/lmo retrained at the smaller input sizes (seg
+    // 160 x 120, crops 64), max_instances_per_object 1: 4 poses on the sample frame.
+    assert_eq!(pose_bits_hash(&v), (0x1f3f_da99_d412_3765, 48));
 }
