@@ -14,8 +14,8 @@ def color_jitter(rgb: np.ndarray, rng: np.random.Generator, brightness=0.35, con
     """Brightness, contrast (about the image's mean grey), saturation (about each pixel's grey), hue
     (rotation about the grey axis, YIQ) and per-channel gains. Every step is affine in the pixel, so
     they are composed into one 3x4 matrix and applied in one pass (cv2.transform, rounding to
-    nearest, saturating): the same result as applying them one after the other up to float rounding,
-    5x faster."""
+    nearest, saturating): the same result as applying them one after the other up to float rounding
+    (tested); 13-25 ms -> 1-3 ms on a 384x512 window (two timings each, noisy VM)."""
     import cv2
 
     w = np.array([0.299, 0.587, 0.114], np.float64)

@@ -82,7 +82,8 @@ def contour_score_np(rgb: np.ndarray) -> np.ndarray:
     """SPEC 1 integer score (int32, HxW) of an HxWx3 uint8 RGB image: OpenCV's Sobel (the kernels and
     BORDER_REFLECT_101 of SPEC 1, int16 output: |g3| <= 1020, |g5| <= 12240, exact), per-channel
     score in uint16 (<= 12 x 2040 + 24480 = 48960, exact), channel sum in int32. Bit-identical to
-    `contour_score_reference` (tested) and 4x faster: the training data loop runs it per sample."""
+    `contour_score_reference` (tested) and 4x faster (32 -> 8 ms on a 384x512 window): the training
+    data loop runs it per sample."""
     import cv2
 
     if rgb.ndim != 3 or rgb.shape[2] != 3:

@@ -35,8 +35,8 @@ def downscale_rgb(rgb: np.ndarray, d: int) -> np.ndarray:
     h, w = rgb.shape[0] // d, rgb.shape[1] // d
     if rgb.dtype == np.uint8 and d * d <= 257:
         # exact integer block sums (<= 255 d^2 < 2^16) as d^2 strided adds, then one division: the
-        # same float32 mean as summing in float32 (exact for these integers) and dividing, 5x faster
-        # than a reduction over the block axes
+        # same float32 mean as summing in float32 (exact for these integers) and dividing; 2-3x
+        # faster than a reduction over the block axes (384x512, d = 4: 6.7-8.3 -> 2.1-3.9 ms)
         acc = np.zeros((h, w) + rgb.shape[2:], np.uint16)
         for i in range(d):
             for j in range(d):
