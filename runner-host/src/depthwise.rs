@@ -6,7 +6,7 @@
 //!
 //! How: each channel plane is copied once into zero-padded "phase" planes (one per stride phase,
 //! so a stride-2 conv reads contiguous memory like a stride-1 one), then each output row is
-//! computed in register blocks of 32 and 8 outputs, accumulating over the taps. The code is
+//! computed in register blocks of 64, 32, 16 and 8 outputs, accumulating over the taps. The code is
 //! compiled twice, for the baseline target and for AVX2 (picked at run time); neither uses FMA
 //! and every output sums its bias and then its taps in row-major order (padding taps as zeros),
 //! so the result is bit-identical on every CPU and path (tested against a naive sum).
@@ -406,10 +406,11 @@ fn lanes_body(
     let (pw, ho, wo) = (g.pw, g.ho, g.wo);
     let taps = kh * kw;
     let (isz, osz) = (h * w, ho * wo);
+    // tap offsets in pixels of the interleaved buffer (8 floats each)
     let mut offs = [0usize; MAX_TAPS];
     for ky in 0..kh {
         for kx in 0..kw {
-            offs[ky * kw + kx] = (ky * pw + kx) * LANES;
+            offs[ky * kw + kx] = ky * pw + kx;
         }
     }
     let offs = &offs[..taps];
@@ -424,25 +425,52 @@ fn lanes_body(
                 for (t, wt) in wl.iter_mut().enumerate().take(taps) {
                     wt[j] = k[c * taps + t];
                 }
-                let src = &input[(img * channels + c) * isz..][..isz];
-                for (y, row) in src.chunks_exact(w).enumerate() {
-                    let d0 = ((y + pt) * pw + pl) * LANES + j;
-                    for (x, &v) in row.iter().enumerate() {
-                        buf[d0 + x * LANES] = v;
+            }
+            let first = (img * channels + c0) * isz;
+            if nl == LANES {
+                // a full group: one 8-lane store per pixel (8 scalar loads, one per plane)
+                let src = &input[first..first + LANES * isz];
+                let (pxm, _) = buf.as_chunks_mut::<LANES>();
+                for y in 0..h {
+                    let d0 = (y + pt) * pw + pl;
+                    for (x, d) in pxm[d0..d0 + w].iter_mut().enumerate() {
+                        let i = y * w + x;
+                        for (j, v) in d.iter_mut().enumerate() {
+                            *v = src[j * isz + i];
+                        }
+                    }
+                }
+            } else {
+                for j in 0..nl {
+                    let src = &input[first + j * isz..][..isz];
+                    for (y, row) in src.chunks_exact(w).enumerate() {
+                        let d0 = ((y + pt) * pw + pl) * LANES + j;
+                        for (x, &v) in row.iter().enumerate() {
+                            buf[d0 + x * LANES] = v;
+                        }
                     }
                 }
             }
             let wl = &wl[..taps];
+            // the buffer as pixels of 8 lanes: fixed-size arrays, which the vectoriser turns
+            // into one register each
+            let (px, _) = buf.as_chunks::<LANES>();
             let ob = (img * channels + c0) * osz;
             for oy in 0..ho {
-                for ox in 0..wo {
-                    let base = (oy * sy * pw + ox * sx) * LANES;
+                let row = oy * sy * pw;
+                let mut ox = 0;
+                // 8, then 4 pixels at a time: as many independent accumulator chains (one chain
+                // alone waits on the add latency at every tap); each pixel still sums in the
+                // same order.
+                while ox + 4 <= wo {
+                    lane_block::<4>(px, offs, wl, bl, row, ox, sx, nl, out, ob + oy * wo, osz);
+                    ox += 4;
+                }
+                for ox in ox..wo {
+                    let base = row + ox * sx;
                     let mut acc = bl;
                     for (&o, wt) in offs.iter().zip(wl) {
-                        let src = &buf[base + o..base + o + LANES];
-                        for j in 0..LANES {
-                            acc[j] += wt[j] * src[j];
-                        }
+                        madd(&mut acc, wt, &px[base + o]);
                     }
                     let at = oy * wo + ox;
                     for (j, &a) in acc.iter().enumerate().take(nl) {
@@ -454,7 +482,47 @@ fn lanes_body(
     }
 }
 
-/// Output rows: blocks of 32, then 8, outputs accumulate in registers over the taps (then single
+/// `P` consecutive output pixels of one row for the 8 channels of a group: `px` the interleaved
+/// input, `row` the first input pixel of the output row, `ox` the first output column; writes
+/// the `nl` real channels to `out` at `o0 + ox` of each channel plane (`osz` apart).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn lane_block<const P: usize>(
+    px: &[[f32; LANES]],
+    offs: &[usize],
+    wl: &[[f32; LANES]],
+    bl: [f32; LANES],
+    row: usize,
+    ox: usize,
+    sx: usize,
+    nl: usize,
+    out: &mut [f32],
+    o0: usize,
+    osz: usize,
+) {
+    let mut acc = [bl; P];
+    for (&o, wt) in offs.iter().zip(wl) {
+        for (q, a) in acc.iter_mut().enumerate() {
+            madd(a, wt, &px[row + (ox + q) * sx + o]);
+        }
+    }
+    for j in 0..nl {
+        let dst = &mut out[o0 + j * osz + ox..][..P];
+        for (d, a) in dst.iter_mut().zip(&acc) {
+            *d = a[j];
+        }
+    }
+}
+
+/// `acc += w * x`, lane by lane (a product, then a sum: no FMA).
+#[inline(always)]
+fn madd(acc: &mut [f32; LANES], w: &[f32; LANES], x: &[f32; LANES]) {
+    for j in 0..LANES {
+        acc[j] += w[j] * x[j];
+    }
+}
+
+/// Output rows: blocks of 64, 32, 16, then 8 outputs accumulate in registers over the taps (then single
 /// outputs); every output sums the bias and then the taps in row-major order (padding taps as
 /// zeros), whatever the block or vector width, so results are bit-identical on every CPU.
 #[inline(always)]
@@ -466,11 +534,20 @@ fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]
     for (oy, row) in out.chunks_exact_mut(wo).take(g.ho).enumerate() {
         let base = oy * pwq;
         let mut ox = 0;
-        while ox + 32 <= wo {
+        // the widest blocks first: more independent accumulator chains per tap
+        while ox + 64 <= wo {
+            block::<64>(phases, offs, k, bias, base + ox, &mut row[ox..ox + 64]);
+            ox += 64;
+        }
+        if ox + 32 <= wo {
             block::<32>(phases, offs, k, bias, base + ox, &mut row[ox..ox + 32]);
             ox += 32;
         }
-        while ox + 8 <= wo {
+        if ox + 16 <= wo {
+            block::<16>(phases, offs, k, bias, base + ox, &mut row[ox..ox + 16]);
+            ox += 16;
+        }
+        if ox + 8 <= wo {
             block::<8>(phases, offs, k, bias, base + ox, &mut row[ox..ox + 8]);
             ox += 8;
         }
@@ -760,6 +837,7 @@ mod tests {
                 (9, 37),
                 (20, 64),
                 (16, 16),
+                (6, 121),
             ] {
                 let k = data(kernel[0] * kernel[1], 7);
                 let Some([ho, wo]) = op.output_hw(h, w) else {

@@ -39,6 +39,10 @@ def parse_args(argv=None):
     p.add_argument("--cc-epoch-samples", type=int, default=None, help="samples per cc epoch (default: all instances)")
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of the split")
     p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--lr-window", type=int, default=None,
+                   help="samples per window of the paper's adaptive rate (lr x 0.98 when a window's mean loss is "
+                        "over 98%% of the previous window's); default: one pass over the data (the split's frames "
+                        "for seg, its object instances for cc), the paper's epoch; 0: every --*-epoch-samples epoch")
     p.add_argument("--seg-lr", type=float, default=0.005, help="seg Adam lr (paper: 0.05; default 0.005)")
     p.add_argument("--cc-lr", type=float, default=0.001, help="cc Adam lr (paper: 0.001)")
     p.add_argument("--seg-size", default="96x128", help="seg training window HxW at net resolution (default 96x128)")
@@ -128,17 +132,27 @@ def train_one(a, net: str):
     if net == "seg":
         check_seg_geometry(a, ds, hs, ws)
         samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
-        extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale)
+        window = lr_window(a, len(samples))
+        extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window)
         return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
                          a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra,
-                         init_onnx=init_path(a, "seg"))
+                         init_onnx=init_path(a, "seg"), lr_window_samples=window)
     samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale)
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
-                 prob_downscale=a.downscale,
+                 prob_downscale=a.downscale, lr_window=lr_window(a, len(samples)),
                  colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()})
     return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
                      a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, extra=extra,
-                     init_onnx=init_path(a, "cc"))
+                     init_onnx=init_path(a, "cc"), lr_window_samples=lr_window(a, len(samples)))
+
+
+def lr_window(a, data_pass: int) -> int | None:
+    """Samples per adaptive-rate window: --lr-window, 0 -> per epoch (None), default one data pass."""
+    if a.lr_window is None:
+        return data_pass
+    if a.lr_window < 0:
+        raise ValueError(f"--lr-window {a.lr_window}: must be >= 0")
+    return a.lr_window or None
 
 
 def export_package(a, command: str | None = None):

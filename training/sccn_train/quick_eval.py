@@ -3,9 +3,13 @@
   python -m sccn_train.quick_eval --bop DATA --objects IDS --runs RUNS [--split test_synth] [--frames 20] [--crops 64]
 
 seg: per-class IoU at full net resolution on unaugmented frames (argmax of the logits).
-cc:  on unaugmented GT crops: mean |code - target| on object pixels, the foreground mask of SPEC 5
-     (max_i |s_i| > 0.7) against the GT mask (IoU), and the fraction of object pixels whose symmetry
-     signs match the target up to one global flip per crop and channel.
+cc:  on unaugmented GT crops: mean |code - target| on object pixels, split into the error of each
+     crop's mean code (`mean_code_offset`) and the error of the codes around that mean
+     (`code_l1_centred`, against `per_crop_mean_baseline_l1`, what a flat code scores: below it, the
+     codes carry surface structure even where their mean is off), the Pearson correlation of code
+     and target per channel; the foreground mask of SPEC 5 (max_i |s_i| > 0.7) against the GT mask
+     (IoU), and the fraction of object pixels whose symmetry signs match the target up to one global
+     flip per crop and channel.
 """
 
 from __future__ import annotations
@@ -15,6 +19,24 @@ import json
 
 import numpy as np
 import torch
+
+
+def code_error_parts(pred, target):
+    """pred, target (3, P): codes of one crop's P object pixels. Returns a dict of
+    l1 (mean |pred - target|), baseline (mean |target - mean(target)|: a flat code at the crop's
+    true mean), centred (mean |(pred - mean(pred)) - (target - mean(target))|: the structure error,
+    blind to a constant offset), offset (mean over channels of |mean(pred) - mean(target)|) and corr
+    (mean over channels of the Pearson correlation; 0 for a channel that is constant in either)."""
+    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
+    pm, tm = pred.mean(1, keepdims=True), target.mean(1, keepdims=True)
+    corr = []
+    for c in range(pred.shape[0]):
+        dp, dt = pred[c] - pm[c], target[c] - tm[c]
+        den = np.sqrt((dp * dp).sum() * (dt * dt).sum())
+        corr.append(float((dp * dt).sum() / den) if den > 1e-12 else 0.0)
+    return {"l1": float(np.abs(pred - target).mean()), "baseline": float(np.abs(target - tm).mean()),
+            "centred": float(np.abs((pred - pm) - (target - tm)).mean()),
+            "offset": float(np.abs(pm - tm).mean()), "corr": float(np.mean(corr))}
 
 
 def main(argv=None):
@@ -67,7 +89,7 @@ def main(argv=None):
 
             s.specs = {o: ColorCodeSpec.from_json(trained[str(o)]) for o in objs}
         rng = np.random.default_rng(0)
-        l1, base, ious, signs = [], [], [], []
+        parts, ious, signs = [], [], []
         for i in np.linspace(0, len(s) - 1, min(a.crops, len(s))).astype(int):
             x, cc, sym, _ = s.sample(int(i), rng)
             with torch.no_grad():
@@ -76,18 +98,18 @@ def main(argv=None):
             fg = np.abs(o[3:]).max(0) > 0.7
             ious.append((fg & on).sum() / max(1, (fg | on).sum()))
             if on.sum():
-                l1.append(np.abs(o[:3] - cc)[:, on].mean())
-                # what a net that knew only each crop's mean code would score: the bar a net
-                # has to clear before its codes carry any surface structure
-                g = cc[:, on]
-                base.append(np.abs(g - g.mean(1, keepdims=True)).mean())
+                parts.append(code_error_parts(o[:3][:, on], cc[:, on]))
                 agree = []
                 for c in range(3):
                     v = np.sign(o[3 + c][on]) == sym[c][on]
                     agree.append(max(v.mean(), 1 - v.mean()))
                 signs.append(np.mean(agree))
-        out["cc"] = {"epoch": ck["epoch"], "code_l1_on_object": round(float(np.mean(l1)), 4),
-                     "per_crop_mean_baseline_l1": round(float(np.mean(base)), 4),
+        def avg(k):
+            return round(float(np.mean([p[k] for p in parts])), 4)
+
+        out["cc"] = {"epoch": ck["epoch"], "code_l1_on_object": avg("l1"),
+                     "per_crop_mean_baseline_l1": avg("baseline"), "code_l1_centred": avg("centred"),
+                     "mean_code_offset": avg("offset"), "code_correlation": avg("corr"),
                      "foreground_iou": round(float(np.mean(ious)), 3),
                      "sign_agreement_up_to_flip": round(float(np.mean(signs)), 3), "crops": len(ious)}
     print(json.dumps(out, indent=1))

@@ -1,5 +1,7 @@
 """Training loops for the two nets: Adam, the paper's adaptive rate (an epoch whose mean loss is over
-98% of the previous epoch's multiplies the rate by 0.98), checkpoint every epoch and resume,
+98% of the previous epoch's multiplies the rate by 0.98; the paper's epoch is a pass over the data,
+ours a checkpointing unit of --*-epoch-samples, so the rule runs over windows of one data pass,
+`lr_from_history`), checkpoint every epoch and resume,
 channels_last on CPU, DDP when WORLD_SIZE > 1 (torchrun: DistributedSampler, rank 0 writes)."""
 
 from __future__ import annotations
@@ -65,6 +67,26 @@ def adapt_lr(lr: float, loss: float, prev_loss: float | None, ratio: float = 0.9
     return lr
 
 
+def lr_from_history(base_lr: float, history: list, window_samples: int | None = None) -> float:
+    """The rate for the next epoch: the paper's rule replayed over the logged epochs (`loss`,
+    `samples` per record). window_samples None: every epoch is a window (the rule as written).
+    Otherwise consecutive epochs are pooled until they hold >= window_samples samples, and the rule
+    compares each full window's mean loss with the previous window's. With our short epochs (1,600
+    samples against ~49,000 crops in a data pass) the per-epoch rule fired on noise nearly every
+    epoch: 0.001 -> 0.00056 in 35 epochs, a third of one pass. Replaying the log keeps a resumed run
+    on the rate an uninterrupted one would have."""
+    lr, prev = base_lr, None
+    tot, n = 0.0, 0
+    for rec in history:
+        k = int(rec.get("samples", 1))
+        tot, n = tot + float(rec["loss"]) * k, n + k
+        if window_samples is None or n >= window_samples:
+            mean = tot / max(1, n)
+            lr = adapt_lr(lr, mean, prev)
+            prev, tot, n = mean, 0.0, 0
+    return lr
+
+
 def ckpt_path(run_dir: str, net: str) -> str:
     return os.path.join(run_dir, f"{net}_last.pt")
 
@@ -84,11 +106,12 @@ def model_from_checkpoint(ck) -> torch.nn.Module:
 def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int, batch: int, lr: float,
               epoch_samples: int | None = None, seed: int = 0, resume: bool = True, threads: int = 1,
               max_minutes: float | None = None, num_workers: int = 0, log=print, extra: dict | None = None,
-              init_onnx: str | None = None):
+              init_onnx: str | None = None, lr_window_samples: int | None = None):
     """Trains one net ('seg' or 'cc'); returns the history (list of per-epoch dicts).
     epoch_samples: samples per epoch (default: the dataset size), drawn at random when given.
     init_onnx: a folded fp32 ONNX export of this net config to start from (warmstart.py) when there is
-    no checkpoint to resume."""
+    no checkpoint to resume.
+    lr_window_samples: samples per window of the adaptive rate (`lr_from_history`); None = per epoch."""
     dev, ws, rank = setup_device(threads)
     os.makedirs(run_dir, exist_ok=True)
     torch.manual_seed(seed)
@@ -96,18 +119,19 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
     if dev.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=lr, betas=(0.9, 0.999), eps=1e-8)
-    start_epoch, history, cur_lr, prev_loss, elapsed0 = 0, [], lr, None, 0.0
+    start_epoch, history, cur_lr, elapsed0 = 0, [], lr, 0.0
     ck = load_checkpoint(run_dir, net_name) if resume else None
     if ck is not None:
         if ck["config"] != model_cfg:
             raise ValueError(f"checkpoint {ckpt_path(run_dir, net_name)} has config {ck['config']}, asked {model_cfg}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
-        start_epoch, history, cur_lr = ck["epoch"], ck["history"], ck["lr"]
-        prev_loss = history[-1]["loss"] if history else None
+        start_epoch, history = ck["epoch"], ck["history"]
+        cur_lr = lr_from_history(lr, history, lr_window_samples)
         elapsed0 = ck.get("train_seconds", 0.0)
         if rank == 0:
-            log(f"[{net_name}] resumed at epoch {start_epoch} (lr {cur_lr:.3g})")
+            log(f"[{net_name}] resumed at epoch {start_epoch} (lr {cur_lr:.3g} from the log"
+                + (f"; the checkpoint's {ck['lr']:.3g})" if abs(cur_lr - ck["lr"]) > 1e-12 * lr else ")"))
     elif init_onnx is not None:
         from .warmstart import warm_start_from_onnx
 
@@ -167,8 +191,7 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
         rec = {"epoch": epoch + 1, "loss": mean, "lr": cur_lr, "seconds": dt, "samples": int(stats[1]),
                **{k: v / max(1, n) for k, v in parts.items()}}
         history.append(rec)
-        cur_lr = adapt_lr(cur_lr, mean, prev_loss)
-        prev_loss = mean
+        cur_lr = lr_from_history(lr, history, lr_window_samples)
         if rank == 0:
             log(f"[{net_name}] epoch {epoch + 1}/{epochs} loss {mean:.5f} lr {rec['lr']:.3g} "
                 + " ".join(f"{k} {v / max(1, n):.4f}" for k, v in parts.items()) + f" ({dt:.0f} s)")

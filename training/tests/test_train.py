@@ -1,5 +1,6 @@
 """2-step smoke training on the tiny generated dataset lowers the loss; resume; the one-command package."""
 import json
+import math
 import os
 
 import onnx
@@ -7,13 +8,38 @@ import onnx
 from sccn_train.bop import BopDataset
 from sccn_train.data import CCSamples, SegSamples
 from sccn_train.nets import cc_net, seg_net
-from sccn_train.train import adapt_lr, load_checkpoint, train_net
+from sccn_train.train import adapt_lr, load_checkpoint, lr_from_history, train_net
 
 
 def test_adaptive_lr_rule():
     assert adapt_lr(1.0, 0.99, 1.0) == 0.98  # > 98% of the last epoch's loss
     assert adapt_lr(1.0, 0.97, 1.0) == 1.0
     assert adapt_lr(1.0, 5.0, None) == 1.0
+
+
+def _log(losses, samples=100):
+    return [{"loss": v, "samples": samples} for v in losses]
+
+
+def test_per_epoch_replay_is_the_rule_applied_epoch_by_epoch():
+    losses = [1.0, 0.99, 0.9, 0.95, 0.5, 0.495]
+    lr, prev = 1.0, None
+    for v in losses:
+        lr, prev = adapt_lr(lr, v, prev), v
+    assert lr_from_history(1.0, _log(losses), None) == lr
+    assert math.isclose(lr, 0.98 ** 3, rel_tol=1e-12)
+
+
+def test_windowed_rule_pools_epochs_into_data_passes():
+    # windows of 300 samples = 3 epochs: means 1.0, 0.99 (decay), 0.5 (no decay), then an
+    # incomplete window that does not count yet
+    losses = [1.1, 1.0, 0.9, 0.98, 0.99, 1.0, 0.5, 0.5, 0.5, 9.0, 9.0]
+    assert lr_from_history(1.0, _log(losses), 300) == 0.98
+    # the same losses per epoch decay at 7 of the 10 comparisons
+    assert math.isclose(lr_from_history(1.0, _log(losses), None), 0.98 ** 7, rel_tol=1e-12)
+    # an epoch that alone fills a window is one window; the empty log keeps the base rate
+    assert lr_from_history(0.5, _log([1.0, 1.0], samples=400), 300) == 0.49
+    assert lr_from_history(0.5, [], 300) == 0.5
 
 
 def test_cc_two_steps_lower_the_loss_and_resume(tiny_bop, tmp_path):
