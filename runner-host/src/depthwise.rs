@@ -459,9 +459,9 @@ fn lanes_body(
             for oy in 0..ho {
                 let row = oy * sy * pw;
                 let mut ox = 0;
-                // 8, then 4 pixels at a time: as many independent accumulator chains (one chain
-                // alone waits on the add latency at every tap); each pixel still sums in the
-                // same order.
+                // 4 pixels at a time: 4 independent accumulator chains (one chain alone waits on
+                // the add latency at every tap; 8 were no better within the noise of the VM the
+                // op was measured on); each pixel still sums in the same order.
                 while ox + 4 <= wo {
                     lane_block::<4>(px, offs, wl, bl, row, ox, sx, nl, out, ob + oy * wo, osz);
                     ox += 4;

@@ -519,9 +519,9 @@ fn golden_pose_bits_with_generic_kernels() {
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
-/// generic kernels, fp32 -> pose bits. Checked by hand when blessed (2026-12-17, 160 x 120 seg
-/// net, 64-px crops): 4 poses, the same boxes and inlier counts as with the native kernels,
-/// translations within 0.0005 mm of the native run. Retraining the package changes these bits:
+/// generic kernels, fp32 -> pose bits. Checked by hand when blessed (2026-12-17 18:15 UTC, the
+/// colour-code net trained on): 4 poses, the same boxes, point and inlier counts as with the
+/// native kernels, translations within 0.0007 mm of the native run. Retraining the package changes these bits:
 /// re-bless with the new package.
 #[test]
 fn golden_pose_bits_of_the_shipped_package() {
@@ -548,7 +548,7 @@ fn golden_pose_bits_of_the_shipped_package() {
     assert!(o.status.success(), "{:?}", text(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    // Re-blessed 2026-12-17 (evening): models/lmo retrained at the smaller input sizes (seg
-    // 160 x 120, crops 64), max_instances_per_object 1: 4 poses on the sample frame.
-    assert_eq!(pose_bits_hash(&v), (0x1f3f_da99_d412_3765, 48));
+    // Re-blessed 2026-12-17 18:15 UTC: models/lmo's colour-code net trained on (epochs 36-111,
+    // model card); seg net unchanged: 4 poses on the sample frame.
+    assert_eq!(pose_bits_hash(&v), (0x727a_20f2_15fd_8319, 48));
 }
