@@ -138,12 +138,13 @@ def train_one(a, net: str):
                          a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra,
                          init_onnx=init_path(a, "seg"), lr_window_samples=window)
     samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale)
+    window = lr_window(a, len(samples))
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
-                 prob_downscale=a.downscale, lr_window=lr_window(a, len(samples)),
+                 prob_downscale=a.downscale, lr_window=window,
                  colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()})
     return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
                      a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, extra=extra,
-                     init_onnx=init_path(a, "cc"), lr_window_samples=lr_window(a, len(samples)))
+                     init_onnx=init_path(a, "cc"), lr_window_samples=window)
 
 
 def lr_window(a, data_pass: int) -> int | None:
