@@ -460,8 +460,9 @@ fn lanes_body(
                 let row = oy * sy * pw;
                 let mut ox = 0;
                 // 4 pixels at a time: 4 independent accumulator chains (one chain alone waits on
-                // the add latency at every tap; 8 were no better within the noise of the VM the
-                // op was measured on); each pixel still sums in the same order.
+                // the add latency at every tap; blocks of 8 measured slower, the cc net's convs
+                // 1.71-1.88 ms against 1.59-1.60, `examples/depthwise_min`); each pixel still sums
+                // in the same order.
                 while ox + 4 <= wo {
                     lane_block::<4>(px, offs, wl, bl, row, ox, sx, nl, out, ob + oy * wo, osz);
                     ox += 4;
