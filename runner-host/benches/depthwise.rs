@@ -7,30 +7,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use sccn_host::depthwise::{DepthwiseConv2d, PlaneScratch};
 use std::hint::black_box;
 
-/// (channels, h, w, kernel, stride) of each depthwise conv, in graph order.
-const CC: [(usize, usize, usize, usize, usize); 11] = [
-    (96, 64, 64, 5, 2),
-    (192, 32, 32, 5, 2),
-    (384, 16, 16, 5, 2),
-    (768, 8, 8, 5, 2),
-    (768, 8, 8, 3, 1),
-    (1152, 8, 8, 3, 1),
-    (384, 16, 16, 3, 1),
-    (576, 16, 16, 3, 1),
-    (192, 32, 32, 3, 1),
-    (288, 32, 32, 3, 1),
-    (96, 64, 64, 3, 1),
-];
-const SEG: [(usize, usize, usize, usize, usize); 8] = [
-    (32, 120, 160, 5, 2),
-    (64, 60, 80, 5, 2),
-    (128, 30, 40, 5, 2),
-    (128, 30, 40, 3, 1),
-    (192, 30, 40, 3, 1),
-    (64, 60, 80, 3, 1),
-    (96, 60, 80, 3, 1),
-    (32, 120, 160, 3, 1),
-];
+#[path = "common/shipped_depthwise.rs"]
+mod shipped_depthwise;
+use shipped_depthwise::{CC, Geometry, SEG};
 
 fn data(n: usize, seed: u32) -> Vec<f32> {
     let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
@@ -44,7 +23,7 @@ fn data(n: usize, seed: u32) -> Vec<f32> {
         .collect()
 }
 
-fn group(c: &mut Criterion, name: &str, convs: &[(usize, usize, usize, usize, usize)]) {
+fn group(c: &mut Criterion, name: &str, convs: &[Geometry]) {
     let mut g = c.benchmark_group(name);
     for &(ch, h, w, k, s) in convs {
         let p = k / 2;
