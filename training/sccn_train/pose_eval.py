@@ -137,9 +137,15 @@ def main(argv=None):
     ap.add_argument("--crops", type=int, default=200, help="GT crops, spread over the split (default 200)")
     ap.add_argument("--budget", type=int, default=500, help="point budget per crop (default 500)")
     ap.add_argument("--all-pixels", action="store_true", help="use every on-object pixel, not only contours")
+    ap.add_argument("--reproj-px", type=float, default=3.0,
+                    help="RANSAC inlier threshold in px (default 3; the package's runner uses its manifest's)")
     ap.add_argument("--json", default=None, help="also write the result here")
     ap.add_argument("--oracle", action="store_true",
                     help="use the ground-truth codes instead of the net's (checks this tool: expect ~100%%)")
+    ap.add_argument("--oracle-noise", type=float, default=0.0,
+                    help="with --oracle: Gaussian noise of this std added to each code value (code units, 0-1)")
+    ap.add_argument("--oracle-offset", type=float, default=0.0,
+                    help="with --oracle: a per-crop constant code offset of this std (code units, 0-1)")
     ap.add_argument("--crop", type=int, default=64, help="crop size for --oracle without a net (default 64)")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -184,25 +190,40 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     sub = {o: models[o][rng.permutation(len(models[o]))[:1000]] for o in objs}
     hits = {o: [0, 0] for o in objs}
+    rel_err = []  # ADD(-S) / diameter per crop (inf: no pose), for the distribution
+    depth_ratio = []  # estimated / true depth of the object centre, per crop with a pose
     for i in np.linspace(0, len(s) - 1, min(a.crops, len(s))).astype(int):
         x, cc, sym, _ = s.sample(int(i), rng)
         meta = s.last_meta
         g = meta["gt"]
         if a.oracle:
-            o = np.concatenate([cc, sym], 0)
+            o = np.concatenate([cc, sym], 0).astype(np.float32)
+            if a.oracle_noise > 0 or a.oracle_offset > 0:
+                o[:3] += (rng.normal(0, a.oracle_noise, o[:3].shape)
+                          + rng.normal(0, a.oracle_offset, (3, 1, 1))).astype(np.float32)
+                o[:3] = np.clip(o[:3], 0, 1)
         else:
             o = net(x)
         spec = s.specs[g.obj_id]
         pts2, code, signs = crop_correspondences(o, x, meta, spec, a.budget, not a.all_pixels)
         K = ds.frames[meta["frame"]].cam_K
-        res = solve(pts2, code, signs, spec, K) if len(pts2) >= 6 else None
+        res = solve(pts2, code, signs, spec, K, a.reproj_px) if len(pts2) >= 6 else None
         hits[g.obj_id][1] += 1
         if res is not None:
             err = add_error(res[0], res[1], g.cam_R, g.cam_t, sub[g.obj_id], g.obj_id in SYMMETRIC_IDS)
             hits[g.obj_id][0] += int(err < 0.1 * diam[g.obj_id])
+            rel_err.append(err / diam[g.obj_id])
+            depth_ratio.append(float(res[1][2] / g.cam_t[2]))
+        else:
+            rel_err.append(float("inf"))
     per = {str(o): round(100.0 * h / max(1, n), 1) for o, (h, n) in hits.items()}
     out = {"split": a.split, "epoch": epoch, "crops": int(sum(n for _, n in hits.values())),
-           "add_s_0.1d_percent": per, "mean": round(float(np.mean([float(v) for v in per.values()])), 1)}
+           "add_s_0.1d_percent": per,
+           "reproj_px": a.reproj_px,
+           "add_over_diameter_quartiles": [round(float(q), 3) for q in np.quantile(np.array(rel_err), [0.25, 0.5, 0.75])]
+           if rel_err else [],
+           "depth_ratio_quartiles": [round(float(q), 3) for q in np.quantile(np.array(depth_ratio), [0.25, 0.5, 0.75])]
+           if depth_ratio else [], "mean": round(float(np.mean([float(v) for v in per.values()])), 1)}
     print(json.dumps(out, indent=1))
     if a.json:
         with open(a.json, "w") as f:

@@ -107,3 +107,23 @@ def test_oracle_on_rendered_data_when_present():
 
     out = main(["--bop", root, "--objects", "1,8", "--crops", "12", "--oracle", "--crop", "64"])
     assert out["mean"] >= 90.0
+    # exact codes: the depth of every pose is right to well under 1%
+    lo, med, hi = out["depth_ratio_quartiles"]
+    assert 0.99 < lo <= med <= hi < 1.01
+    assert out["add_over_diameter_quartiles"][1] < 0.02
+
+
+def test_oracle_noise_degrades_poses_when_present():
+    """The noise study options: per-pixel code noise of std 0.15 loses most poses, mostly in depth."""
+    import pytest
+
+    root = os.environ.get("SCCN_BOP", "/work/data/lmo_synth")
+    if not os.path.isdir(os.path.join(root, "test_synth")):
+        pytest.skip("no sccn-synth dataset here")
+    from sccn_train.pose_eval import main
+
+    base = ["--bop", root, "--objects", "1,8", "--crops", "12", "--oracle", "--crop", "64"]
+    noisy = main(base + ["--oracle-noise", "0.15"])
+    exact = main(base)
+    assert noisy["mean"] < exact["mean"] - 30.0
+    assert noisy["add_over_diameter_quartiles"][1] > 5 * exact["add_over_diameter_quartiles"][1]
