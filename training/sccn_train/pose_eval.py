@@ -70,6 +70,17 @@ def add_error(R, t, R_gt, t_gt, pts, symmetric: bool) -> float:
     return float(np.sqrt(d.min(1)).mean())
 
 
+def rotation_error_deg(R, R_gt, sym_rotations=()) -> float:
+    """Angle of R_gt^T R (deg), the smallest over the object's discrete symmetries (BOP
+    `symmetries_discrete`, their rotation parts), so a symmetric view does not count as an error."""
+    best = 180.0
+    for c in [np.eye(3), *sym_rotations]:
+        m = R_gt.T @ R @ c
+        cosang = np.clip((np.trace(m) - 1.0) / 2.0, -1.0, 1.0)
+        best = min(best, float(np.degrees(np.arccos(cosang))))
+    return best
+
+
 def crop_correspondences(out: np.ndarray, x: np.ndarray, meta: dict, spec, budget: int = 500,
                          contour_only: bool = True):
     """(2D image points (M, 2), code (M, 3), signs (M, 3)) at the on-object (contour) pixels of one crop."""
@@ -187,11 +198,15 @@ def main(argv=None):
         s.specs = {o: ColorCodeSpec.from_json(trained[str(o)]) for o in objs}
     models = {o: read_ply_vertices(os.path.join(a.bop, "models", f"obj_{o:06d}.ply")) for o in objs}
     diam = {o: float(ds.object_entry(o)["diameter"]) for o in objs}
+    sym_rot = {o: [np.asarray(m, np.float64).reshape(4, 4)[:3, :3]
+                   for m in ds.object_entry(o).get("symmetries_discrete", [])] for o in objs}
     rng = np.random.default_rng(0)
     sub = {o: models[o][rng.permutation(len(models[o]))[:1000]] for o in objs}
     hits = {o: [0, 0] for o in objs}
     rel_err = []  # ADD(-S) / diameter per crop (inf: no pose), for the distribution
     depth_ratio = []  # estimated / true depth of the object centre, per crop with a pose
+    rot_err = []  # rotation error (deg), up to the object's discrete symmetries
+    rot_by_obj = {}
     for i in np.linspace(0, len(s) - 1, min(a.crops, len(s))).astype(int):
         x, cc, sym, _ = s.sample(int(i), rng)
         meta = s.last_meta
@@ -214,6 +229,8 @@ def main(argv=None):
             hits[g.obj_id][0] += int(err < 0.1 * diam[g.obj_id])
             rel_err.append(err / diam[g.obj_id])
             depth_ratio.append(float(res[1][2] / g.cam_t[2]))
+            rot_err.append(rotation_error_deg(res[0], g.cam_R, sym_rot[g.obj_id]))
+            rot_by_obj.setdefault(g.obj_id, []).append(rot_err[-1])
         else:
             rel_err.append(float("inf"))
     per = {str(o): round(100.0 * h / max(1, n), 1) for o, (h, n) in hits.items()}
@@ -222,6 +239,9 @@ def main(argv=None):
            "reproj_px": a.reproj_px,
            "add_over_diameter_quartiles": [round(float(q), 3) for q in np.quantile(np.array(rel_err), [0.25, 0.5, 0.75])]
            if rel_err else [],
+           "rotation_error_deg_quartiles": [round(float(q), 1) for q in np.quantile(np.array(rot_err), [0.25, 0.5, 0.75])]
+           if rot_err else [],
+           "median_rotation_error_deg": {str(o): round(float(np.median(v)), 1) for o, v in sorted(rot_by_obj.items())},
            "depth_ratio_quartiles": [round(float(q), 3) for q in np.quantile(np.array(depth_ratio), [0.25, 0.5, 0.75])]
            if depth_ratio else [], "mean": round(float(np.mean([float(v) for v in per.values()])), 1)}
     print(json.dumps(out, indent=1))
