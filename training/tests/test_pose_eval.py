@@ -127,3 +127,15 @@ def test_oracle_noise_degrades_poses_when_present():
     exact = main(base)
     assert noisy["mean"] < exact["mean"] - 30.0
     assert noisy["add_over_diameter_quartiles"][1] > 5 * exact["add_over_diameter_quartiles"][1]
+
+
+def test_rotation_error_deg_respects_discrete_symmetries():
+    from sccn_train.pose_eval import rotation_error_deg
+
+    rz = lambda a: np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])  # noqa: E731
+    assert rotation_error_deg(np.eye(3), np.eye(3)) < 1e-6
+    assert abs(rotation_error_deg(rz(np.pi / 2), np.eye(3)) - 90.0) < 1e-6
+    assert abs(rotation_error_deg(rz(np.pi), np.eye(3)) - 180.0) < 1e-6
+    # 180 degrees about z is a symmetry: the turned pose is exact, a further 10 degrees is 10
+    assert rotation_error_deg(rz(np.pi), np.eye(3), [rz(np.pi)]) < 1e-6
+    assert abs(rotation_error_deg(rz(np.pi + 0.1745329), np.eye(3), [rz(np.pi)]) - 10.0) < 1e-3
