@@ -515,7 +515,9 @@ fn golden_pose_bits_with_generic_kernels() {
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // Re-blessed 2026-12-17: EPnP eigen solver (QL) and the banded RANSAC stop changed the last bits.
-    assert_eq!(pose_bits_hash(&v), (0xb404_71a9_4d28_2a18, 48));
+    // Re-blessed 2026-12-17 (session 7): the LM's one-pass cost + normal equations and LO on the
+    // best root of each sample only; poses within 1e-12 of the previous bits, same inliers.
+    assert_eq!(pose_bits_hash(&v), (0x1b0d_be31_0934_6374, 48));
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -550,5 +552,7 @@ fn golden_pose_bits_of_the_shipped_package() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // Re-blessed 2026-12-17 18:15 UTC: models/lmo's colour-code net trained on (epochs 36-111,
     // model card); seg net unchanged: 4 poses on the sample frame.
-    assert_eq!(pose_bits_hash(&v), (0x727a_20f2_15fd_8319, 48));
+    // Re-blessed 2026-12-17 (session 7): PnP refinement changes (see the test above); poses within
+    // 5e-12 of the previous bits, same inliers and iterations.
+    assert_eq!(pose_bits_hash(&v), (0xbb39_8a84_070d_3094, 48));
 }

@@ -78,7 +78,8 @@ fn bits(e: &PoseEstimate) -> [u64; 12] {
     b
 }
 
-/// R row-major then t, seed 7, P3P samples (27 iterations).
+/// R row-major then t, seed 7, P3P samples (27 iterations). Re-blessed when the LM's cost and
+/// normal equations became one pass (one last-bit change in t_y).
 const GOLDEN_P3P: [u64; 12] = [
     0xbfe55a138da637c4,
     0x3fc1512a39d6c488,
@@ -90,7 +91,7 @@ const GOLDEN_P3P: [u64; 12] = [
     0x3fede2714af04ef4,
     0x3fc0ba74e60a34fe,
     0x404185b4861b5ee5,
-    0xc033e3227df7d044,
+    0xc033e3227df7d045,
     0x408c135d703d27a0,
 ];
 /// Same with EPnP samples (98 iterations). Re-blessed when EPnP moved from Jacobi to

@@ -153,50 +153,67 @@ pub fn solve_pnp_ransac(
                 }
             }
         }
-        for h in hyps.iter() {
-            let (cost, inl) = msac_cost(model_mm, image_px, camera, h, thr2, best_min_cost);
-            if !(cost < best_min_cost) {
-                continue;
+        // Only the best of the sample's poses (P3P gives up to 4) can become the best minimal
+        // pose, so only it is locally optimised: optimising a worse one first (measured at
+        // N = 1000 / 0%: the first P3P root, often the wrong one, went through LO on all points)
+        // was most of a call's time.
+        let mut sample_best: Option<(usize, f64, usize)> = None;
+        for (j, h) in hyps.iter().enumerate() {
+            let bail = match sample_best {
+                Some((_, c, _)) if c < best_min_cost => c,
+                _ => best_min_cost,
+            };
+            let (cost, inl) = msac_cost(model_mm, image_px, camera, h, thr2, bail);
+            if cost < bail {
+                sample_best = Some((j, cost, inl));
             }
-            best_min_cost = cost;
-            let (cand, cand_cost, cand_inl) = if p.local_optimization_iterations > 0 {
-                let stride = refine_stride(inl, p.refine_max_points);
-                let r = refine::lm_truncated(
-                    model_mm,
-                    image_px,
-                    camera,
-                    h,
-                    thr2,
-                    p.local_optimization_iterations,
-                    stride,
-                );
-                if stride > 1 {
-                    // the subset's cost is not comparable with the full costs
-                    let (c, i) =
-                        msac_cost(model_mm, image_px, camera, &r.pose, thr2, f64::INFINITY);
-                    (r.pose, c, i)
-                } else {
-                    (r.pose, r.cost, r.inliers)
-                }
+        }
+        let Some((j, cost, inl)) = sample_best else {
+            continue;
+        };
+        let h = &hyps[j];
+        best_min_cost = cost;
+        let (cand, cand_cost, cand_inl, cand_wide) = if p.local_optimization_iterations > 0 {
+            let stride = refine_stride(inl, p.refine_max_points);
+            let r = refine::lm_truncated(
+                model_mm,
+                image_px,
+                camera,
+                h,
+                thr2,
+                p.local_optimization_iterations,
+                stride,
+            );
+            if stride > 1 {
+                // the subset's cost is not comparable with the full costs; the stop band's
+                // count comes with the full pass
+                let (c, i, wide) =
+                    refine::msac_cost_band(model_mm, image_px, camera, &r.pose, thr2, stop_thr2);
+                (r.pose, c, i, Some(wide))
             } else {
-                let (c, i) = msac_cost(model_mm, image_px, camera, h, thr2, f64::INFINITY);
-                (*h, c, i)
-            };
-            let better = match &best {
-                Some((_, c, _)) => cand_cost < *c,
-                None => true,
-            };
-            if better {
-                best = Some((cand, cand_cost, cand_inl));
-                let counted = if p.stop_band_factor > 1.0 {
-                    let (_, wide) =
-                        msac_cost(model_mm, image_px, camera, &cand, stop_thr2, f64::INFINITY);
-                    wide.max(cand_inl)
-                } else {
-                    cand_inl
-                };
-                budget = needed_iterations(counted, n, s, p.confidence, p.max_iterations);
+                (r.pose, r.cost, r.inliers, None)
             }
+        } else {
+            (*h, cost, inl, None)
+        };
+        let better = match &best {
+            Some((_, c, _)) => cand_cost < *c,
+            None => true,
+        };
+        if better {
+            best = Some((cand, cand_cost, cand_inl));
+            let counted = if p.stop_band_factor > 1.0 {
+                let wide = match cand_wide {
+                    Some(w) => w,
+                    None => {
+                        msac_cost(model_mm, image_px, camera, &cand, stop_thr2, f64::INFINITY).1
+                    }
+                };
+                wide.max(cand_inl)
+            } else {
+                cand_inl
+            };
+            budget = needed_iterations(counted, n, s, p.confidence, p.max_iterations);
         }
     }
     let Some((mut pose, mut cost, best_inl)) = best else {
