@@ -4,10 +4,11 @@
 //! the slowest nodes. The ONNX Runtime side of the comparison is `benches/ort_profile.py`.
 //!
 //! ```text
-//! cargo run --release -p sccn-host --example tract_profile -- models/lmo/cc.onnx 1x13x128x128 [runs] [sccn|tract]
+//! cargo run --release -p sccn-host --example tract_profile -- models/lmo/cc.onnx 1x13x128x128 [runs] [sccn|tract] [sccn|tract]
 //! ```
 //!
-//! The last argument picks the depthwise convolution code as `--depthwise` does (default sccn).
+//! The last two arguments pick the depthwise and the 1x1 convolution code as `--depthwise` and
+//! `--pointwise` do (default sccn for both).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -32,7 +33,9 @@ fn kind(node: &TypedNode) -> String {
 fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 2 {
-        return Err("usage: tract_profile <net.onnx> <NxCxHxW> [runs] [sccn|tract]".into());
+        return Err(
+            "usage: tract_profile <net.onnx> <NxCxHxW> [runs] [sccn|tract] [sccn|tract]".into(),
+        );
     }
     let shape = parse_shape(&args[1])?;
     let runs: usize = args
@@ -41,15 +44,21 @@ fn run() -> Result<(), String> {
         .transpose()?
         .unwrap_or(20);
     let e = |e: TractError| format!("{e:#}");
+    // as the runner does (TractProvider::new); SCCN_MALLOC_DEFAULTS=1 leaves glibc's defaults
+    sccn_host::keep_freed_memory();
     let mut model = tract_onnx::onnx().model_for_path(&args[0]).map_err(e)?;
     model
         .set_input_fact(0, InferenceFact::dt_shape(f32::datum_type(), &*shape))
         .map_err(e)?;
-    let mut typed = model
-        .into_typed()
-        .map_err(e)?
-        .into_decluttered()
-        .map_err(e)?;
+    let mut typed = model.into_typed().map_err(e)?;
+    let pointwise = match args.get(4).map(String::as_str) {
+        None | Some("sccn") => {
+            sccn_host::pointwise::replace_pointwise_convs(&mut typed).map_err(e)?
+        }
+        Some("tract") => 0,
+        Some(o) => return Err(format!("pointwise: {o:?} is not sccn or tract")),
+    };
+    let mut typed = typed.into_decluttered().map_err(e)?;
     let replaced = match args.get(3).map(String::as_str) {
         None | Some("sccn") => {
             sccn_host::depthwise::replace_depthwise_convs(&mut typed).map_err(e)?
@@ -83,9 +92,15 @@ fn run() -> Result<(), String> {
                     let t = Instant::now();
                     let r = tract_onnx::tract_core::plan::eval(session, op_state, node, inputs);
                     let dt = t.elapsed().as_secs_f64() * 1e3;
-                    let entry = per_node
-                        .entry(node.id)
-                        .or_insert_with(|| (kind(node), node.name.clone(), 0.0));
+                    let entry = per_node.entry(node.id).or_insert_with(|| {
+                        let info = node.op().info().unwrap_or_default().join(", ");
+                        let name = if info.is_empty() {
+                            node.name.clone()
+                        } else {
+                            format!("{} ({info})", node.name)
+                        };
+                        (kind(node), name, 0.0)
+                    });
                     entry.2 += dt;
                     r
                 },
@@ -105,7 +120,7 @@ fn run() -> Result<(), String> {
     let mut kinds: Vec<_> = by_kind.into_iter().collect();
     kinds.sort_by(|a, b| b.1.1.total_cmp(&a.1.1));
     println!(
-        "{}: input {:?}, {} runs, {replaced} depthwise convs on sccn's op, whole-net median {median:.2} ms (sum of nodes {total:.2} ms)",
+        "{}: input {:?}, {} runs, {replaced} depthwise and {pointwise} 1x1 convs on sccn's ops, whole-net median {median:.2} ms (sum of nodes {total:.2} ms)",
         args[0], shape, runs
     );
     println!("\n| op (tract, optimised plan) | nodes | ms per run | share |\n|---|---|---|---|");
@@ -118,7 +133,12 @@ fn run() -> Result<(), String> {
     let mut nodes: Vec<_> = per_node.values().collect();
     nodes.sort_by(|a, b| b.2.total_cmp(&a.2));
     println!("\n| slowest nodes | op | ms per run |\n|---|---|---|");
-    for (k, name, t) in nodes.iter().take(12) {
+    // SCCN_PROFILE_NODES=N lists N nodes (default 12)
+    let shown = std::env::var("SCCN_PROFILE_NODES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(12);
+    for (k, name, t) in nodes.iter().take(shown) {
         println!("| {name} | {k} | {:.3} |", t / runs as f64);
     }
     Ok(())

@@ -255,7 +255,8 @@ struct Geometry {
 /// Dispatch, once per call: the same Rust code (scatter and rows) compiled for AVX2 where the
 /// CPU has it (8-wide f32; no FMA, so every product and sum is rounded as in the baseline build
 /// and the bits do not depend on the path), else for the baseline target.
-// The one unsafe call of the crate: entering a `target_feature` function, which is sound once
+// One of the crate's three unsafe calls (with `pointwise` and `memory`): entering a
+// `target_feature` function, which is sound once
 // the feature is detected at run time.
 #[allow(unsafe_code, clippy::too_many_arguments)]
 fn planes_dispatch(

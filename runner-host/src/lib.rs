@@ -3,9 +3,13 @@
 #![deny(missing_docs)]
 
 pub mod depthwise;
+pub mod memory;
+pub mod pointwise;
 pub mod tract_backend;
 
+pub use memory::keep_freed_memory;
+
 pub use tract_backend::{
-    DepthwiseImpl, KernelSet, Precision, TractBackend, TractBackendError, TractOptions,
-    TractProvider,
+    DepthwiseImpl, KernelSet, PointwiseImpl, Precision, TractBackend, TractBackendError,
+    TractOptions, TractProvider,
 };

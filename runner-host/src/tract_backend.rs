@@ -160,6 +160,18 @@ pub enum DepthwiseImpl {
     Sccn,
 }
 
+/// Which code runs the nets' 1x1 (pointwise) convolutions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PointwiseImpl {
+    /// tract's matrix product (`OptMatMul` after packing the input into panels).
+    Tract,
+    /// sccn's op ([`crate::pointwise`], the default for f32 nets): NCHW planes read in place,
+    /// 4 output channels x 16 pixels per register block, AVX2 where the CPU has it, one fixed
+    /// summation order and no FMA, so the same bits on every CPU (benches/README.md has the
+    /// measurements). int8 nets keep tract's.
+    Sccn,
+}
+
 /// Settings of the tract backend (the host runner's backend flags).
 #[derive(Debug, Clone, clap::Args)]
 pub struct TractOptions {
@@ -177,6 +189,10 @@ pub struct TractOptions {
     /// tract (tract's own).
     #[arg(long, value_enum, default_value_t = DepthwiseImpl::Sccn, global = true)]
     pub depthwise: DepthwiseImpl,
+    /// 1x1 convolutions: sccn (sccn's op, the default: faster, same bits on every CPU) or
+    /// tract (tract's matrix product).
+    #[arg(long, value_enum, default_value_t = PointwiseImpl::Sccn, global = true)]
+    pub pointwise: PointwiseImpl,
 }
 
 impl Default for TractOptions {
@@ -186,6 +202,7 @@ impl Default for TractOptions {
             threads: 1,
             kernels: KernelSet::Native,
             depthwise: DepthwiseImpl::Sccn,
+            pointwise: PointwiseImpl::Sccn,
         }
     }
 }
@@ -212,6 +229,7 @@ pub struct TractBackend {
     path: PathBuf,
     int8: bool,
     depthwise_ops: usize,
+    pointwise_ops: usize,
     input: TensorShape,
     output: TensorShape,
     state: TypedSimpleState,
@@ -244,13 +262,33 @@ impl TractBackend {
         Self::load_with(path, input, output, threads, DepthwiseImpl::Tract)
     }
 
-    /// [`Self::load`] with the choice of depthwise convolution code.
+    /// [`Self::load`] with the choice of depthwise convolution code (1x1 convolutions on
+    /// tract's matrix product).
     pub fn load_with(
         path: &Path,
         input: TensorShape,
         output: TensorShape,
         threads: usize,
         depthwise: DepthwiseImpl,
+    ) -> Result<Self, TractBackendError> {
+        Self::load_with_ops(
+            path,
+            input,
+            output,
+            threads,
+            depthwise,
+            PointwiseImpl::Tract,
+        )
+    }
+
+    /// [`Self::load`] with the choice of depthwise and of 1x1 convolution code.
+    pub fn load_with_ops(
+        path: &Path,
+        input: TensorShape,
+        output: TensorShape,
+        threads: usize,
+        depthwise: DepthwiseImpl,
+        pointwise: PointwiseImpl,
     ) -> Result<Self, TractBackendError> {
         let load_err = |e: TractError| TractBackendError::Load {
             path: path.to_path_buf(),
@@ -286,10 +324,14 @@ impl TractBackend {
             InferenceFact::dt_shape(f32::datum_type(), tvec!(input.n, input.c, input.h, input.w));
         model.set_input_fact(0, fact).map_err(load_err)?;
         // A static shape in the graph that disagrees with the fixed input fails here.
-        let mut typed = model
-            .into_typed()
-            .and_then(|m| m.into_decluttered())
-            .map_err(load_err)?;
+        let mut typed = model.into_typed().map_err(load_err)?;
+        // Before declutter, which would turn the 1x1 convolutions into einsums.
+        let mut pointwise_ops = 0;
+        if pointwise == PointwiseImpl::Sccn {
+            pointwise_ops =
+                crate::pointwise::replace_pointwise_convs(&mut typed).map_err(load_err)?;
+        }
+        let mut typed = typed.into_decluttered().map_err(load_err)?;
         let mut depthwise_ops = 0;
         if depthwise == DepthwiseImpl::Sccn {
             depthwise_ops =
@@ -321,6 +363,7 @@ impl TractBackend {
             path: path.to_path_buf(),
             int8: false,
             depthwise_ops,
+            pointwise_ops,
             input,
             output,
             state,
@@ -335,6 +378,11 @@ impl TractBackend {
     /// True when this net was loaded from the package's int8 file.
     pub fn is_int8(&self) -> bool {
         self.int8
+    }
+
+    /// How many of the net's 1x1 convolutions run on sccn's op.
+    pub fn sccn_pointwise_ops(&self) -> usize {
+        self.pointwise_ops
     }
 
     /// How many of the net's depthwise convolutions run on sccn's op.
@@ -410,8 +458,11 @@ pub struct TractProvider {
 }
 
 impl TractProvider {
-    /// A provider; applies the kernel set (process-wide, before tract first probes the CPU).
+    /// A provider; applies the kernel set (process-wide, before tract first probes the CPU) and
+    /// [`crate::keep_freed_memory`].
     pub fn new(options: &TractOptions) -> Self {
+        // Per-frame tensors reuse freed memory instead of faulting in fresh pages.
+        crate::keep_freed_memory();
         if let Some(edit) = options.kernels.isa_edit()
             && std::env::var_os("TRACT_CPU_ISA").is_none()
         {
@@ -448,12 +499,13 @@ impl BackendProvider for TractProvider {
             }
             _ => (request.onnx, false),
         };
-        let mut net = TractBackend::load_with(
+        let mut net = TractBackend::load_with_ops(
             path,
             request.input,
             request.output,
             usize::from(self.options.threads),
             self.options.depthwise,
+            self.options.pointwise,
         )?;
         net.int8 = int8;
         Ok(net)
@@ -477,13 +529,15 @@ impl BackendProvider for TractProvider {
 
     fn describe_net(&self, net: &TractBackend) -> String {
         format!(
-            "tract {TRACT_VERSION} {} {}, {} thread{}, {} depthwise conv{} on sccn's op",
+            "tract {TRACT_VERSION} {} {}, {} thread{}, {} depthwise conv{} and {} 1x1 conv{} on sccn's ops",
             if net.int8 { "int8" } else { "fp32" },
             net.path.display(),
             self.options.threads,
             if self.options.threads == 1 { "" } else { "s" },
             net.depthwise_ops,
             if net.depthwise_ops == 1 { "" } else { "s" },
+            net.pointwise_ops,
+            if net.pointwise_ops == 1 { "" } else { "s" },
         )
     }
 }

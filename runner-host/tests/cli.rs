@@ -553,6 +553,9 @@ fn golden_pose_bits_of_the_shipped_package() {
     // Re-blessed 2026-12-17 18:15 UTC: models/lmo's colour-code net trained on (epochs 36-111,
     // model card); seg net unchanged: 4 poses on the sample frame.
     // Re-blessed 2026-12-17 (session 7): PnP refinement changes (see the test above); poses within
-    // 5e-12 of the previous bits, same inliers and iterations.
-    assert_eq!(pose_bits_hash(&v), (0xbb39_8a84_070d_3094, 48));
+    // 5e-12 of the previous bits, same inliers and iterations. Then again for sccn's 1x1 conv op
+    // (4 of the segmentation net's convs; its own summation order): every pose field within
+    // 0.0005 of tract's matrix product (`--pointwise tract` gives the previous bits exactly),
+    // same boxes, points and inliers.
+    assert_eq!(pose_bits_hash(&v), (0xc386_c160_e230_2bf3, 48));
 }

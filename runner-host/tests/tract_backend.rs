@@ -203,3 +203,51 @@ fn sccn_depthwise_op_agrees_with_tracts() {
         .fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "max abs diff {worst}");
 }
+
+/// sccn's 1x1 conv op in place of tract's matrix product, on the shipped segmentation net (its
+/// wide 1x1 convs, one of a concatenation with the net's input): the rewrite takes 4 of them,
+/// the outputs agree with tract's to float rounding, and int8 nets are left alone.
+#[test]
+fn sccn_pointwise_op_agrees_with_tracts() {
+    use sccn_host::{DepthwiseImpl, PointwiseImpl};
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo");
+    let (si, so) = (
+        TensorShape::nchw(1, 4, 120, 160),
+        TensorShape::nchw(1, 9, 120, 160),
+    );
+    let load = |file: &str, pw| {
+        TractBackend::load_with_ops(&dir.join(file), si, so, 1, DepthwiseImpl::Sccn, pw).unwrap()
+    };
+    let mut tract = load("seg.onnx", PointwiseImpl::Tract);
+    let mut sccn = load("seg.onnx", PointwiseImpl::Sccn);
+    assert_eq!(tract.sccn_pointwise_ops(), 0);
+    assert_eq!(sccn.sccn_pointwise_ops(), 4);
+    let n = 4 * 120 * 160;
+    let input: Vec<f32> = (0..n)
+        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
+        .collect();
+    let (mut a, mut b) = (vec![0.0; 9 * 120 * 160], vec![0.0; 9 * 120 * 160]);
+    tract.run(&input, &mut a).unwrap();
+    sccn.run(&input, &mut b).unwrap();
+    let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(scale > 1.0, "degenerate output (max |logit| {scale})");
+    assert!(
+        worst < 1e-4 * scale,
+        "max abs diff {worst} (max |logit| {scale})"
+    );
+    // the same bits on every run
+    let mut c = vec![0.0; 9 * 120 * 160];
+    sccn.run(&input, &mut c).unwrap();
+    assert!(b.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
+    let int8 = load("seg.int8.onnx", PointwiseImpl::Sccn);
+    assert_eq!(
+        int8.sccn_pointwise_ops(),
+        0,
+        "an int8 net's 1x1 convs went to the f32 op"
+    );
+}
