@@ -2,9 +2,10 @@
 //!
 //! Per iteration: draw a sample (splitmix64, duplicates rejected), reject degenerate samples
 //! cheaply, solve (P3P: up to 4 poses; EPnP: 1), score each hypothesis with the MSAC cost
-//! (early exit once it exceeds the best minimal cost). A hypothesis that beats the best minimal
-//! cost is locally optimised (LM on the truncated cost over all points) and kept if it beats the
-//! best overall; the adaptive stop is updated from the best pose's inlier count (counted within
+//! (early exit once it exceeds the best so far). The sample's best hypothesis, when it beats the
+//! best minimal cost, is locally optimised (LM on the truncated cost over every k-th point, so
+//! that at most `refine_max_points` of its inliers take part) and kept if it beats the best
+//! overall; the adaptive stop is updated from the best pose's inlier count (counted within
 //! `stop_band_factor` × the threshold). At the end: optional EPnP refit on the inliers, LM
 //! refinement, final re-scoring.
 
