@@ -101,9 +101,14 @@ impl PointwiseConv2d {
     }
 
     /// The same op reading its input channels from `parts.len()` tensors (channel counts
-    /// `parts`, summing to `cin`), as if they were concatenated; `None` when they do not sum up.
+    /// `parts`, summing to `cin`; at most 8 parts), as if they were concatenated; `None` when
+    /// they do not sum up or there are too many.
     pub fn with_parts(mut self, parts: Vec<usize>) -> Option<Self> {
-        if parts.is_empty() || parts.contains(&0) || parts.iter().sum::<usize>() != self.cin {
+        if parts.is_empty()
+            || parts.len() > MAX_PARTS
+            || parts.contains(&0)
+            || parts.iter().sum::<usize>() != self.cin
+        {
             return None;
         }
         self.parts = parts;
@@ -664,6 +669,8 @@ mod tests {
         }
         assert!(op.clone().with_parts(vec![5, 15]).is_none());
         assert!(op.clone().with_parts(vec![21, 0]).is_none());
+        assert!(op.clone().with_parts(vec![2, 2, 2, 2, 2, 2, 2, 2, 5]).is_none());
+        assert!(op.clone().with_parts(vec![2, 2, 2, 2, 2, 2, 2, 7]).is_some());
     }
 
     #[test]
