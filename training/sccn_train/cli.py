@@ -67,6 +67,9 @@ def parse_args(argv=None):
     p.add_argument("--init-from", default=None, help="package dir whose fp32 seg.onnx / cc.onnx start the nets "
                    "(when there is no checkpoint to resume): go on from a shipped package, or fine-tune it")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process on CPU (default 1)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="data-loading worker processes per net (default 0: samples are built in the training "
+                        "process, right for a 2-core CPU; on a GPU machine give the spare cores)")
     p.add_argument("--max-minutes", type=float, default=None, help="per-net time budget: stop after the epoch that would overrun it")
     p.add_argument("--sequential", action="store_true", help="train seg then cc in this process (default: two processes)")
     p.add_argument("--no-int8", action="store_true")
@@ -135,16 +138,16 @@ def train_one(a, net: str):
         window = lr_window(a, len(samples))
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window)
         return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
-                         a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, extra=extra,
-                         init_onnx=init_path(a, "seg"), lr_window_samples=window)
+                         a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, num_workers=a.workers,
+                         extra=extra, init_onnx=init_path(a, "seg"), lr_window_samples=window)
     samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale)
     window = lr_window(a, len(samples))
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  prob_downscale=a.downscale, lr_window=window,
                  colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()})
     return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
-                     a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, extra=extra,
-                     init_onnx=init_path(a, "cc"), lr_window_samples=window)
+                     a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, num_workers=a.workers,
+                     extra=extra, init_onnx=init_path(a, "cc"), lr_window_samples=window)
 
 
 def lr_window(a, data_pass: int) -> int | None:
@@ -154,6 +157,15 @@ def lr_window(a, data_pass: int) -> int | None:
     if a.lr_window < 0:
         raise ValueError(f"--lr-window {a.lr_window}: must be >= 0")
     return a.lr_window or None
+
+
+def hardware_note(a, torch) -> str:
+    """What the export ran on, for the model card (the training machine, as a rule)."""
+    if torch.cuda.is_available():
+        return (f"{torch.cuda.get_device_name(0)} GPU, {os.cpu_count()} CPU cores, {a.workers} data workers per net, "
+                f"torch {torch.__version__}")
+    return (f"{platform.machine()} CPU ({os.cpu_count()} cores shared with other jobs), {a.threads} torch thread(s) per "
+            f"net, torch {torch.__version__}")
 
 
 def export_package(a, command: str | None = None):
@@ -186,8 +198,7 @@ def export_package(a, command: str | None = None):
     cc_out = (1, 6, a.crop, a.crop)
     os.makedirs(a.out, exist_ok=True)
     info = {"dataset": os.path.abspath(a.bop), "split": a.split, "n_frames": len(ds.frames),
-            "command": command or "", "hardware": f"{platform.machine()} CPU ({os.cpu_count()} cores shared with other jobs), one torch thread per net, "
-                        f"torch {torch.__version__}"}
+            "command": command or "", "hardware": hardware_note(a, torch)}
     # calibration / check inputs from the calibration split, no augmentation
     seg_s = SegSamples(cds, objs, seg_in[2:], d, augment=False)
     cc_s = CCSamples(cds, objs, a.crop, augment=False, mode=a.cc_mode, prob_downscale=a.downscale)
@@ -225,7 +236,7 @@ def export_package(a, command: str | None = None):
                 desc += f", argmax agreement {100 * agree:.2f}%"
             t["int8_diff"] = desc + " (onnxruntime CPU; ORT int8 on AVX2 without VNNI has extra error, see reference/inference.md)"
         info[net] = t
-    info["train_minutes"] = f"{total_s / 60:.0f} (seg and cc in parallel, one core each)" if not a.sequential else f"{total_s / 60:.0f}"
+    info["train_minutes"] = f"{total_s / 60:.0f} (seg and cc in parallel)" if not a.sequential else f"{total_s / 60:.0f}"
     info["upsampling"] = UPSAMPLING_NOTE.format(mode=cks["seg"]["config"]["upsample"])
     info["limits"] = LIMITS
     # the colour-code settings the cc net was trained with (the dataset's file may have changed since)
