@@ -172,3 +172,17 @@ def test_torchrun_ddp_two_processes(tiny_bop, tmp_path):
         # 8 samples per epoch split over 2 ranks (4 each), summed by the all-reduce
         assert rec["samples"] == 8 and rec["loss"] == rec["loss"] and rec["loss"] > 0
         assert not any(k.startswith("module.") for k in ck["model"])  # the bare net, not the DDP wrapper
+
+
+def test_data_workers_do_not_change_the_training(tiny_bop, tmp_path):
+    """--workers: samples built in worker processes are the samples the training process would
+    build (each (epoch, index) has its own seeded generator), so the losses are the same."""
+    ds = BopDataset(tiny_bop, "train_synth", [1, 2])
+    s = CCSamples(ds, [1, 2], crop_size=32, augment=True)
+    cfg = cc_net(2, base=8, depth=3).config
+    runs = []
+    for workers in (0, 2):
+        h = train_net("cc", s, cfg, str(tmp_path / f"w{workers}"), epochs=2, batch=4, lr=3e-3, epoch_samples=8,
+                      seed=3, num_workers=workers, log=lambda m: None)
+        runs.append([r["loss"] for r in h])
+    assert runs[0] == runs[1]
