@@ -127,20 +127,7 @@ impl PointwiseConv2d {
     /// (`[images][cout][hw]`). Returns `false` (and leaves `out` as it is) when the slice
     /// lengths do not match.
     pub fn run_parts(&self, inputs: &[&[f32]], images: usize, hw: usize, out: &mut [f32]) -> bool {
-        let sizes_ok = inputs.len() == self.parts.len()
-            && inputs
-                .iter()
-                .zip(&self.parts)
-                .all(|(x, &c)| x.len() == images * c * hw)
-            && out.len() == images * self.cout * hw;
-        if !sizes_ok {
-            return false;
-        }
-        if hw == 0 || images == 0 {
-            return true;
-        }
-        dispatch(self, inputs, &self.bias, images, hw, out);
-        true
+        self.run_packed(inputs, &self.bias, images, hw, out)
     }
 
     /// [`Self::run_parts`] with the biases given here (`cout` of them) instead of the op's.
@@ -159,6 +146,18 @@ impl PointwiseConv2d {
         for (co, &b) in bias.iter().enumerate() {
             packed[co / CO][co % CO] = b;
         }
+        self.run_packed(inputs, &packed, images, hw, out)
+    }
+
+    /// Checks the slice lengths, then runs with `bias` in the kernel's `[block][4]` layout.
+    fn run_packed(
+        &self,
+        inputs: &[&[f32]],
+        bias: &[[f32; CO]],
+        images: usize,
+        hw: usize,
+        out: &mut [f32],
+    ) -> bool {
         let sizes_ok = inputs.len() == self.parts.len()
             && inputs
                 .iter()
@@ -171,7 +170,7 @@ impl PointwiseConv2d {
         if hw == 0 || images == 0 {
             return true;
         }
-        dispatch(self, inputs, &packed, images, hw, out);
+        dispatch(self, inputs, bias, images, hw, out);
         true
     }
 }
@@ -669,8 +668,16 @@ mod tests {
         }
         assert!(op.clone().with_parts(vec![5, 15]).is_none());
         assert!(op.clone().with_parts(vec![21, 0]).is_none());
-        assert!(op.clone().with_parts(vec![2, 2, 2, 2, 2, 2, 2, 2, 5]).is_none());
-        assert!(op.clone().with_parts(vec![2, 2, 2, 2, 2, 2, 2, 7]).is_some());
+        assert!(
+            op.clone()
+                .with_parts(vec![2, 2, 2, 2, 2, 2, 2, 2, 5])
+                .is_none()
+        );
+        assert!(
+            op.clone()
+                .with_parts(vec![2, 2, 2, 2, 2, 2, 2, 7])
+                .is_some()
+        );
     }
 
     #[test]

@@ -18,6 +18,25 @@ const STEP_TOL2: f64 = 1e-12;
 /// LM stops when an accepted step lowers the cost by no more than this fraction.
 const REL_DECREASE_TOL: f64 = 1e-7;
 
+/// Squared reprojection error (px²) of model point `p` seen at `u`, `f64::INFINITY` behind the
+/// camera: the scoring passes' arithmetic (one order, so every pass gives the same bits).
+#[inline(always)]
+fn scoring_residual_sq(pose: &Pose, k: &CameraIntrinsics, p: &[f64; 3], u: &[f64; 2]) -> f64 {
+    let r = &pose.rotation;
+    let t = &pose.translation_mm;
+    let x = r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + t[0];
+    let y = r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1];
+    let z = r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2];
+    if z > MIN_DEPTH_MM {
+        let iz = 1.0 / z;
+        let du = k.fx * x * iz + k.cx - u[0];
+        let dv = k.fy * y * iz + k.cy - u[1];
+        du * du + dv * dv
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// MSAC cost (px²) and inlier count of `pose`. Stops early, returning a cost above `bail`, as
 /// soon as the partial cost exceeds `bail`.
 #[inline]
@@ -29,22 +48,10 @@ pub(crate) fn msac_cost(
     thr2: f64,
     bail: f64,
 ) -> (f64, usize) {
-    let r = &pose.rotation;
-    let t = &pose.translation_mm;
     let mut cost = 0.0;
     let mut inl = 0usize;
     for (p, u) in model.iter().zip(image.iter()) {
-        let x = r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + t[0];
-        let y = r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1];
-        let z = r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2];
-        let e = if z > MIN_DEPTH_MM {
-            let iz = 1.0 / z;
-            let du = k.fx * x * iz + k.cx - u[0];
-            let dv = k.fy * y * iz + k.cy - u[1];
-            du * du + dv * dv
-        } else {
-            thr2
-        };
+        let e = scoring_residual_sq(pose, k, p, u);
         if e < thr2 {
             cost += e;
             inl += 1;
@@ -68,23 +75,11 @@ pub(crate) fn msac_cost_band(
     thr2: f64,
     band2: f64,
 ) -> (f64, usize, usize) {
-    let r = &pose.rotation;
-    let t = &pose.translation_mm;
     let mut cost = 0.0;
     let mut inl = 0usize;
     let mut band = 0usize;
     for (p, u) in model.iter().zip(image.iter()) {
-        let x = r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + t[0];
-        let y = r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1];
-        let z = r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2];
-        let e = if z > MIN_DEPTH_MM {
-            let iz = 1.0 / z;
-            let du = k.fx * x * iz + k.cx - u[0];
-            let dv = k.fy * y * iz + k.cy - u[1];
-            du * du + dv * dv
-        } else {
-            f64::INFINITY
-        };
+        let e = scoring_residual_sq(pose, k, p, u);
         if e < thr2 {
             cost += e;
             inl += 1;
