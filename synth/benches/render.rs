@@ -75,13 +75,13 @@ fn bench(c: &mut Criterion) {
                 return 0;
             };
             let (w, h) = (im.width, im.height);
-            let len = |r: Result<Vec<u8>, _>| r.map_or(0, |v: Vec<u8>| v.len());
-            let mut bytes = len(encode_png(&im.rgb, w, h, PngKind::Rgb8));
-            bytes += len(encode_png(&im.contour, w, h, PngKind::Gray8));
+            let len = |r: Option<Vec<u8>>| r.map_or(0, |v: Vec<u8>| v.len());
+            let mut bytes = len(encode_png(&im.rgb, w, h, PngKind::Rgb8).ok());
+            bytes += len(encode_png(&im.contour, w, h, PngKind::Gray8).ok());
             for inst in &im.instances {
-                bytes += len(encode_mask_png(&inst.mask));
-                bytes += len(encode_mask_png(&inst.mask_visib));
-                bytes += len(encode_coord_png(&inst.coord));
+                bytes += len(encode_mask_png(&inst.mask).ok());
+                bytes += len(encode_mask_png(&inst.mask_visib).ok());
+                bytes += len(encode_coord_png(&inst.coord).ok());
             }
             bytes
         })

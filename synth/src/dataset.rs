@@ -16,6 +16,7 @@ use crate::scene::{
     Distractor, Photo, RenderedImage, SceneAssets, SceneError, SceneObject, SceneParams,
     render_image,
 };
+use crate::sparse_png::{SparseKind, SparsePngError, encode_sparse_png};
 
 /// Why a dataset could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -246,22 +247,29 @@ fn load_photo(p: &Path) -> Result<Option<Photo>, SynthError> {
         path: p.to_path_buf(),
         message: e.to_string(),
     })?;
-    let mut rgb = img.to_rgb8();
+    let rgb = img.to_rgb8();
     let (w, h) = rgb.dimensions();
-    if w.max(h) > MAX_PHOTO_SIDE {
-        let s = f64::from(MAX_PHOTO_SIDE) / f64::from(w.max(h));
-        let nw = ((f64::from(w) * s) as u32).max(2);
-        let nh = ((f64::from(h) * s) as u32).max(2);
-        rgb = image::imageops::resize(&rgb, nw, nh, image::imageops::FilterType::Triangle);
+    let (mut w, mut h) = (w as usize, h as usize);
+    let mut data = rgb.into_raw();
+    if w.max(h) > MAX_PHOTO_SIDE as usize {
+        let s = f64::from(MAX_PHOTO_SIDE) / w.max(h) as f64;
+        let nw = ((w as f64 * s) as usize).max(2);
+        let nh = ((h as f64 * s) as usize).max(2);
+        data = crate::resize::downscale_rgb8(&data, w, h, nw, nh).ok_or_else(|| {
+            SynthError::Image {
+                path: p.to_path_buf(),
+                message: format!("cannot reduce {w} x {h} px to {nw} x {nh} px"),
+            }
+        })?;
+        (w, h) = (nw, nh);
     }
-    let (w, h) = rgb.dimensions();
     if w < 2 || h < 2 {
         return Ok(None);
     }
     Ok(Some(Photo {
-        width: w as usize,
-        height: h as usize,
-        data: rgb.into_raw(),
+        width: w,
+        height: h,
+        data,
     }))
 }
 
@@ -503,57 +511,33 @@ pub fn encode_png(
     Ok(buf)
 }
 
-thread_local! {
-    /// A full-size all-zero image buffer per thread, for [`encode_box_png`]: the box is copied in,
-    /// the PNG encoded, the box zeroed again (so no full-size buffer is made or cleared per file).
-    static ZEROS: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
-/// Encodes a box image as a full-size PNG; `bytes_per_px` bytes per pixel, written by
-/// `put(pixels, out)` for one stored row.
+/// Encodes a box image as a full-size PNG with the sparse writer (zeros outside the box cost
+/// O(1) per row); `put(pixels, out)` appends the sample bytes of one stored row.
 fn encode_box_png<T: Copy + Default + PartialEq>(
     img: &BoxImage<T>,
-    kind: PngKind,
-    bytes_per_px: usize,
-    put: impl Fn(&[T], &mut [u8]),
-) -> Result<Vec<u8>, png::EncodingError> {
-    let (w, h) = (img.width, img.height);
-    let len = bytes_per_px * w * h;
-    ZEROS.with(|z| {
-        let mut full = z.borrow_mut();
-        if full.len() < len {
-            full.clear();
-            full.resize(len, 0);
+    kind: SparseKind,
+    put: impl Fn(&[T], &mut Vec<u8>),
+) -> Result<Vec<u8>, SparsePngError> {
+    let bpp = kind.bytes_per_px();
+    encode_sparse_png(img.width, img.height, kind, |v, buf| match img.row(v) {
+        Some((x0, r)) if !r.is_empty() => {
+            put(r, buf);
+            bpp * x0
         }
-        let stride = bytes_per_px * w;
-        let span = |v: usize| {
-            let o = v * stride + bytes_per_px * img.x0;
-            o..o + bytes_per_px * img.box_w
-        };
-        for v in img.y0..img.y0 + img.box_h {
-            if let (Some((_, r)), Some(out)) = (img.row(v), full.get_mut(span(v))) {
-                put(r, out);
-            }
-        }
-        let result = encode_png(&full[..len], w, h, kind);
-        for v in img.y0..img.y0 + img.box_h {
-            if let Some(out) = full.get_mut(span(v)) {
-                out.fill(0);
-            }
-        }
-        result
+        _ => 0,
     })
 }
 
 /// Encodes a 0/255 mask stored over a box as a full-size 8-bit grey PNG.
-pub fn encode_mask_png(mask: &BoxImage<u8>) -> Result<Vec<u8>, png::EncodingError> {
-    encode_box_png(mask, PngKind::Gray8, 1, |r, out| out.copy_from_slice(r))
+pub fn encode_mask_png(mask: &BoxImage<u8>) -> Result<Vec<u8>, SparsePngError> {
+    encode_box_png(mask, SparseKind::Gray8, |r, out| out.extend_from_slice(r))
 }
 
 /// Encodes a coord image stored over a box as a full-size 16-bit RGB PNG (big-endian
 /// samples, zeros outside the box).
-pub fn encode_coord_png(coord: &BoxImage<[u16; 3]>) -> Result<Vec<u8>, png::EncodingError> {
-    encode_box_png(coord, PngKind::Rgb16BigEndian, 6, |r, out| {
+pub fn encode_coord_png(coord: &BoxImage<[u16; 3]>) -> Result<Vec<u8>, SparsePngError> {
+    encode_box_png(coord, SparseKind::Rgb16, |r, out| {
+        out.resize(6 * r.len(), 0);
         for (b, px) in out.chunks_exact_mut(6).zip(r) {
             b[0..2].copy_from_slice(&px[0].to_be_bytes());
             b[2..4].copy_from_slice(&px[1].to_be_bytes());
@@ -562,7 +546,10 @@ pub fn encode_coord_png(coord: &BoxImage<[u16; 3]>) -> Result<Vec<u8>, png::Enco
     })
 }
 
-fn write_file(path: &Path, bytes: Result<Vec<u8>, png::EncodingError>) -> Result<(), SynthError> {
+fn write_file<E: std::fmt::Display>(
+    path: &Path,
+    bytes: Result<Vec<u8>, E>,
+) -> Result<(), SynthError> {
     let bytes = bytes.map_err(|e| SynthError::Image {
         path: path.to_path_buf(),
         message: e.to_string(),

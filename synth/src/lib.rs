@@ -3,8 +3,10 @@
 //! - [`mesh`]: PLY (via `sccn_app::mesh`, the workspace's PLY reader) and OBJ + MTL (UV textures).
 //! - [`boximage`]: full-size masks and coord images stored over the object's box only.
 //! - [`raster`]: projection with the BOP K, z-buffer, exact fixed-point coverage, silhouettes.
+//! - [`resize`]: tent-filter down-scaling of background photos on load.
 //! - [`scene`]: one image: pose sampling, backgrounds, shading, occluders, camera effects, GT.
 //! - [`jpeg`]: the JPEG artefact model of the camera effects (pure integer / f32 arithmetic).
+//! - [`sparse_png`]: PNG writer for images that are zero outside a box (masks, coord images).
 //! - [`bop`]: BOP json files byte-compatible with the BOP toolkit's writer.
 //! - [`dataset`]: inputs and the on-disk dataset (INTERFACES.md), parallel over images.
 //! - [`objects`]: `sccn_objects.json` (colour-code settings per object).
@@ -20,5 +22,7 @@ pub mod jpeg;
 pub mod mesh;
 pub mod objects;
 pub mod raster;
+pub mod resize;
 pub mod rng;
 pub mod scene;
+pub mod sparse_png;
