@@ -25,5 +25,13 @@ cargo rustc -p sccn-nostd-check --features canary --profile nostd-check --crate-
 echo "== cargo test"
 cargo test --workspace --locked
 
+echo "== sccn-synth golden renders from an AVX2 build (must be the same bytes as the default build)"
+if grep -qw avx2 /proc/cpuinfo 2>/dev/null; then
+  RUSTFLAGS="-C target-feature=+avx2" cargo test -p sccn-synth --release --locked \
+    --target-dir target/avx2 --test golden_render
+else
+  echo "this CPU has no AVX2: skipped"
+fi
+
 echo "== pytest (training)"
 "$SCCN_VENV/bin/python" -m pytest training/tests -q
