@@ -306,8 +306,12 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
-/// One bench worker's timed frames: total latency (ms) and the per-stage times of each.
-type WorkerFrames = Vec<(f64, sccn_core::estimator::StageTimings)>;
+/// One bench worker's timed frames: total latency (ms), the worker thread's CPU time over the
+/// frame (ms, where the platform has a thread CPU clock) and the per-stage times of each.
+type WorkerFrames = Vec<(f64, Option<f64>, sccn_core::estimator::StageTimings)>;
+
+/// Off-CPU time (wall - thread CPU, ms) from which a bench frame counts as preempted.
+const PREEMPTED_MS: f64 = 1.0;
 
 /// `bench`: per-stage latency over `--frames` frames; with `--workers N`, N sessions (each its
 /// own nets and workspace) take frames from one queue, and the stream throughput is reported
@@ -356,13 +360,18 @@ where
                         if i >= a.frames {
                             return Ok(out);
                         }
+                        let c0 = crate::cputime::thread_cpu_ns();
                         let t0 = Instant::now();
                         let r = session.run_core(rgb_ref, camera_ref, objects, noop)?;
                         let ms = t0.elapsed().as_secs_f64() * 1e3;
+                        let cpu = match (c0, crate::cputime::thread_cpu_ns()) {
+                            (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e6),
+                            _ => None,
+                        };
                         if r.detections != reference_ref.detections {
                             bail!("frame {i}: the detections differ from the warm-up frame's");
                         }
-                        out.push((ms, r.timings));
+                        out.push((ms, cpu, r.timings));
                     }
                 })
             })
@@ -380,9 +389,13 @@ where
         .map(|_| Vec::with_capacity(a.frames))
         .collect();
     let mut total = Vec::with_capacity(a.frames);
+    let mut wall_cpu = Vec::with_capacity(a.frames);
     for outcome in outcomes {
-        for (ms, timings) in outcome? {
+        for (ms, cpu, timings) in outcome? {
             total.push(ms);
+            if let Some(c) = cpu {
+                wall_cpu.push((ms, c));
+            }
             for s in Stage::ALL {
                 per_stage[s as usize].push(timings.get(s) as f64 / 1e6);
             }
@@ -421,6 +434,31 @@ where
     }
     row("total", &mut total);
     let p50 = percentile(&total, 0.5);
+    say!(
+        "total max / p50: {:.2}, p99 / p50: {:.2}",
+        total.last().copied().unwrap_or(f64::NAN) / p50,
+        percentile(&total, 0.99) / p50
+    );
+    if wall_cpu.len() == total.len() {
+        // Which frames lost their core for a while (other processes, a VM host): only the worker
+        // thread's CPU time is counted, so with net threads (`--threads` > 1) every frame looks
+        // preempted.
+        let on = crate::cputime::on_cpu_frames(&wall_cpu, PREEMPTED_MS);
+        let kept = &on.kept_ms;
+        say!(
+            "frames off the CPU for >= {PREEMPTED_MS} ms (wall - worker thread CPU): {} of {} \
+             (longest {:.3} ms); the other {}: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms, \
+             max / p50 {:.2}",
+            on.preempted,
+            total.len(),
+            on.max_off_cpu_ms,
+            kept.len(),
+            percentile(kept, 0.5),
+            percentile(kept, 0.99),
+            kept.last().copied().unwrap_or(f64::NAN),
+            kept.last().copied().unwrap_or(f64::NAN) / percentile(kept, 0.5)
+        );
+    }
     say!("FPS (1000 / p50 total): {:.1}", 1000.0 / p50);
     say!(
         "throughput ({} frames / {:.2} s wall, {} worker{}): {:.1} FPS",

@@ -2,7 +2,7 @@
 //!
 //! Model packages ([`package`]), cameras ([`camera`]), image files ([`imageio`]), BOP datasets
 //! and results ([`bop`]), PLY meshes ([`mesh`], the workspace's one PLY reader, also used by
-//! `sccn-synth`), pictures ([`draw`]), the backend seam ([`backend`]) and, generic over it, the
+//! `sccn-synth`), pictures ([`draw`]), thread CPU time for the bench ([`cputime`]), the backend seam ([`backend`]) and, generic over it, the
 //! one-frame session ([`session`]) and the shared CLI subcommands ([`cli`]).
 #![deny(missing_docs)]
 
@@ -19,6 +19,7 @@ pub mod bop;
 pub mod camera;
 pub mod cli;
 pub mod commands;
+pub mod cputime;
 pub mod draw;
 pub mod imageio;
 pub mod mesh;

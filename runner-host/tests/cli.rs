@@ -173,8 +173,35 @@ fn bench_prints_a_percentile_table() {
     ]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{out}\n{err}");
-    for row in ["contours", "seg_net", "cc_net", "pose", "total", "p99 ms"] {
+    for row in [
+        "contours",
+        "seg_net",
+        "cc_net",
+        "pose",
+        "total",
+        "p99 ms",
+        "max / p50",
+    ] {
         assert!(out.contains(row), "{row} missing: {out}");
+    }
+    // Linux has a thread CPU clock: every frame is classed as on or off the CPU.
+    if cfg!(target_os = "linux") {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with("frames off the CPU"))
+            .unwrap_or_else(|| panic!("no off-CPU line: {out}"));
+        let (preempted, kept) = (
+            line.split(": ").nth(1).and_then(|r| r.split(' ').next()),
+            line.split("the other ")
+                .nth(1)
+                .and_then(|r| r.split(':').next()),
+        );
+        let count = |x: Option<&str>| x.and_then(|v| v.parse::<usize>().ok());
+        assert_eq!(
+            count(preempted).zip(count(kept)).map(|(p, k)| p + k),
+            Some(3),
+            "{line}"
+        );
     }
 }
 

@@ -1,0 +1,121 @@
+//! Thread CPU time, to tell a frame's own latency from time the core was taken away from it
+//! (other processes, or a virtual machine's host: the dev machines' 1000-frame maxima were
+//! 1.6-2.4x the median with a p99 of 1.2-1.4x).
+
+/// CPU time consumed by the calling thread so far, ns; `None` where the platform has no
+/// per-thread CPU clock (non-Linux) or the call fails.
+pub fn thread_cpu_ns() -> Option<u64> {
+    #[cfg(target_os = "linux")]
+    {
+        linux_thread_cpu_ns()
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
+}
+
+#[cfg(target_os = "linux")]
+// An FFI call into the C library that only writes the timespec it is given.
+#[allow(unsafe_code)]
+fn linux_thread_cpu_ns() -> Option<u64> {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec that outlives the call; clock_gettime writes
+    // only it and has no other effect.
+    let r = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if r != 0 {
+        return None;
+    }
+    let s = u64::try_from(ts.tv_sec).ok()?;
+    let ns = u64::try_from(ts.tv_nsec).ok()?;
+    Some(s.saturating_mul(1_000_000_000).saturating_add(ns))
+}
+
+/// Latency of the frames that kept their core: the frames whose wall time exceeds their thread
+/// CPU time by less than `off_cpu_ms`, and how many did not.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OnCpuFrames {
+    /// Wall times (ms) of the frames that stayed on the CPU, sorted ascending.
+    pub kept_ms: Vec<f64>,
+    /// Frames that were off the CPU for `off_cpu_ms` or longer.
+    pub preempted: usize,
+    /// Largest off-CPU time of any frame (wall - thread CPU), ms.
+    pub max_off_cpu_ms: f64,
+}
+
+/// Splits `(wall ms, thread CPU ms)` pairs by their off-CPU time (wall - CPU) at
+/// `off_cpu_ms` (ms, >= 0).
+pub fn on_cpu_frames(frames: &[(f64, f64)], off_cpu_ms: f64) -> OnCpuFrames {
+    let mut kept_ms = Vec::with_capacity(frames.len());
+    let mut preempted = 0;
+    let mut max_off_cpu_ms = 0.0f64;
+    for &(wall, cpu) in frames {
+        let off = (wall - cpu).max(0.0);
+        max_off_cpu_ms = max_off_cpu_ms.max(off);
+        if off < off_cpu_ms {
+            kept_ms.push(wall);
+        } else {
+            preempted += 1;
+        }
+    }
+    kept_ms.sort_by(f64::total_cmp);
+    OnCpuFrames {
+        kept_ms,
+        preempted,
+        max_off_cpu_ms,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thread_cpu_time_follows_work_and_not_sleep() {
+        let t0 = std::time::Instant::now();
+        let c0 = thread_cpu_ns();
+        if !cfg!(target_os = "linux") {
+            assert_eq!(c0, None);
+            return;
+        }
+        let Some(c0) = c0 else {
+            panic!("Linux has a thread CPU clock");
+        };
+        // Busy for 30 ms of wall time, then asleep for 30 ms.
+        let mut x = 0u64;
+        while t0.elapsed().as_millis() < 30 {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        let c1 = thread_cpu_ns().unwrap_or(0);
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        let c2 = thread_cpu_ns().unwrap_or(0);
+        let busy_ms = (c1 - c0) as f64 / 1e6;
+        let sleep_ms = (c2 - c1) as f64 / 1e6;
+        // Busy CPU time is at most the wall time, and most of it on any sane machine.
+        assert!(
+            busy_ms <= t0.elapsed().as_secs_f64() * 1e3 + 1.0,
+            "{busy_ms}"
+        );
+        assert!(busy_ms > 5.0, "busy {busy_ms} ms");
+        assert!(sleep_ms < 5.0, "asleep {sleep_ms} ms");
+    }
+
+    #[test]
+    fn frames_are_split_by_their_off_cpu_time() {
+        let frames = [
+            (10.0, 9.8),
+            (30.0, 10.0),
+            (11.0, 11.2),
+            (12.0, 10.5),
+            (9.0, 8.9),
+        ];
+        let s = on_cpu_frames(&frames, 1.0);
+        assert_eq!(s.kept_ms, vec![9.0, 10.0, 11.0]);
+        assert_eq!(s.preempted, 2);
+        assert!((s.max_off_cpu_ms - 20.0).abs() < 1e-12);
+        assert_eq!(on_cpu_frames(&[], 1.0).kept_ms, Vec::<f64>::new());
+    }
+}
