@@ -7,8 +7,8 @@
 //! cargo run --release -p sccn-host --example tract_profile -- models/lmo/cc.onnx 1x13x128x128 [runs] [sccn|tract] [sccn|tract]
 //! ```
 //!
-//! The last two arguments pick the depthwise and the 1x1 convolution code as `--depthwise` and
-//! `--pointwise` do (default sccn for both).
+//! The last three arguments pick the depthwise, the 1x1 convolution and the int8 QuantizeLinear
+//! code as `--depthwise`, `--pointwise` and `--quantize` do (default sccn for all).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -34,7 +34,7 @@ fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 2 {
         return Err(
-            "usage: tract_profile <net.onnx> <NxCxHxW> [runs] [sccn|tract] [sccn|tract]".into(),
+            "usage: tract_profile <net.onnx> <NxCxHxW> [runs] [sccn|tract] [sccn|tract] [sccn|tract]".into(),
         );
     }
     let shape = parse_shape(&args[1])?;
@@ -66,11 +66,13 @@ fn run() -> Result<(), String> {
         Some("tract") => 0,
         Some(o) => return Err(format!("depthwise: {o:?} is not sccn or tract")),
     };
-    let plan = typed
-        .into_optimized()
-        .map_err(e)?
-        .into_runnable()
-        .map_err(e)?;
+    let mut typed = typed.into_optimized().map_err(e)?;
+    let quantize = match args.get(5).map(String::as_str) {
+        None | Some("sccn") => sccn_host::quantize::replace_quantize_ops(&mut typed).map_err(e)?,
+        Some("tract") => 0,
+        Some(o) => return Err(format!("quantize: {o:?} is not sccn or tract")),
+    };
+    let plan = typed.into_runnable().map_err(e)?;
     let mut state = plan.spawn().map_err(e)?;
     let n: usize = shape.iter().product();
     let input: Vec<f32> = (0..n)
@@ -120,7 +122,7 @@ fn run() -> Result<(), String> {
     let mut kinds: Vec<_> = by_kind.into_iter().collect();
     kinds.sort_by(|a, b| b.1.1.total_cmp(&a.1.1));
     println!(
-        "{}: input {:?}, {} runs, {replaced} depthwise and {pointwise} 1x1 convs on sccn's ops, whole-net median {median:.2} ms (sum of nodes {total:.2} ms)",
+        "{}: input {:?}, {} runs, {replaced} depthwise and {pointwise} 1x1 convs and {quantize} QuantizeLinear on sccn's ops, whole-net median {median:.2} ms (sum of nodes {total:.2} ms)",
         args[0], shape, runs
     );
     println!("\n| op (tract, optimised plan) | nodes | ms per run | share |\n|---|---|---|---|");

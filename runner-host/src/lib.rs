@@ -5,11 +5,12 @@
 pub mod depthwise;
 pub mod memory;
 pub mod pointwise;
+pub mod quantize;
 pub mod tract_backend;
 
 pub use memory::keep_freed_memory;
 
 pub use tract_backend::{
-    DepthwiseImpl, KernelSet, PointwiseImpl, Precision, TractBackend, TractBackendError,
-    TractOptions, TractProvider,
+    DepthwiseImpl, KernelSet, PointwiseImpl, Precision, QuantizeImpl, TractBackend,
+    TractBackendError, TractOptions, TractProvider,
 };

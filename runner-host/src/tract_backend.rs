@@ -172,6 +172,17 @@ pub enum PointwiseImpl {
     Sccn,
 }
 
+/// Which code runs the int8 nets' f32 -> int8 QuantizeLinear nodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum QuantizeImpl {
+    /// tract's `QuantizeLinearI8` (element by element, branchy rounding).
+    Tract,
+    /// sccn's op ([`crate::quantize`], the default): the same bytes, branch-free so that it
+    /// vectorises (the int8 segmentation net 20.4 -> 11.2 ms, benches/README.md). Only zero
+    /// point 0; other nodes keep tract's op.
+    Sccn,
+}
+
 /// Settings of the tract backend (the host runner's backend flags).
 #[derive(Debug, Clone, clap::Args)]
 pub struct TractOptions {
@@ -193,6 +204,10 @@ pub struct TractOptions {
     /// tract (tract's matrix product).
     #[arg(long, value_enum, default_value_t = PointwiseImpl::Sccn, global = true)]
     pub pointwise: PointwiseImpl,
+    /// int8 nets' QuantizeLinear: sccn (sccn's op, the default: faster, the same bytes) or
+    /// tract (tract's own).
+    #[arg(long, value_enum, default_value_t = QuantizeImpl::Sccn, global = true)]
+    pub quantize: QuantizeImpl,
 }
 
 impl Default for TractOptions {
@@ -203,6 +218,7 @@ impl Default for TractOptions {
             kernels: KernelSet::Native,
             depthwise: DepthwiseImpl::Sccn,
             pointwise: PointwiseImpl::Sccn,
+            quantize: QuantizeImpl::Sccn,
         }
     }
 }
@@ -230,6 +246,7 @@ pub struct TractBackend {
     int8: bool,
     depthwise_ops: usize,
     pointwise_ops: usize,
+    quantize_ops: usize,
     input: TensorShape,
     output: TensorShape,
     state: TypedSimpleState,
@@ -281,7 +298,8 @@ impl TractBackend {
         )
     }
 
-    /// [`Self::load`] with the choice of depthwise and of 1x1 convolution code.
+    /// [`Self::load`] with the choice of depthwise and of 1x1 convolution code (int8 nets'
+    /// QuantizeLinear on tract's op).
     pub fn load_with_ops(
         path: &Path,
         input: TensorShape,
@@ -289,6 +307,27 @@ impl TractBackend {
         threads: usize,
         depthwise: DepthwiseImpl,
         pointwise: PointwiseImpl,
+    ) -> Result<Self, TractBackendError> {
+        Self::load_with_all_ops(
+            path,
+            input,
+            output,
+            threads,
+            depthwise,
+            pointwise,
+            QuantizeImpl::Tract,
+        )
+    }
+
+    /// [`Self::load`] with the choice of depthwise, 1x1 convolution and QuantizeLinear code.
+    pub fn load_with_all_ops(
+        path: &Path,
+        input: TensorShape,
+        output: TensorShape,
+        threads: usize,
+        depthwise: DepthwiseImpl,
+        pointwise: PointwiseImpl,
+        quantize: QuantizeImpl,
     ) -> Result<Self, TractBackendError> {
         let load_err = |e: TractError| TractBackendError::Load {
             path: path.to_path_buf(),
@@ -337,7 +376,11 @@ impl TractBackend {
             depthwise_ops =
                 crate::depthwise::replace_depthwise_convs(&mut typed).map_err(load_err)?;
         }
-        let typed = typed.into_optimized().map_err(load_err)?;
+        let mut typed = typed.into_optimized().map_err(load_err)?;
+        let mut quantize_ops = 0;
+        if quantize == QuantizeImpl::Sccn {
+            quantize_ops = crate::quantize::replace_quantize_ops(&mut typed).map_err(load_err)?;
+        }
         let out_fact = typed.output_fact(0).map_err(load_err)?;
         match out_fact.shape.as_concrete() {
             Some(d) if d == dims(output) => {}
@@ -363,6 +406,7 @@ impl TractBackend {
             path: path.to_path_buf(),
             int8: false,
             depthwise_ops,
+            quantize_ops,
             pointwise_ops,
             input,
             output,
@@ -383,6 +427,11 @@ impl TractBackend {
     /// How many of the net's 1x1 convolutions run on sccn's op.
     pub fn sccn_pointwise_ops(&self) -> usize {
         self.pointwise_ops
+    }
+
+    /// How many of the net's QuantizeLinear nodes run on sccn's op (int8 nets).
+    pub fn sccn_quantize_ops(&self) -> usize {
+        self.quantize_ops
     }
 
     /// How many of the net's depthwise convolutions run on sccn's op.
@@ -499,13 +548,14 @@ impl BackendProvider for TractProvider {
             }
             _ => (request.onnx, false),
         };
-        let mut net = TractBackend::load_with_ops(
+        let mut net = TractBackend::load_with_all_ops(
             path,
             request.input,
             request.output,
             usize::from(self.options.threads),
             self.options.depthwise,
             self.options.pointwise,
+            self.options.quantize,
         )?;
         net.int8 = int8;
         Ok(net)
@@ -529,7 +579,7 @@ impl BackendProvider for TractProvider {
 
     fn describe_net(&self, net: &TractBackend) -> String {
         format!(
-            "tract {TRACT_VERSION} {} {}, {} thread{}, {} depthwise conv{} and {} 1x1 conv{} on sccn's ops",
+            "tract {TRACT_VERSION} {} {}, {} thread{}, {} depthwise conv{} and {} 1x1 conv{} on sccn's ops{}",
             if net.int8 { "int8" } else { "fp32" },
             net.path.display(),
             self.options.threads,
@@ -538,6 +588,11 @@ impl BackendProvider for TractProvider {
             if net.depthwise_ops == 1 { "" } else { "s" },
             net.pointwise_ops,
             if net.pointwise_ops == 1 { "" } else { "s" },
+            if net.quantize_ops > 0 {
+                format!(", {} QuantizeLinear on sccn's", net.quantize_ops)
+            } else {
+                String::new()
+            },
         )
     }
 }
