@@ -104,13 +104,15 @@ fn golden_renders_of_the_lmo_objects_with_distractors_and_photos() {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
         .join("data");
-    let Ok((_, objects)) = load_objects(&data.join("lmo/models"), None) else {
+    let inputs = ["lmo/models", "extra-objects", "backgrounds"];
+    if inputs.iter().any(|d| !data.join(d).is_dir()) {
         eprintln!(
-            "note: LM-O models not found under {}, skipping",
+            "note: {inputs:?} not all found under {}, skipping",
             data.display()
         );
         return;
-    };
+    }
+    let (_, objects) = load_objects(&data.join("lmo/models"), None).expect("LM-O models");
     let assets = SceneAssets {
         objects,
         distractors: load_distractors(&data.join("extra-objects"))
