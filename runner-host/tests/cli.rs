@@ -548,9 +548,9 @@ fn golden_pose_bits_with_generic_kernels() {
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
-/// generic kernels, fp32 -> pose bits. Checked by hand when blessed (2026-12-17 21:20 UTC, the
-/// colour-code net trained on to epoch 230): 4 poses, the same boxes, point and inlier counts as
-/// with the native kernels, every pose field within 0.00024 of the native run. Retraining the
+/// generic kernels, fp32 -> pose bits. Checked by hand when blessed (2026-12-18 00:30 UTC, the
+/// colour-code net trained on to epoch 319): 4 poses, the same boxes, point and inlier counts as
+/// with the native kernels, every pose field within 0.00017 of the native run. Retraining the
 /// package changes these bits: re-bless with the new package.
 #[test]
 fn golden_pose_bits_of_the_shipped_package() {
@@ -577,8 +577,8 @@ fn golden_pose_bits_of_the_shipped_package() {
     assert!(o.status.success(), "{:?}", text(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    // Re-blessed 2026-12-17 21:20 UTC: models/lmo's colour-code net trained on to epoch 230 (model
-    // card; seg net unchanged), with session 7's PnP refinement and sccn's 1x1 conv op (the
-    // previous package's bits moved by < 0.0005 with those two alone): 4 poses on the sample frame.
-    assert_eq!(pose_bits_hash(&v), (0x9667_2cc2_0637_1352, 48));
+    // Re-blessed 2026-12-18 00:30 UTC: models/lmo's colour-code net trained on to epoch 319 (model
+    // card; seg net unchanged): 4 poses on the sample frame, the same boxes, point and inlier
+    // counts with generic and native kernels, every pose field within 0.00017 of the native run.
+    assert_eq!(pose_bits_hash(&v), (0x47eb_9bf0_5843_5df8, 48));
 }
