@@ -9,10 +9,10 @@
 //! How: the same arithmetic without branches, so that it vectorises: `x * scale` (tract stores
 //! the reciprocal of the ONNX scale and multiplies), clamped to -128..=127 (NaN to 0, as
 //! tract's saturating cast gives), rounded half to even by adding 1.5 x 2^23 and reading the
-//! integer from the low bits of the sum. The result is
-//! the same byte as tract's op for every f32 input (tested on edge cases, ties and random
-//! values, and on the shipped nets' outputs). Only symmetric quantisation (zero point 0, what
-//! the training exports) is taken; anything else keeps tract's op.
+//! integer from the low bits of the sum. The result is the same byte as tract's op for every
+//! f32 input (tested on edge cases, ties and random values, and on the shipped nets' outputs).
+//! Only symmetric quantisation (zero point 0, what the training exports) is taken; anything
+//! else keeps tract's op.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
