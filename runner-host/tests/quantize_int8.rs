@@ -16,6 +16,7 @@ fn both(file: &str, input: TensorShape, output: TensorShape) -> (Vec<f32>, Vec<f
     // Deterministic input in the nets' range (RGB, contour and probabilities in [0, 1]).
     let x: Vec<f32> = (0..n).map(|i| ((i * 7919) % 1000) as f32 / 999.0).collect();
     let mut outs = Vec::new();
+    let mut counts = Vec::new();
     for q in [QuantizeImpl::Tract, QuantizeImpl::Sccn] {
         let mut net = TractBackend::load_with_all_ops(
             &package().join(file),
@@ -27,21 +28,14 @@ fn both(file: &str, input: TensorShape, output: TensorShape) -> (Vec<f32>, Vec<f
             q,
         )
         .expect("load");
+        counts.push(net.sccn_quantize_ops());
         let mut y = vec![0.0f32; output.n * output.c * output.h * output.w];
         net.run(&x, &mut y).expect("run");
         outs.push(y);
     }
-    let replaced = TractBackend::load_with_all_ops(
-        &package().join(file),
-        input,
-        output,
-        1,
-        DepthwiseImpl::Sccn,
-        PointwiseImpl::Sccn,
-        QuantizeImpl::Sccn,
-    )
-    .expect("load")
-    .sccn_quantize_ops();
+    // tract's path keeps its own op everywhere.
+    assert_eq!(counts[0], 0, "{file}: sccn's op in the tract path");
+    let replaced = counts[1];
     let b = outs.pop().unwrap_or_default();
     let a = outs.pop().unwrap_or_default();
     (a, b, replaced)
