@@ -246,6 +246,7 @@ impl Tile {
 
 /// Copies the halo of a row buffer from the reflected columns (vertical sums are per column, so
 /// the sum at a reflected column is the sum at its source column).
+#[inline]
 fn fill_halo(buf: &mut [i16], tile: &Tile, w: usize, c: usize) {
     for (j, src) in tile.halo_copies(w) {
         for k in 0..c {
@@ -256,7 +257,7 @@ fn fill_halo(buf: &mut [i16], tile: &Tile, w: usize, c: usize) {
 
 /// The fused vertical pass: s3 = [1 2 1], d3 = [-1 0 1], s5 = [1 4 6 4 1], d5 = [-1 -2 0 2 1]
 /// over five rows, element-wise. All slices have the same length.
-#[inline]
+#[inline(always)]
 fn vertical4(r: [&[u8]; 5], s3: &mut [i16], d3: &mut [i16], s5: &mut [i16], d5: &mut [i16]) {
     let m = s3.len();
     let (r0, r1, r2, r3, r4) = (&r[0][..m], &r[1][..m], &r[2][..m], &r[3][..m], &r[4][..m]);
@@ -279,7 +280,7 @@ fn vertical4(r: [&[u8]; 5], s3: &mut [i16], d3: &mut [i16], s5: &mut [i16], d5: 
 /// The fused horizontal pass on RGB (neighbour columns 3 values apart): per value
 /// `12 (|g3x| + |g3y|) + |g5x| + |g5y|` (<= 48960, fits u16). Buffers hold `e.len() + 12`
 /// values: value i of `e` is centred at buffer value i + 6.
-#[inline]
+#[inline(always)]
 fn horizontal4(s3: &[i16], d3: &[i16], s5: &[i16], d5: &[i16], e: &mut [u16]) {
     let m = e.len();
     let (s3m, s3p) = (&s3[3..3 + m], &s3[9..9 + m]);
@@ -305,6 +306,9 @@ fn horizontal4(s3: &[i16], d3: &[i16], s5: &[i16], d5: &[i16], e: &mut [u16]) {
 
 /// Runs the fused kernel over the image and hands each tile's per-value terms (3 per pixel,
 /// interleaved) to `sink(y, x0, terms)`.
+// Always inlined, as `contour_map` is, so that a caller may compile the whole map for a wider
+// instruction set (sccn-synth's AVX2 path).
+#[inline(always)]
 fn fused_rows(rgb: &Rgb8View<'_>, mut sink: impl FnMut(usize, usize, &[u16])) {
     let (w, h) = rgb.size();
     let mut s3 = [0i16; BUF_LEN];
@@ -346,6 +350,7 @@ fn fused_rows(rgb: &Rgb8View<'_>, mut sink: impl FnMut(usize, usize, &[u16])) {
 /// wanted bytes (bit 0 of bytes 0, 3, 6 | 1, 4, 7 | 2, 5) and one multiply per word moves those
 /// bits to their output bytes. Each multiplier's partial products land on distinct bits (listed
 /// per word), so no carry disturbs the result.
+#[inline(always)]
 fn every_third(flags: &[u8], out: &mut [u8]) {
     fn word(b: &[u8]) -> u64 {
         let mut w = [0u8; 8];
@@ -377,6 +382,8 @@ fn every_third(flags: &[u8], out: &mut [u8]) {
 ///
 /// `out` must be the size of `rgb` (any stride; bytes between rows are left alone), else
 /// [`ContourError::SizeMismatch`]. One fused pass, no allocation, about 8 KiB of stack.
+// Always inlined (a few call sites): a caller can then compile it for a wider instruction set.
+#[inline(always)]
 pub fn contour_map(
     rgb: &Rgb8View<'_>,
     params: &ContourParams,

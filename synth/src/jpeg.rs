@@ -46,6 +46,7 @@ const CHROMA_Q: [u16; 64] = [
 
 /// A base table scaled by the quality (1..=100, clamped) as IJG's `jpeg_quality_scaling` and
 /// `jpeg_add_quant_table` with `force_baseline` do.
+#[inline(always)]
 pub fn quant_table(base: &[u16; 64], quality: u8) -> [u16; 64] {
     let q = u32::from(quality.clamp(1, 100));
     let scale = if q < 50 { 5000 / q } else { 200 - 2 * q };
@@ -264,6 +265,7 @@ fn aan_scale() -> [f64; 8] {
 
 /// Quantisation multipliers `1 / (8 Q aan(v) aan(u))` and dequantisation multipliers
 /// `Q aan(v) aan(u) / 8` of a table (natural order), in f32.
+#[inline(always)]
 fn aan_tables(q: &[u16; 64]) -> ([f32; 64], [f32; 64]) {
     let aan = aan_scale();
     let fwd = core::array::from_fn(|k| {
@@ -277,7 +279,7 @@ fn aan_tables(q: &[u16; 64]) -> ([f32; 64], [f32; 64]) {
 /// One 8 x 8 block of level-shifted samples (`f[y][x]`) through FDCT, quantisation (round to
 /// nearest, ties to even), dequantisation and IDCT; returns the reconstructed samples (not
 /// rounded).
-#[inline]
+#[inline(always)]
 fn code_block(f: &Block, fwd: &[f32; 64], inv: &[f32; 64]) -> Block {
     let mut c = fdct_2d(f);
     for (v, cr) in c.iter_mut().enumerate() {
@@ -291,6 +293,7 @@ fn code_block(f: &Block, fwd: &[f32; 64], inv: &[f32; 64]) -> Block {
 
 /// One plane (8-bit samples) through FDCT, quantisation and IDCT, in place. The plane is
 /// `pw x ph` with `pw`, `ph` multiples of 8 (already padded).
+#[inline(always)]
 fn code_plane(plane: &mut [u8], pw: usize, ph: usize, q: &[u16; 64]) {
     let (fwd, inv) = aan_tables(q);
     for by in (0..ph).step_by(8) {
@@ -317,6 +320,7 @@ fn code_plane(plane: &mut [u8], pw: usize, ph: usize, q: &[u16; 64]) {
 
 /// Fills the padding of a plane (`w x h` samples written at the top left of a `pw x ph`
 /// plane) by replicating the last column and then the last row.
+#[inline(always)]
 fn pad_plane(plane: &mut [u8], w: usize, h: usize, pw: usize) {
     for row in plane.chunks_exact_mut(pw).take(h) {
         let last = row[w - 1];
@@ -330,6 +334,7 @@ fn pad_plane(plane: &mut [u8], w: usize, h: usize, pw: usize) {
 }
 
 /// IJG's RGB -> YCbCr (jccolor.c) of one row: Y into `y`, Cb, Cr into `cb`, `cr`.
+#[inline(always)]
 fn rgb_row_to_ycc(rgb: &[u8], y: &mut [u8], cb: &mut [u8], cr: &mut [u8]) {
     const FY: [i32; 3] = [fix(0.29900), fix(0.58700), fix(0.11400)];
     const FCB: [i32; 3] = [fix(0.16874), fix(0.33126), fix(0.5)];
@@ -350,6 +355,7 @@ fn rgb_row_to_ycc(rgb: &[u8], y: &mut [u8], cb: &mut [u8], cr: &mut [u8]) {
 
 /// Rounded 2 x 2 means of two full-resolution chroma rows into one subsampled row (the last
 /// column pairs with itself for odd widths).
+#[inline(always)]
 fn downsample_rows(r0: &[u8], r1: &[u8], out: &mut [u8]) {
     let w = r0.len();
     for (i, o) in out.iter_mut().enumerate() {
@@ -363,6 +369,7 @@ fn downsample_rows(r0: &[u8], r1: &[u8], out: &mut [u8]) {
 /// (`cw x ch` samples, row stride `pw`): vertical 3:1 column sums of the nearer and the farther
 /// chroma row, then horizontal 3:1 with biases 8 (even outputs) and 7 (odd outputs), neighbours
 /// clamped at the edges. `colsum` holds `cw + 2` sums (the edge columns repeated).
+#[inline(always)]
 fn upsample_row(
     plane: &[u8],
     pw: usize,
@@ -398,6 +405,7 @@ fn upsample_row(
 }
 
 /// IJG's YCbCr -> RGB (jdcolor.c) of one row.
+#[inline(always)]
 fn ycc_row_to_rgb(y: &[u8], cb: &[u8], cr: &[u8], rgb: &mut [u8]) {
     const F_CR_R: i32 = fix(1.40200);
     const F_CB_B: i32 = fix(1.77200);
@@ -416,6 +424,7 @@ fn ycc_row_to_rgb(y: &[u8], cb: &[u8], cr: &[u8], rgb: &mut [u8]) {
     }
 }
 
+crate::cpu::avx2_or_baseline! {
 /// The JPEG artefacts of a round trip at `quality` (1..=100, clamped) applied to an 8-bit RGB
 /// image (`w x h`, interleaved, row-major). Returns the decoded RGB, same size. Empty images
 /// are returned unchanged; a buffer that is not `3 w h` bytes long is returned unchanged too.
@@ -474,7 +483,7 @@ pub fn jpeg_artefacts(rgb: &[u8], w: usize, h: usize, quality: u8) -> Vec<u8> {
         ycc_row_to_rgb(&yplane[ypw * y..ypw * y + w], &cb_row, &cr_row, orow);
     }
     out
-}
+}}
 
 #[cfg(test)]
 mod tests {

@@ -2,6 +2,7 @@
 //!
 //! - [`mesh`]: PLY (via `sccn_app::mesh`, the workspace's PLY reader) and OBJ + MTL (UV textures).
 //! - [`boximage`]: full-size masks and coord images stored over the object's box only.
+//! - [`cpu`]: AVX2 or baseline code for the vector-friendly stages, chosen at run time.
 //! - [`raster`]: projection with the BOP K, z-buffer, exact fixed-point coverage, silhouettes.
 //! - [`resize`]: tent-filter down-scaling of background photos on load.
 //! - [`scene`]: one image: pose sampling, backgrounds, shading, occluders, camera effects, GT.
@@ -17,6 +18,7 @@
 
 pub mod bop;
 pub mod boximage;
+pub mod cpu;
 pub mod dataset;
 pub mod jpeg;
 pub mod mesh;

@@ -57,18 +57,25 @@ pub fn downscale_rgb8(src: &[u8], w: usize, h: usize, nw: usize, nh: usize) -> O
     }
     // Horizontal pass: h rows of nw pixels (f32, 3 channels).
     let mut mid = vec![0.0f32; 3 * nw * h];
-    for (row, out) in src.chunks_exact(3 * w).zip(mid.chunks_exact_mut(3 * nw)) {
+    // Each source row is converted to f32 once (each sample would otherwise be converted once
+    // per tap that reads it); the values and the sums are the same.
+    let mut row = vec![0.0f32; 3 * w];
+    for (src_row, out) in src.chunks_exact(3 * w).zip(mid.chunks_exact_mut(3 * nw)) {
+        for (r, &x) in row.iter_mut().zip(src_row) {
+            *r = f32::from(x);
+        }
         for ((px, &s), wts) in out
             .chunks_exact_mut(3)
             .zip(&tx.start)
             .zip(tx.weights.chunks_exact(tx.len))
         {
+            // `taps` keeps every window inside the row.
+            let window = row.get(3 * s..3 * (s + tx.len))?;
             let mut acc = [0.0f32; 3];
-            for (k, &wt) in wts.iter().enumerate() {
-                let o = 3 * (s + k);
-                acc[0] += wt * f32::from(row[o]);
-                acc[1] += wt * f32::from(row[o + 1]);
-                acc[2] += wt * f32::from(row[o + 2]);
+            for (x, &wt) in window.chunks_exact(3).zip(wts) {
+                acc[0] += wt * x[0];
+                acc[1] += wt * x[1];
+                acc[2] += wt * x[2];
             }
             px.copy_from_slice(&acc);
         }

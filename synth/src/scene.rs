@@ -310,8 +310,11 @@ fn random_color(rng: &mut Rng) -> [f32; 3] {
     ]
 }
 
+crate::cpu::avx2_or_baseline! {
+/// A random crop of a photo (random scale and flip), bilinearly resized to the image and
+/// appended to `out` (row by row: the image is written once, never cleared first).
 #[inline(never)]
-fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut [f32]) {
+fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut Vec<f32>) {
     let (iw, ih) = (photo.width as f64, photo.height as f64);
     let full = iw.min(ih * w as f64 / h as f64);
     let cw = full * rng.range(0.35, 1.0);
@@ -356,7 +359,7 @@ fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut 
         (usize::MAX, vec![0.0; 3 * w]),
         (usize::MAX, vec![0.0; 3 * w]),
     ];
-    for (v, orow) in out.chunks_exact_mut(3 * w).enumerate().take(h) {
+    for v in 0..h {
         let fy = (y0 + (v as f32 + 0.5) * sy - 0.5).clamp(0.0, maxy);
         let yi = fy as usize;
         let ay = fy - yi as f32;
@@ -375,11 +378,9 @@ fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut 
             k
         });
         let (top, bot) = (&cache[ki].1, &cache[kj].1);
-        for ((o, &t), &b) in orow.iter_mut().zip(top).zip(bot) {
-            *o = t + (b - t) * ay;
-        }
+        out.extend(top.iter().zip(bot).map(|(&t, &b)| t + (b - t) * ay));
     }
-}
+}}
 
 /// Smooth value noise: random colours on a coarse grid, bilinearly upsampled, added to `out`
 /// with weight `amp` (centred on 0 when `centred`).
@@ -532,6 +533,7 @@ fn inside_convex(poly: &[[f32; 2]], x: f32, y: f32) -> bool {
 // ---------------------------------------------------------------------------------------------
 // Camera effects.
 
+crate::cpu::avx2_or_baseline! {
 /// Separable Gaussian blur of an RGB f32 image (edges replicated). Each output sample is
 /// `sum_j k_j x_j` accumulated from 0 in tap order j = 0..=2r, rows first, then columns.
 #[inline(never)]
@@ -545,13 +547,17 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
         .collect();
     let s: f32 = k.iter().sum();
     k.iter_mut().for_each(|x| *x /= s);
-    let mut tmp = vec![0.0f32; img.len()];
+    // Filled row by row (not cleared first); the first tap's `0 + k x` keeps the bits of
+    // accumulating from 0.
+    let mut tmp: Vec<f32> = Vec::with_capacity(img.len());
     let row_len = 3 * w;
     // Rows: the row padded by `radius` replicated pixels on both sides, then one shifted
     // multiply-add pass per tap over the whole row (vectorisable, same order per sample).
     let mut pad = vec![0.0f32; 3 * (w + 2 * radius)];
-    for (src, dst) in img.chunks_exact(row_len).zip(tmp.chunks_exact_mut(row_len)) {
+    for src in img.chunks_exact(row_len) {
+        let start = tmp.len();
         let (Some(first), Some(last)) = (src.get(..3), src.get(row_len.saturating_sub(3)..)) else {
+            tmp.resize(start + row_len, 0.0);
             continue;
         };
         for (j, p) in pad.chunks_exact_mut(3).enumerate() {
@@ -564,7 +570,10 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
             };
             p.copy_from_slice(s);
         }
-        for (j, &kj) in k.iter().enumerate() {
+        let k0 = k[0];
+        tmp.extend(pad[..row_len].iter().map(|&x| 0.0 + k0 * x));
+        let dst = &mut tmp[start..];
+        for (j, &kj) in k.iter().enumerate().skip(1) {
             for (d, &x) in dst.iter_mut().zip(&pad[3 * j..3 * j + row_len]) {
                 *d += kj * x;
             }
@@ -582,7 +591,7 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
             }
         }
     }
-}
+}}
 
 /// `x.clamp(0.0, 255.0) as u8` (truncation; NaN gives 0), exactly, without the saturating
 /// float-to-int conversion (which does not vectorise): after the clamp (`max` maps NaN to 0),
@@ -599,14 +608,44 @@ fn quantize(x: f32) -> u8 {
     ((y.to_bits() & 0x1FF) - rounded_up) as u8
 }
 
-/// Approximately normal noise, unit variance: the sum of four uniforms (Irwin-Hall), one
-/// 64-bit draw per sample (cheap and exact in f32).
+/// Unit normal noise by table: the 256 quantiles of N(0, 1) at (k + 0.5) / 256, scaled to unit
+/// variance. One 64-bit draw gives eight samples (one byte each), so the sequential generator is
+/// no longer the cost of noise: at sigma <= 7 grey levels the table's steps (<= 0.2 levels near
+/// 0) vanish in the 8-bit rounding, and the tails stop at +-2.9 sigma.
+fn normal_quantiles() -> &'static [f32; 256] {
+    static TABLE: std::sync::LazyLock<[f32; 256]> = std::sync::LazyLock::new(|| {
+        let mut z = [0.0f64; 256];
+        for (k, zk) in z.iter_mut().enumerate() {
+            let p = (k as f64 + 0.5) / 256.0;
+            // Bisection on Phi(x) = erfc(-x / sqrt 2) / 2 (libm: the same bits everywhere).
+            let (mut lo, mut hi) = (-6.0f64, 6.0f64);
+            for _ in 0..64 {
+                let mid = 0.5 * (lo + hi);
+                if 0.5 * libm::erfc(-mid * core::f64::consts::FRAC_1_SQRT_2) < p {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            *zk = 0.5 * (lo + hi);
+        }
+        let var = z.iter().map(|x| x * x).sum::<f64>() / 256.0;
+        let s = 1.0 / var.sqrt();
+        z.map(|x| (x * s) as f32)
+    });
+    &TABLE
+}
+
+/// Fills `out` with `sigma` x unit normal noise, eight samples per generator draw, in order.
 #[inline]
-fn fast_normal(rng: &mut Rng) -> f32 {
-    let x = rng.next_u64();
-    let s = (x & 0xFFFF) + ((x >> 16) & 0xFFFF) + ((x >> 32) & 0xFFFF) + (x >> 48);
-    // s < 2^18: exact through i32 (a plain conversion; u64 -> f32 is a slow path on x86).
-    (s as i32 as f32 * (1.0 / 65536.0) - 2.0) * 1.732_050_8
+fn fill_normal(rng: &mut Rng, sigma: f32, out: &mut [f32]) {
+    let table = normal_quantiles();
+    for block in out.chunks_mut(8) {
+        let bytes = rng.next_u64().to_le_bytes();
+        for (z, &b) in block.iter_mut().zip(&bytes) {
+            *z = sigma * table[usize::from(b)];
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -657,7 +696,9 @@ fn dot3(a: [f32; 3], b: [f32; 3]) -> f32 {
 fn normalize_f32(a: [f32; 3]) -> [f32; 3] {
     let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
     if n > 0.0 {
-        [a[0] / n, a[1] / n, a[2] / n]
+        // One division, three products (three divisions were the costliest part of shading).
+        let inv = 1.0 / n;
+        [a[0] * inv, a[1] * inv, a[2] * inv]
     } else {
         [0.0, 0.0, -1.0]
     }
@@ -721,6 +762,24 @@ fn shade_pixel(
     let shade = m.ambient + m.diffuse * diff;
     for (ch, o) in out.iter_mut().enumerate().take(3) {
         *o = 255.0 * light_col[ch] * (albedo[ch] * m.tint[ch] * shade + m.specular * spec);
+    }
+}
+
+crate::cpu::avx2_or_baseline! {
+    /// The contour map of an RGB image (core, SPEC 1) as 0 / 255 bytes.
+    fn contour_image(rgb: &[u8], w: usize, h: usize, threshold: u32) -> Result<Vec<u8>, SceneError> {
+        let mut contour = vec![0u8; w * h];
+        let view = sccn_core::image::Rgb8View::packed(rgb, w, h)
+            .map_err(|e| SceneError::Contour(e.to_string()))?;
+        let mut out = sccn_core::image::GrayViewMut::packed(&mut contour, w, h)
+            .map_err(|e| SceneError::Contour(e.to_string()))?;
+        let cp = sccn_core::contour::ContourParams { threshold };
+        sccn_core::contour::contour_map(&view, &cp, &mut out)
+            .map_err(|e| SceneError::Contour(e.to_string()))?;
+        contour
+            .iter_mut()
+            .for_each(|c| *c = if *c != 0 { 255 } else { 0 });
+        Ok(contour)
     }
 }
 
@@ -820,13 +879,18 @@ pub fn render_image(
     ];
 
     // 3. Background.
-    let mut img = vec![0.0f32; 3 * n];
+    // Not cleared first: a photo background is appended row by row (clearing 3.7 MB that is
+    // overwritten at once was a third of the renderer's cache misses).
+    let mut img: Vec<f32> = Vec::with_capacity(3 * n);
     if !assets.photos.is_empty() && rng.chance(params.p_photo_background) {
         let p = &assets.photos[rng.below(assets.photos.len())];
         photo_background(&mut rng, p, w, h, &mut img);
     } else {
+        img.resize(3 * n, 0.0);
         procedural_background(&mut rng, w, h, &mut img);
     }
+    // Exactly 3 n samples whatever happened above.
+    img.resize(3 * n, 0.0);
 
     // 4. Geometry.
     let mut frame = rasterize(camera, &items);
@@ -958,6 +1022,12 @@ pub fn render_image(
             ]
         })
         .collect();
+    // 16-bit coord levels per mm of each ground-truth object's box (a product per pixel, not a
+    // division).
+    let coord_scale: Vec<[f64; 3]> = gt_items
+        .iter()
+        .map(|&(oi, _)| assets.objects[oi].box_size.map(|s| 65535.0 / s))
+        .collect();
     let (ray_x, ray_y) = pixel_rays(camera);
     for (v, &ry) in ray_y.iter().enumerate() {
         for (u, &rx) in ray_x.iter().enumerate() {
@@ -993,7 +1063,7 @@ pub fn render_image(
                     let pm = wf[0] * f64::from(positions[a][ch])
                         + wf[1] * f64::from(positions[b][ch])
                         + wf[2] * f64::from(positions[c][ch]);
-                    let x = (pm - obj.box_min[ch]) / obj.box_size[ch] * 65535.0;
+                    let x = (pm - obj.box_min[ch]) * coord_scale[k][ch];
                     *q = (x.clamp(0.0, 65535.0) + 0.5) as u16;
                 }
                 coord[k].data[bi] = q3;
@@ -1024,41 +1094,42 @@ pub fn render_image(
     } else {
         0.0
     };
-    let white_balance = |x: f32, ch: usize| (x * gains[ch] - 127.5) * contrast + 127.5 + brightness;
-    let mut rgb = vec![0u8; 3 * n];
-    if let Some(sigma) = blur {
-        for px in img.chunks_exact_mut(3) {
-            for (ch, x) in px.iter_mut().enumerate() {
-                *x = white_balance(*x, ch);
+    // Per channel (x g - 127.5) c + 127.5 + b, four pixels per step: the channel pattern of 12
+    // lanes lets the loop vectorise (a per-sample channel index did not); same operations.
+    let g12: [f32; 12] = core::array::from_fn(|k| gains[k % 3]);
+    let white_balance = |px: &mut [f32]| {
+        let mut quads = px.chunks_exact_mut(12);
+        for q in &mut quads {
+            for (x, &g) in q.iter_mut().zip(&g12) {
+                *x = (*x * g - 127.5) * contrast + 127.5 + brightness;
             }
         }
+        for (x, &g) in quads.into_remainder().iter_mut().zip(&g12) {
+            *x = (*x * g - 127.5) * contrast + 127.5 + brightness;
+        }
+    };
+    let mut rgb = Vec::with_capacity(3 * n);
+    if let Some(sigma) = blur {
+        white_balance(&mut img);
         gaussian_blur(&mut img, w, h, sigma);
     }
     // Without a blur the white balance is applied on the way to quantisation (one pass less).
     let wb = blur.is_none();
     // Quantisation rounds half up; out-of-range values saturate.
     let mut nz = [0.0f32; 1536];
-    for (out, src) in rgb.chunks_mut(nz.len()).zip(img.chunks_mut(nz.len())) {
+    for src in img.chunks_mut(nz.len()) {
         if wb {
-            for px in src.chunks_exact_mut(3) {
-                for (ch, x) in px.iter_mut().enumerate() {
-                    *x = white_balance(*x, ch);
-                }
-            }
+            // Chunks hold whole pixels (1536 = 3 x 512), so the pattern starts at red.
+            white_balance(src);
         }
         if noise > 0.0 {
             // One noise sample per channel in pixel order (the generator is sequential), then
             // added and quantised in a separate, vectorisable loop.
-            for z in nz.iter_mut().take(src.len()) {
-                *z = noise * fast_normal(&mut rng);
-            }
-            for ((o, &x), &z) in out.iter_mut().zip(&*src).zip(&nz) {
-                *o = quantize(x + z + 0.5);
-            }
+            let len = src.len().min(nz.len());
+            fill_normal(&mut rng, noise, &mut nz[..len]);
+            rgb.extend(src.iter().zip(&nz).map(|(&x, &z)| quantize(x + z + 0.5)));
         } else {
-            for (o, &x) in out.iter_mut().zip(&*src) {
-                *o = quantize(x + 0.5);
-            }
+            rgb.extend(src.iter().map(|&x| quantize(x + 0.5)));
         }
     }
     if rng.chance(params.p_jpeg) {
@@ -1068,21 +1139,7 @@ pub fn render_image(
     }
 
     // 8. Contour map of the final image (core, SPEC 1).
-    let mut contour = vec![0u8; n];
-    {
-        let view = sccn_core::image::Rgb8View::packed(&rgb, w, h)
-            .map_err(|e| SceneError::Contour(e.to_string()))?;
-        let mut out = sccn_core::image::GrayViewMut::packed(&mut contour, w, h)
-            .map_err(|e| SceneError::Contour(e.to_string()))?;
-        let cp = sccn_core::contour::ContourParams {
-            threshold: params.contour_threshold,
-        };
-        sccn_core::contour::contour_map(&view, &cp, &mut out)
-            .map_err(|e| SceneError::Contour(e.to_string()))?;
-    }
-    contour
-        .iter_mut()
-        .for_each(|c| *c = if *c != 0 { 255 } else { 0 });
+    let contour = contour_image(&rgb, w, h, params.contour_threshold)?;
 
     // 9. Ground truth per instance, sorted by object id (stable).
     let mut instances = Vec::with_capacity(n_gt);
@@ -1158,6 +1215,35 @@ mod tests {
             distractors: Vec::new(),
             photos: Vec::new(),
         }
+    }
+
+    #[test]
+    fn noise_table_is_a_symmetric_unit_normal_and_fills_in_order() {
+        let t = normal_quantiles();
+        assert!(t.windows(2).all(|p| p[0] < p[1]), "quantiles increase");
+        for k in 0..128 {
+            assert!((t[k] + t[255 - k]).abs() < 1e-6, "symmetric at {k}");
+        }
+        let var: f64 = t.iter().map(|&x| f64::from(x) * f64::from(x)).sum::<f64>() / 256.0;
+        assert!((var - 1.0).abs() < 1e-6, "unit variance, got {var}");
+        // Quantiles of N(0, 1) at 0.5 / 256 and 0.5 (before the variance rescale of ~1.01).
+        assert!(
+            (t[0] + 2.88).abs() < 0.05 && t[128] > 0.0 && t[128] < 0.01,
+            "{} {}",
+            t[0],
+            t[128]
+        );
+        // Eight samples per draw, byte k of the draw (little end first) for sample k.
+        let mut a = Rng::new(3);
+        let mut b = a.clone();
+        let mut z = [0.0f32; 11];
+        fill_normal(&mut a, 2.0, &mut z);
+        let (d0, d1) = (b.next_u64().to_le_bytes(), b.next_u64().to_le_bytes());
+        for (k, &zk) in z.iter().enumerate() {
+            let byte = if k < 8 { d0[k] } else { d1[k - 8] };
+            assert_eq!(zk, 2.0 * t[usize::from(byte)]);
+        }
+        assert_eq!(a.next_u64(), b.next_u64(), "two draws for 11 samples");
     }
 
     #[test]
