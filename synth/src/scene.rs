@@ -1094,18 +1094,13 @@ pub fn render_image(
     } else {
         0.0
     };
-    // Per channel (x g - 127.5) c + 127.5 + b, four pixels per step: the channel pattern of 12
-    // lanes lets the loop vectorise (a per-sample channel index did not); same operations.
-    let g12: [f32; 12] = core::array::from_fn(|k| gains[k % 3]);
+    // Per channel (x g - 127.5) c + 127.5 + b, pixel by pixel. (A 12-lane channel pattern was
+    // tried: LLVM then vectorises across blocks with strided shuffles, more instructions.)
     let white_balance = |px: &mut [f32]| {
-        let mut quads = px.chunks_exact_mut(12);
-        for q in &mut quads {
-            for (x, &g) in q.iter_mut().zip(&g12) {
-                *x = (*x * g - 127.5) * contrast + 127.5 + brightness;
+        for p in px.chunks_exact_mut(3) {
+            for (ch, x) in p.iter_mut().enumerate() {
+                *x = (*x * gains[ch] - 127.5) * contrast + 127.5 + brightness;
             }
-        }
-        for (x, &g) in quads.into_remainder().iter_mut().zip(&g12) {
-            *x = (*x * g - 127.5) * contrast + 127.5 + brightness;
         }
     };
     let mut rgb = Vec::with_capacity(3 * n);
