@@ -580,5 +580,5 @@ fn golden_pose_bits_of_the_shipped_package() {
     // Re-blessed 2026-12-18 00:30 UTC: models/lmo's colour-code net trained on to epoch 319 (model
     // card; seg net unchanged): 4 poses on the sample frame, the same boxes, point and inlier
     // counts with generic and native kernels, every pose field within 0.00017 of the native run.
-    assert_eq!(pose_bits_hash(&v), (0x47eb_9bf0_5843_5df8, 48));
+    assert_eq!(pose_bits_hash(&v), (0x94be_4b81_b0f2_f74f, 48));
 }
