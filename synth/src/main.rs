@@ -53,10 +53,15 @@ struct Args {
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Run the baseline x86-64 code even where the CPU has AVX2 (same bytes, slower; for
+    /// comparing the two).
+    #[arg(long)]
+    no_avx2: bool,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    sccn_synth::cpu::force_baseline(args.no_avx2);
     if let Some(t) = args.threads
         && let Err(e) = rayon::ThreadPoolBuilder::new()
             .num_threads(t)
