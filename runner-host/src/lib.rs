@@ -11,6 +11,6 @@ pub mod tract_backend;
 pub use memory::keep_freed_memory;
 
 pub use tract_backend::{
-    DepthwiseImpl, KernelSet, PointwiseImpl, Precision, QuantizeImpl, TractBackend,
+    DepthwiseImpl, KernelSet, OpChoice, PointwiseImpl, Precision, QuantizeImpl, TractBackend,
     TractBackendError, TractOptions, TractProvider,
 };

@@ -149,9 +149,10 @@ impl KernelSet {
 }
 
 /// Which code runs the nets' depthwise convolutions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum DepthwiseImpl {
     /// tract's own `DepthWiseConv` (generic loops on x86_64 and aarch64).
+    #[default]
     Tract,
     /// sccn's op ([`crate::depthwise`], the default for f32 nets): phase-split padded planes,
     /// register-blocked rows, AVX2 where the CPU has it, one fixed summation order and no FMA,
@@ -161,9 +162,10 @@ pub enum DepthwiseImpl {
 }
 
 /// Which code runs the nets' 1x1 (pointwise) convolutions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum PointwiseImpl {
     /// tract's matrix product (`OptMatMul` after packing the input into panels).
+    #[default]
     Tract,
     /// sccn's op ([`crate::pointwise`], the default for f32 nets): NCHW planes read in place,
     /// 4 output channels x 16 pixels per register block, AVX2 where the CPU has it, one fixed
@@ -173,14 +175,27 @@ pub enum PointwiseImpl {
 }
 
 /// Which code runs the int8 nets' f32 -> int8 QuantizeLinear nodes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum QuantizeImpl {
     /// tract's `QuantizeLinearI8` (element by element, branchy rounding).
+    #[default]
     Tract,
     /// sccn's op ([`crate::quantize`], the default): the same bytes, branch-free so that it
     /// vectorises (the int8 segmentation net 20.4 -> 11.2 ms, benches/README.md). Only zero
     /// point 0; other nodes keep tract's op.
     Sccn,
+}
+
+/// Which code runs each kind of op of a net ([`TractBackend::load_with`]); the default is tract's
+/// own op for each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct OpChoice {
+    /// Depthwise convolutions.
+    pub depthwise: DepthwiseImpl,
+    /// 1x1 (pointwise) convolutions.
+    pub pointwise: PointwiseImpl,
+    /// int8 nets' QuantizeLinear nodes.
+    pub quantize: QuantizeImpl,
 }
 
 /// Settings of the tract backend (the host runner's backend flags).
@@ -268,67 +283,31 @@ fn dims(s: TensorShape) -> [usize; 4] {
 
 impl TractBackend {
     /// Loads `path`, fixes its input to `input`, optimises, and checks that the output is
-    /// `output`; `threads > 1` uses a private thread pool for the matrix products. Depthwise
-    /// convolutions run on tract's op ([`DepthwiseImpl::Tract`]).
+    /// `output`; `threads > 1` uses a private thread pool for the matrix products. Every op runs
+    /// on tract's own code ([`OpChoice::default`]).
     pub fn load(
         path: &Path,
         input: TensorShape,
         output: TensorShape,
         threads: usize,
     ) -> Result<Self, TractBackendError> {
-        Self::load_with(path, input, output, threads, DepthwiseImpl::Tract)
+        Self::load_with(path, input, output, threads, OpChoice::default())
     }
 
-    /// [`Self::load`] with the choice of depthwise convolution code (1x1 convolutions on
-    /// tract's matrix product).
+    /// [`Self::load`] with the choice of code for the depthwise, 1x1 convolution and
+    /// QuantizeLinear ops.
     pub fn load_with(
         path: &Path,
         input: TensorShape,
         output: TensorShape,
         threads: usize,
-        depthwise: DepthwiseImpl,
+        ops: OpChoice,
     ) -> Result<Self, TractBackendError> {
-        Self::load_with_ops(
-            path,
-            input,
-            output,
-            threads,
-            depthwise,
-            PointwiseImpl::Tract,
-        )
-    }
-
-    /// [`Self::load`] with the choice of depthwise and of 1x1 convolution code (int8 nets'
-    /// QuantizeLinear on tract's op).
-    pub fn load_with_ops(
-        path: &Path,
-        input: TensorShape,
-        output: TensorShape,
-        threads: usize,
-        depthwise: DepthwiseImpl,
-        pointwise: PointwiseImpl,
-    ) -> Result<Self, TractBackendError> {
-        Self::load_with_all_ops(
-            path,
-            input,
-            output,
-            threads,
+        let OpChoice {
             depthwise,
             pointwise,
-            QuantizeImpl::Tract,
-        )
-    }
-
-    /// [`Self::load`] with the choice of depthwise, 1x1 convolution and QuantizeLinear code.
-    pub fn load_with_all_ops(
-        path: &Path,
-        input: TensorShape,
-        output: TensorShape,
-        threads: usize,
-        depthwise: DepthwiseImpl,
-        pointwise: PointwiseImpl,
-        quantize: QuantizeImpl,
-    ) -> Result<Self, TractBackendError> {
+            quantize,
+        } = ops;
         let load_err = |e: TractError| TractBackendError::Load {
             path: path.to_path_buf(),
             message: format!("{e:#}"),
@@ -548,14 +527,16 @@ impl BackendProvider for TractProvider {
             }
             _ => (request.onnx, false),
         };
-        let mut net = TractBackend::load_with_all_ops(
+        let mut net = TractBackend::load_with(
             path,
             request.input,
             request.output,
             usize::from(self.options.threads),
-            self.options.depthwise,
-            self.options.pointwise,
-            self.options.quantize,
+            OpChoice {
+                depthwise: self.options.depthwise,
+                pointwise: self.options.pointwise,
+                quantize: self.options.quantize,
+            },
         )?;
         net.int8 = int8;
         Ok(net)

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use sccn_core::network::{Network, TensorShape};
-use sccn_host::{DepthwiseImpl, PointwiseImpl, QuantizeImpl, TractBackend};
+use sccn_host::{DepthwiseImpl, OpChoice, PointwiseImpl, QuantizeImpl, TractBackend};
 
 fn package() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo")
@@ -18,16 +18,13 @@ fn both(file: &str, input: TensorShape, output: TensorShape) -> (Vec<f32>, Vec<f
     let mut outs = Vec::new();
     let mut counts = Vec::new();
     for q in [QuantizeImpl::Tract, QuantizeImpl::Sccn] {
-        let mut net = TractBackend::load_with_all_ops(
-            &package().join(file),
-            input,
-            output,
-            1,
-            DepthwiseImpl::Sccn,
-            PointwiseImpl::Sccn,
-            q,
-        )
-        .expect("load");
+        let ops = OpChoice {
+            depthwise: DepthwiseImpl::Sccn,
+            pointwise: PointwiseImpl::Sccn,
+            quantize: q,
+        };
+        let mut net =
+            TractBackend::load_with(&package().join(file), input, output, 1, ops).expect("load");
         counts.push(net.sccn_quantize_ops());
         let mut y = vec![0.0f32; output.n * output.c * output.h * output.w];
         net.run(&x, &mut y).expect("run");

@@ -179,15 +179,19 @@ fn bad_files_are_typed_errors() {
 /// stride 2, upsampling, concat): the rewrite finds the depthwise conv and the outputs agree.
 #[test]
 fn sccn_depthwise_op_agrees_with_tracts() {
-    use sccn_host::DepthwiseImpl;
+    use sccn_host::{DepthwiseImpl, OpChoice};
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../runner-jetson/tests/fixtures/mini_unet.onnx");
     let (si, so) = (
         TensorShape::nchw(1, 5, 16, 16),
         TensorShape::nchw(1, 6, 16, 16),
     );
-    let mut tract = TractBackend::load_with(&path, si, so, 1, DepthwiseImpl::Tract).unwrap();
-    let mut sccn = TractBackend::load_with(&path, si, so, 1, DepthwiseImpl::Sccn).unwrap();
+    let ops = |depthwise| OpChoice {
+        depthwise,
+        ..OpChoice::default()
+    };
+    let mut tract = TractBackend::load_with(&path, si, so, 1, ops(DepthwiseImpl::Tract)).unwrap();
+    let mut sccn = TractBackend::load_with(&path, si, so, 1, ops(DepthwiseImpl::Sccn)).unwrap();
     assert_eq!(tract.sccn_depthwise_ops(), 0);
     assert!(sccn.sccn_depthwise_ops() >= 1, "no depthwise conv replaced");
     let input: Vec<f32> = (0..5 * 16 * 16)
@@ -209,14 +213,19 @@ fn sccn_depthwise_op_agrees_with_tracts() {
 /// the outputs agree with tract's to float rounding, and int8 nets are left alone.
 #[test]
 fn sccn_pointwise_op_agrees_with_tracts() {
-    use sccn_host::{DepthwiseImpl, PointwiseImpl};
+    use sccn_host::{DepthwiseImpl, OpChoice, PointwiseImpl};
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo");
     let (si, so) = (
         TensorShape::nchw(1, 4, 120, 160),
         TensorShape::nchw(1, 9, 120, 160),
     );
     let load = |file: &str, pw| {
-        TractBackend::load_with_ops(&dir.join(file), si, so, 1, DepthwiseImpl::Sccn, pw).unwrap()
+        let ops = OpChoice {
+            depthwise: DepthwiseImpl::Sccn,
+            pointwise: pw,
+            ..OpChoice::default()
+        };
+        TractBackend::load_with(&dir.join(file), si, so, 1, ops).unwrap()
     };
     let mut tract = load("seg.onnx", PointwiseImpl::Tract);
     let mut sccn = load("seg.onnx", PointwiseImpl::Sccn);

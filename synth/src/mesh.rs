@@ -213,6 +213,38 @@ impl Mesh {
         Ok(mesh)
     }
 
+    /// The mesh as an ASCII PLY with positions (mm), normals, vertex colours (0-255) and
+    /// triangles: the layout of the LM-O models, which [`Mesh::load`] reads back (texture and UVs
+    /// are not written). For test inputs and for users who build meshes in code.
+    pub fn to_ascii_ply(&self) -> String {
+        let mut ply = format!(
+            "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
+            self.positions.len(),
+            self.faces.len()
+        );
+        let byte = |c: f32| (c * 255.0).round().clamp(0.0, 255.0) as u8;
+        for (k, p) in self.positions.iter().enumerate() {
+            let n = self.normals.get(k).copied().unwrap_or([0.0; 3]);
+            let c = self.colors.get(k).copied().unwrap_or([1.0; 3]);
+            ply += &format!(
+                "{} {} {} {} {} {} {} {} {} 255\n",
+                p[0],
+                p[1],
+                p[2],
+                n[0],
+                n[1],
+                n[2],
+                byte(c[0]),
+                byte(c[1]),
+                byte(c[2])
+            );
+        }
+        for f in &self.faces {
+            ply += &format!("3 {} {} {}\n", f[0], f[1], f[2]);
+        }
+        ply
+    }
+
     /// An axis-aligned cube of side `side_mm` centred on the origin, 12 outward
     /// counter-clockwise triangles, one colour (for tests and benchmarks).
     pub fn cube(side_mm: f32, color: [f32; 3]) -> Self {
@@ -650,6 +682,18 @@ mod tests {
     }
 
     const CUBE_PLY_HEADER: &str = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n";
+
+    #[test]
+    fn ascii_ply_of_a_mesh_loads_back() {
+        let cube = Mesh::cube(60.0, [0.6, 0.4, 0.2]);
+        let p = tmp("cube_out.ply");
+        fs::write(&p, cube.to_ascii_ply()).unwrap();
+        let m = Mesh::load(&p, [1.0; 3]).unwrap();
+        assert_eq!(m.positions, cube.positions);
+        assert_eq!(m.faces, cube.faces);
+        assert_eq!(m.normals, cube.normals);
+        assert_eq!(m.colors[0], [153.0 / 255.0, 102.0 / 255.0, 51.0 / 255.0]);
+    }
 
     #[test]
     fn ascii_ply_triangle_loads_with_colours() {

@@ -450,6 +450,8 @@ fn floor_i64(x: f32) -> i64 {
     }
 }
 
+/// A procedural background (value noise, gradient, stripes, checkers or flat colour with noise)
+/// over `out`, which must arrive all zero (3 floats per pixel).
 #[inline(never)]
 fn procedural_background(rng: &mut Rng, w: usize, h: usize, out: &mut [f32]) {
     let kind = rng.below(5);
@@ -457,7 +459,7 @@ fn procedural_background(rng: &mut Rng, w: usize, h: usize, out: &mut [f32]) {
     let c1 = random_color(rng);
     match kind {
         0 => {
-            out.iter_mut().for_each(|x| *x = 0.0);
+            // `out` arrives zeroed (render_image); the two layers are added to it.
             let cells = 2 + rng.below(40);
             value_noise(rng, cells, 0.75, false, w, h, out);
             let fine = (cells * 4).min(w / 2);

@@ -15,21 +15,7 @@ fn tiny_inputs(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     fs::create_dir_all(&models).unwrap();
     fs::create_dir_all(&photos).unwrap();
     let cube = Mesh::cube(60.0, [0.6, 0.4, 0.2]);
-    let mut ply = format!(
-        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty uchar alpha\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
-        cube.positions.len(),
-        cube.faces.len()
-    );
-    for (p, n) in cube.positions.iter().zip(&cube.normals) {
-        ply += &format!(
-            "{} {} {} {} {} {} 150 100 50 255\n",
-            p[0], p[1], p[2], n[0], n[1], n[2]
-        );
-    }
-    for f in &cube.faces {
-        ply += &format!("3 {} {} {}\n", f[0], f[1], f[2]);
-    }
-    fs::write(models.join("obj_000001.ply"), ply).unwrap();
+    fs::write(models.join("obj_000001.ply"), cube.to_ascii_ply()).unwrap();
     fs::write(
         models.join("models_info.json"),
         r#"{"1": {"diameter": 103.923, "min_x": -30.0, "min_y": -30.0, "min_z": -30.0, "size_x": 60.0, "size_y": 60.0, "size_z": 60.0}}"#,
