@@ -21,7 +21,7 @@ fi
 have="$("$VENV/bin/python" -c 'import onnxruntime; print(onnxruntime.__version__)' 2>/dev/null || true)"
 if [ "$have" != "$ORT_VERSION" ]; then
     echo "setup_ort: installing onnxruntime==$ORT_VERSION into $VENV (had: ${have:-none})" >&2
-    "$VENV/bin/python" -m pip install --quiet "onnxruntime==$ORT_VERSION" >&2
+    "$VENV/bin/python" -m pip install --no-cache-dir --quiet "onnxruntime==$ORT_VERSION" >&2
 fi
 
 lib="$("$VENV/bin/python" - <<'PY'

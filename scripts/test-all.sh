@@ -6,6 +6,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
+# Disk: CI machines can have little free space. No incremental caches (a fresh CI build never
+# reuses them); debug info is trimmed in Cargo.toml's dev profile.
+export CARGO_INCREMENTAL=0
 export SCCN_VENV="${SCCN_VENV:-$HOME/.cache/sccn/venv}"
 
 echo "== python venv (training, onnxruntime)"
@@ -27,11 +30,13 @@ cargo test --workspace --locked
 
 echo "== sccn-synth golden renders from an AVX2 build (must be the same bytes as the default build)"
 if grep -qw avx2 /proc/cpuinfo 2>/dev/null; then
-  RUSTFLAGS="-C target-feature=+avx2" cargo test -p sccn-synth --release --locked \
+  RUSTFLAGS="-C target-feature=+avx2" CARGO_PROFILE_RELEASE_DEBUG=0 cargo test -p sccn-synth --release --locked \
     --target-dir target/avx2 --test golden_render
 else
   echo "this CPU has no AVX2: skipped"
 fi
+
+echo "== disk used by the build: $(du -sh target 2>/dev/null | cut -f1) (free: $(df -h . | awk 'NR==2 {print $4}'))"
 
 echo "== pytest (training)"
 "$SCCN_VENV/bin/python" -m pytest training/tests -q

@@ -2,7 +2,7 @@
 # Create (or reuse) the training venv and install training/requirements.txt into it.
 # Idempotent: does nothing when the venv already imports torch, onnx and onnxruntime.
 # Venv location: $SCCN_VENV, default $HOME/.cache/sccn/venv (outside the repo, so clones share it).
-# First install: ~3 GB download, ~2-4 min, 5.6 GB on disk.
+# First install: ~3 GB download, ~2-4 min, 5.6 GB on disk (no pip wheel cache: --no-cache-dir).
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 venv="${SCCN_VENV:-$HOME/.cache/sccn/venv}"
@@ -17,6 +17,6 @@ if "$venv/bin/python" -c 'import torch, onnx, onnxruntime, numpy, PIL, pytest, c
     exit 0
 fi
 echo "setup_venv: installing $here/requirements.txt into $venv" >&2
-"$venv/bin/pip" install --disable-pip-version-check -q -r "$here/requirements.txt"
+"$venv/bin/pip" install --disable-pip-version-check --no-cache-dir -q -r "$here/requirements.txt"
 "$venv/bin/python" -c 'import torch, onnx, onnxruntime, numpy, PIL, pytest, cv2'
 echo "setup_venv: $venv is ready" >&2
