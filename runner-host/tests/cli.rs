@@ -544,7 +544,11 @@ fn golden_pose_bits_with_generic_kernels() {
     // Re-blessed 2026-12-17: EPnP eigen solver (QL) and the banded RANSAC stop changed the last bits.
     // Re-blessed 2026-12-17 (session 7): the LM's one-pass cost + normal equations and LO on the
     // best root of each sample only; poses within 1e-12 of the previous bits, same inliers.
-    assert_eq!(pose_bits_hash(&v), (0x1b0d_be31_0934_6374, 48));
+    // Re-blessed 2026-12-18: PnP LM on gathered subsets (80 points) + one Gauss-Newton step on
+    // all points, LO only when a sample beats the best pose (PoseLib's rule), 3 LO / 5 final LM
+    // steps: the random test nets' correspondences give the same 4 detections, inliers within
+    // 2 (161/284/267/6 -> 160/284/269/6), the three well-supported poses within 0.85 mm.
+    assert_eq!(pose_bits_hash(&v), (0xc9c0_aec5_fc77_b272, 48));
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -580,5 +584,8 @@ fn golden_pose_bits_of_the_shipped_package() {
     // Re-blessed 2026-12-18 00:30 UTC: models/lmo's colour-code net trained on to epoch 319 (model
     // card; seg net unchanged): 4 poses on the sample frame, the same boxes, point and inlier
     // counts with generic and native kernels, every pose field within 0.00017 of the native run.
-    assert_eq!(pose_bits_hash(&v), (0x94be_4b81_b0f2_f74f, 48));
+    // Re-blessed 2026-12-18: the PnP changes above (same 4 objects; this package's
+    // correspondences are poor, so RANSAC picks other hypotheses: inliers 131/165/113/126 ->
+    // 117/166/119/125).
+    assert_eq!(pose_bits_hash(&v), (0xc509_4700_81b8_4877, 48));
 }

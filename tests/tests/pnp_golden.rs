@@ -79,36 +79,39 @@ fn bits(e: &PoseEstimate) -> [u64; 12] {
 }
 
 /// R row-major then t, seed 7, P3P samples (27 iterations). Re-blessed when the LM's cost and
-/// normal equations became one pass (one last-bit change in t_y).
+/// normal equations became one pass (one last-bit change in t_y), and on 2026-12-18 when the LM
+/// moved to gathered point subsets with one final Gauss-Newton step over all points (pose moved
+/// by 2e-4 in R and 0.08 mm in t at 898 mm; P3P and EPnP still agree within 3e-5 mm).
 const GOLDEN_P3P: [u64; 12] = [
-    0xbfe55a138da637c4,
-    0x3fc1512a39d6c488,
-    0x3fe77036b01bb9e2,
-    0x3fe552b54aa86a28,
-    0xbfd52ea6682c69dc,
-    0x3fe56194a95d0043,
-    0x3fd54cd82d178d49,
-    0x3fede2714af04ef4,
-    0x3fc0ba74e60a34fe,
-    0x404185b4861b5ee5,
-    0xc033e3227df7d045,
-    0x408c135d703d27a0,
+    0xbfe559879dabf0ed,
+    0x3fc1555990f8d079,
+    0x3fe77084aa3ce800,
+    0x3fe5526b8f0b360e,
+    0xbfd531278dd20003,
+    0x3fe5613f5b899693,
+    0x3fd550303c001b4c,
+    0x3fede1d8d492feb7,
+    0x3fc0ba71363689ef,
+    0x4041864019616175,
+    0xc033e3f3cee720e4,
+    0x408c1401ac93711f,
 ];
 /// Same with EPnP samples (98 iterations). Re-blessed when EPnP moved from Jacobi to
-/// tridiagonal QL for the 12x12 eigen problem (last-bit differences of the refined optimum).
+/// tridiagonal QL for the 12x12 eigen problem (last-bit differences of the refined optimum), and
+/// with the P3P golden on 2026-12-18.
 const GOLDEN_EPNP: [u64; 12] = [
-    0xbfe55a138de024f3,
-    0x3fc1512a370889c4,
-    0x3fe77036b0081e03,
-    0x3fe552b54ac96c72,
-    0xbfd52ea66792350c,
-    0x3fe56194a96246ec,
-    0x3fd54cd82bab17c0,
-    0x3fede2714b25a538,
-    0x3fc0ba74e755d5d6,
-    0x404185b4861cdd26,
-    0xc033e3227de9e6ff,
-    0x408c135d704815a5,
+    0xbfe55987891db5dd,
+    0x3fc155597f7eb3cc,
+    0x3fe77084bdc4c11c,
+    0x3fe5526b980c17a0,
+    0xbfd53127cc72a47d,
+    0x3fe5613f4309fd77,
+    0x3fd550306a55b9bb,
+    0x3fede1d8ca1aa8e5,
+    0x3fc0ba717552ae83,
+    0x404186402a817391,
+    0xc033e3f3bf7dd72e,
+    0x408c1401b82f54b8,
 ];
 
 fn check(solver: MinimalSolver, golden: &[u64; 12]) {

@@ -1,14 +1,15 @@
 //! Pose from 2D-3D correspondences (SPEC 8): RANSAC over minimal solutions (Lambda Twist P3P or
 //! EPnP), MSAC scoring, local optimisation, an optional EPnP refit on the inliers and a final
-//! Levenberg-Marquardt refinement of the reprojection error (on a bounded point subset, then
-//! two steps on all points).
+//! Levenberg-Marquardt refinement of the reprojection error (on a gathered point subset of
+//! bounded size, then one Gauss-Newton step on all points).
 //!
 //! Units and conventions: image points in px (continuous coordinates, in the caller's pixel
 //! convention; SPEC puts pixel centres at +0.5), model points in mm, pinhole K without
 //! distortion, and poses `x_cam = R x_model + t` with `R` row-major and `t` in mm (BOP).
 //!
 //! Everything is f64, allocation-free (no buffer grows with N: EPnP accumulates MᵀM in one pass,
-//! inlier sets are re-derived from a pose instead of being stored) and deterministic: the PRNG is
+//! inlier sets are re-derived from a pose instead of being stored, LM subsets live in a fixed
+//! stack buffer of at most 256 points) and deterministic: the PRNG is
 //! splitmix64 seeded from [`RansacParams::seed`], the maths is plain f64 with `libm`, and all
 //! loops run in a fixed order, so the same input gives the same bits on every machine.
 //!
@@ -141,11 +142,11 @@ pub enum MinimalSolver {
 
 /// RANSAC settings.
 ///
-/// [`Default`] is the robust setting measured in `benches/README.md`: P3P samples, 5 LM steps
+/// [`Default`] is the robust setting measured in `benches/README.md`: P3P samples, 3 LM steps
 /// of local optimisation per new best, 3 px, ≤ 1000 iterations, confidence 0.99, adaptive stop
-/// counting inliers within 2 × the threshold, final Cauchy-weighted LM (≤ 10 steps) on the
-/// points within 3 × the threshold; every LM on at most 128 points, then 2 steps on all; no
-/// EPnP refit (after the local optimisation it never changed an ADD outcome on the reference
+/// counting inliers within 2 × the threshold, final Cauchy-weighted LM (≤ 5 steps) on the
+/// points within 3 × the threshold; every LM on at most 80 gathered points, then one
+/// Gauss-Newton step on all; no EPnP refit (after the local optimisation it never changed an ADD outcome on the reference
 /// cases and cost 40-60% of the time at small N). [`RansacParams::opencv_parity`]
 /// mirrors what the SCCN paper's code gets from OpenCV's `solvePnPRansac` defaults. The shipped
 /// product takes `threshold_px`, `max_iterations`, `confidence` and `seed` from the model
@@ -187,10 +188,12 @@ pub struct RansacParams {
     /// whole p99 tail (benches/README.md).
     pub stop_band_factor: f64,
     /// Upper bound on the points each LM step of the local optimisation and of the final
-    /// refinement looks at (0: all). With more candidate points than this, LM runs on every
-    /// k-th point (k = candidates / bound, a fixed stride: deterministic); the hypotheses are
-    /// still scored, and the final inliers counted, over all points. Pose precision grows only
-    /// as √N while LM time grows as N (benches/README.md: the trade measured on the cases).
+    /// refinement looks at (0: all; at most 256, larger values count as 256). With more points
+    /// than this, the points within the refinement cutoff of the pose are gathered once, an
+    /// even spread of at most this many (deterministic), and LM runs on them; the final
+    /// refinement then takes one Gauss-Newton step over all points. The hypotheses are still
+    /// scored, and the final inliers counted, over all points. Pose precision grows only as √N
+    /// while LM time grows as N (benches/README.md: the trade measured on the cases).
     pub refine_max_points: usize,
 }
 
@@ -204,13 +207,13 @@ impl Default for RansacParams {
             seed: 0,
             solver: MinimalSolver::P3p,
             epnp_sample_size: 5,
-            local_optimization_iterations: 5,
+            local_optimization_iterations: 3,
             epnp_refit: false,
-            refine_iterations: 10,
+            refine_iterations: 5,
             refine_cutoff_factor: 3.0,
             refine_cauchy_factor: 1.0,
             stop_band_factor: 2.0,
-            refine_max_points: 128,
+            refine_max_points: 80,
         }
     }
 }
@@ -476,7 +479,7 @@ pub fn refine_pose(
         return Err(PnpError::NonFinite);
     }
     let thr2 = threshold_px * threshold_px;
-    let r = refine::lm_truncated(model_mm, image_px, camera, start, thr2, max_iterations, 1);
+    let r = refine::lm_truncated(model_mm, image_px, camera, start, thr2, max_iterations);
     Ok(ransac::finish(
         model_mm, image_px, camera, &r.pose, thr2, 0, None,
     ))

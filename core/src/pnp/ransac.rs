@@ -2,17 +2,18 @@
 //!
 //! Per iteration: draw a sample (splitmix64, duplicates rejected), reject degenerate samples
 //! cheaply, solve (P3P: up to 4 poses; EPnP: 1), score each hypothesis with the MSAC cost
-//! (early exit once it exceeds the best so far). The sample's best hypothesis, when it beats the
-//! best minimal cost, is locally optimised (LM on the truncated cost over every k-th point, so
-//! that at most `refine_max_points` of its inliers take part) and kept if it beats the best
-//! overall; the adaptive stop is updated from the best pose's inlier count (counted within
-//! `stop_band_factor` × the threshold). At the end: optional EPnP refit on the inliers, LM
-//! refinement, final re-scoring.
+//! (early exit once it exceeds the best pose so far). The sample's best hypothesis, when it beats
+//! the best pose so far, is locally optimised (LM on the truncated cost; with more than
+//! `refine_max_points` points, on an even spread of at most that many of the points within the
+//! refinement cutoff, gathered once) and kept if it still beats it; the adaptive stop is updated
+//! from the best pose's inlier count (counted within `stop_band_factor` × the threshold). At the
+//! end: optional EPnP refit on the inliers, LM refinement (on a gathered subset, then one
+//! Gauss-Newton step over all points whose cost comes with the final scoring pass).
 
 use heapless::Vec as HVec;
 
 use super::linalg;
-use super::refine::{self, msac_cost};
+use super::refine::{self, PointSubset, msac_cost};
 use super::rng::SplitMix64;
 use super::{
     CameraIntrinsics, MinimalSolver, PnpError, Pose, PoseEstimate, RansacParams, Subset, epnp, p3p,
@@ -78,7 +79,7 @@ pub fn solve_pnp_ransac(
     image_px: &[[f64; 2]],
     camera: &CameraIntrinsics,
     params: &RansacParams,
-    inlier_mask: Option<&mut [bool]>,
+    mut inlier_mask: Option<&mut [bool]>,
 ) -> Result<PoseEstimate, PnpError> {
     super::validate(model_mm, image_px, camera)?;
     let n = model_mm.len();
@@ -117,11 +118,16 @@ pub fn solve_pnp_ransac(
     let thr2 = p.threshold_px * p.threshold_px;
     let stop_thr = p.threshold_px * p.stop_band_factor;
     let stop_thr2 = stop_thr * stop_thr;
+    let cut = p.threshold_px * p.refine_cutoff_factor;
+    let cut2 = cut * cut;
+    let cauchy = p.threshold_px * p.refine_cauchy_factor;
+    // LM steps on a gathered subset of at most `refine_max_points` points instead of all points
+    let subset_lm = p.refine_max_points > 0 && n > p.refine_max_points.min(refine::SUBSET_CAP);
+    let mut best_cut: Option<usize> = None;
 
     let mut rng = SplitMix64::new(p.seed);
     let mut idx = [0usize; MAX_SAMPLE];
     let mut hyps: HVec<Pose, 4> = HVec::new();
-    let mut best_min_cost = f64::INFINITY;
     let mut best: Option<(Pose, f64, usize)> = None;
     let mut budget = p.max_iterations;
     let mut iterations = 0u32;
@@ -158,40 +164,71 @@ pub fn solve_pnp_ransac(
         // pose, so only it is locally optimised: optimising a worse one first (measured at
         // N = 1000 / 0%: the first P3P root, often the wrong one, went through LO on all points)
         // was most of a call's time.
-        let mut sample_best: Option<(usize, f64, usize)> = None;
+        // As PoseLib: a sample's pose is locally optimised only when its own cost beats the
+        // best (locally optimised) pose so far; the scoring passes stop at that cost too.
+        let best_cost = match &best {
+            Some((_, c, _)) => *c,
+            None => f64::INFINITY,
+        };
+        let mut sample_best: Option<(usize, f64, usize, usize)> = None;
         for (j, h) in hyps.iter().enumerate() {
             let bail = match sample_best {
-                Some((_, c, _)) if c < best_min_cost => c,
-                _ => best_min_cost,
+                Some((_, c, _, _)) if c < best_cost => c,
+                _ => best_cost,
             };
-            let (cost, inl) = msac_cost(model_mm, image_px, camera, h, thr2, bail);
+            let (cost, inl, under_cut) =
+                refine::msac_cost_cut(model_mm, image_px, camera, h, thr2, cut2, bail);
             if cost < bail {
-                sample_best = Some((j, cost, inl));
+                sample_best = Some((j, cost, inl, under_cut));
             }
         }
-        let Some((j, cost, inl)) = sample_best else {
+        let Some((j, cost, inl, under_cut)) = sample_best else {
             continue;
         };
         let h = &hyps[j];
-        best_min_cost = cost;
-        let (cand, cand_cost, cand_inl, cand_wide) = if p.local_optimization_iterations > 0 {
-            let stride = refine_stride(inl, p.refine_max_points);
-            let r = refine::lm_truncated(
-                model_mm,
-                image_px,
-                camera,
-                h,
-                thr2,
-                p.local_optimization_iterations,
-                stride,
-            );
-            if stride > 1 {
-                // the subset's cost is not comparable with the full costs; the stop band's
-                // count comes with the full pass
-                let (c, i, wide) =
-                    refine::msac_cost_band(model_mm, image_px, camera, &r.pose, thr2, stop_thr2);
-                (r.pose, c, i, Some(wide))
+        let (cand, cand_cost, cand_inl, cand_counts) = if p.local_optimization_iterations > 0 {
+            if subset_lm {
+                // LM on an even spread of the points within the final refinement's cutoff
+                // (wider than the threshold, so that points the optimised pose comes to explain
+                // join the truncated cost as they would over all points: gathering the
+                // threshold's inliers alone lost a planar case to its flipped pose); its cost
+                // is not comparable with the full costs, so one full pass scores the result
+                // (and counts the stop band and the cutoff on the way)
+                let sub = PointSubset::gather(
+                    model_mm,
+                    image_px,
+                    camera,
+                    h,
+                    cut2,
+                    under_cut,
+                    p.refine_max_points,
+                );
+                let r = refine::lm_truncated(
+                    sub.model(),
+                    sub.image(),
+                    camera,
+                    h,
+                    thr2,
+                    p.local_optimization_iterations,
+                );
+                let (c, i, wide, cut) = refine::msac_cost_counts(
+                    model_mm, image_px, camera, &r.pose, thr2, stop_thr2, cut2,
+                );
+                if c <= cost {
+                    (r.pose, c, i, Some((wide, cut)))
+                } else {
+                    // the subset's optimum explains all points worse than the sample's pose did
+                    (*h, cost, inl, None)
+                }
             } else {
+                let r = refine::lm_truncated(
+                    model_mm,
+                    image_px,
+                    camera,
+                    h,
+                    thr2,
+                    p.local_optimization_iterations,
+                );
                 (r.pose, r.cost, r.inliers, None)
             }
         } else {
@@ -203,9 +240,10 @@ pub fn solve_pnp_ransac(
         };
         if better {
             best = Some((cand, cand_cost, cand_inl));
+            best_cut = cand_counts.map(|(_, cut)| cut);
             let counted = if p.stop_band_factor > 1.0 {
-                let wide = match cand_wide {
-                    Some(w) => w,
+                let wide = match cand_counts {
+                    Some((w, _)) => w,
                     None => {
                         msac_cost(model_mm, image_px, camera, &cand, stop_thr2, f64::INFINITY).1
                     }
@@ -217,7 +255,7 @@ pub fn solve_pnp_ransac(
             budget = needed_iterations(counted, n, s, p.confidence, p.max_iterations);
         }
     }
-    let Some((mut pose, mut cost, best_inl)) = best else {
+    let Some((mut pose, mut cost, _)) = best else {
         return Err(PnpError::NoConsensus);
     };
     if p.epnp_refit
@@ -239,28 +277,71 @@ pub fn solve_pnp_ransac(
         // A soft loss over a wider band than the threshold: the truncated quadratic keeps only
         // the points the current pose already explains and so is biased toward it when σ is a
         // large fraction of the threshold (measured in benches/README.md).
-        let cut = p.threshold_px * p.refine_cutoff_factor;
-        let cs = p.threshold_px * p.refine_cauchy_factor;
         let loss = refine::Loss {
-            cutoff2: cut * cut,
-            cauchy_c2: if cs > 0.0 { Some(cs * cs) } else { None },
+            cutoff2: cut2,
+            cauchy_c2: if cauchy > 0.0 {
+                Some(cauchy * cauchy)
+            } else {
+                None
+            },
         };
-        let stride = refine_stride(best_inl, p.refine_max_points);
-        pose = refine::lm(
-            model_mm,
-            image_px,
-            camera,
-            &pose,
-            &loss,
-            p.refine_iterations,
-            stride,
-        )
-        .pose;
-        if stride > 1 {
-            // Two LM steps on all points from the subset's optimum: near it the steps are
-            // Gauss-Newton's, and they take back the precision the subset gave away (in the
-            // tests: 0.04-0.15 mm from the all-points optimum, against 1.8-7 mm without them).
-            pose = refine::lm(model_mm, image_px, camera, &pose, &loss, 2, 1).pose;
+        if subset_lm {
+            let count = match best_cut {
+                Some(c) => c,
+                None => refine::count_under(model_mm, image_px, camera, &pose, cut2),
+            };
+            let sub = PointSubset::gather(
+                model_mm,
+                image_px,
+                camera,
+                &pose,
+                cut2,
+                count,
+                p.refine_max_points,
+            );
+            pose = refine::lm(
+                sub.model(),
+                sub.image(),
+                camera,
+                &pose,
+                &loss,
+                p.refine_iterations,
+            )
+            .pose;
+            // One Gauss-Newton step on all points from the subset's optimum takes back the
+            // precision the subset gave away (in the tests: within 0.15 mm of the all-points
+            // optimum, against 1.8-7 mm without it); the candidate's cost comes with the final
+            // scoring pass, and the step is kept only if it lowers the cost.
+            if let Some((cand, cost_before)) =
+                refine::gauss_newton_step(model_mm, image_px, camera, &pose, &loss)
+            {
+                let score = refine::final_score(
+                    model_mm,
+                    image_px,
+                    camera,
+                    &cand,
+                    Some(&loss),
+                    thr2,
+                    inlier_mask.as_deref_mut(),
+                );
+                if score.cost < cost_before {
+                    pose = cand;
+                    if score.inliers < needed {
+                        return Err(PnpError::NoConsensus);
+                    }
+                    return Ok(estimate(&pose, &score, iterations));
+                }
+            }
+        } else {
+            pose = refine::lm(
+                model_mm,
+                image_px,
+                camera,
+                &pose,
+                &loss,
+                p.refine_iterations,
+            )
+            .pose;
         }
     }
     let est = finish(
@@ -278,15 +359,6 @@ pub fn solve_pnp_ransac(
     Ok(est)
 }
 
-/// LM stride for `candidates` points under a bound of `max_points` (0: no bound).
-fn refine_stride(candidates: usize, max_points: usize) -> usize {
-    if max_points == 0 || candidates <= max_points {
-        1
-    } else {
-        candidates / max_points
-    }
-}
-
 /// Final scoring: inlier count, RMS over the inliers, optional mask.
 pub(crate) fn finish(
     model: &[[f64; 3]],
@@ -295,27 +367,20 @@ pub(crate) fn finish(
     pose: &Pose,
     thr2: f64,
     iterations: u32,
-    mut mask: Option<&mut [bool]>,
+    mask: Option<&mut [bool]>,
 ) -> PoseEstimate {
-    let mut inl = 0usize;
-    let mut sum = 0.0;
-    for i in 0..model.len() {
-        let e = super::reprojection_sq(pose, k, model[i], image[i]);
-        let is_in = matches!(e, Some(e) if e < thr2);
-        if is_in {
-            inl += 1;
-            sum += e.unwrap_or(0.0);
-        }
-        if let Some(m) = mask.as_deref_mut() {
-            m[i] = is_in;
-        }
-    }
+    let score = refine::final_score(model, image, k, pose, None, thr2, mask);
+    estimate(pose, &score, iterations)
+}
+
+/// The estimate of `pose` from its final score.
+fn estimate(pose: &Pose, score: &refine::FinalScore, iterations: u32) -> PoseEstimate {
     PoseEstimate {
         rotation: pose.rotation,
         translation_mm: pose.translation_mm,
-        inliers: inl,
-        rms_px: if inl > 0 {
-            libm::sqrt(sum / inl as f64)
+        inliers: score.inliers,
+        rms_px: if score.inliers > 0 {
+            libm::sqrt(score.sq_sum / score.inliers as f64)
         } else {
             0.0
         },

@@ -3,9 +3,10 @@
 //! The cost is the MSAC (truncated quadratic) cost Σ min(rᵢ², τ²) in px², with points behind the
 //! camera counted as τ². LM minimises exactly this cost: each step is a Gauss-Newton step on the
 //! points currently under the threshold (iteratively re-weighted with 0/1 weights), accepted only
-//! if the truncated cost goes down. The rotation is updated on the right, R ← R·exp([ω]ₓ), so the
-//! small angle turns about the model origin (the object centre), which decouples it well from
-//! the translation.
+//! if the truncated cost goes down. The rotation is updated as R ← exp([ω]ₓ)·R with the
+//! translation apart, so the small angle turns the object about its own origin (the object
+//! centre, in camera axes), which decouples it well from the translation; the Jacobian's rotation
+//! rows are then plain cross products with R·p.
 
 use super::linalg;
 use super::{CameraIntrinsics, Pose};
@@ -37,6 +38,23 @@ fn scoring_residual_sq(pose: &Pose, k: &CameraIntrinsics, p: &[f64; 3], u: &[f64
     }
 }
 
+/// Calls `f(i, r²)` for every point i in order (r² of [`scoring_residual_sq`]) until `f`
+/// returns false: the one loop of every scoring pass.
+#[inline(always)]
+fn for_each_residual<F: FnMut(usize, f64) -> bool>(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    mut f: F,
+) {
+    for (i, (p, u)) in model.iter().zip(image.iter()).enumerate() {
+        if !f(i, scoring_residual_sq(pose, k, p, u)) {
+            return;
+        }
+    }
+}
+
 /// MSAC cost (px²) and inlier count of `pose`. Stops early, returning a cost above `bail`, as
 /// soon as the partial cost exceeds `bail`.
 #[inline]
@@ -48,49 +66,147 @@ pub(crate) fn msac_cost(
     thr2: f64,
     bail: f64,
 ) -> (f64, usize) {
+    let (cost, inl, _) = msac_cost_cut(model, image, k, pose, thr2, thr2, bail);
+    (cost, inl)
+}
+
+/// [`msac_cost`] with the count of the points with r² under `cut2` as well (complete only when
+/// the pass did not stop early, i.e. the cost is at most `bail`).
+#[inline]
+pub(crate) fn msac_cost_cut(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    cut2: f64,
+    bail: f64,
+) -> (f64, usize, usize) {
     let mut cost = 0.0;
     let mut inl = 0usize;
-    for (p, u) in model.iter().zip(image.iter()) {
-        let e = scoring_residual_sq(pose, k, p, u);
+    let mut cut = 0usize;
+    for_each_residual(model, image, k, pose, |_, e| {
         if e < thr2 {
             cost += e;
             inl += 1;
         } else {
             cost += thr2;
         }
-        if cost > bail {
-            return (cost, inl);
-        }
-    }
-    (cost, inl)
+        cut += (e < cut2) as usize;
+        cost <= bail
+    });
+    (cost, inl, cut)
 }
 
-/// MSAC cost (px²) and inlier count of `pose` as [`msac_cost`] (no early exit), and the count of
-/// points with r² under `band2` (the adaptive stop's band), in the same pass.
-pub(crate) fn msac_cost_band(
+/// MSAC cost (px²) and inlier count of `pose` as [`msac_cost`] (no early exit), with the counts
+/// of the points with r² under `band2` (the adaptive stop's band) and under `cut2` (the final
+/// refinement's cutoff), in the same pass.
+pub(crate) fn msac_cost_counts(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
     k: &CameraIntrinsics,
     pose: &Pose,
     thr2: f64,
     band2: f64,
-) -> (f64, usize, usize) {
+    cut2: f64,
+) -> (f64, usize, usize, usize) {
     let mut cost = 0.0;
     let mut inl = 0usize;
     let mut band = 0usize;
-    for (p, u) in model.iter().zip(image.iter()) {
-        let e = scoring_residual_sq(pose, k, p, u);
+    let mut cut = 0usize;
+    for_each_residual(model, image, k, pose, |_, e| {
         if e < thr2 {
             cost += e;
             inl += 1;
         } else {
             cost += thr2;
         }
-        if e < band2 {
-            band += 1;
-        }
+        band += (e < band2) as usize;
+        cut += (e < cut2) as usize;
+        true
+    });
+    (cost, inl, band, cut)
+}
+
+/// Count of the points with r² under `cut2` (px²) under `pose`.
+pub(crate) fn count_under(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    cut2: f64,
+) -> usize {
+    let mut count = 0usize;
+    for_each_residual(model, image, k, pose, |_, e| {
+        count += (e < cut2) as usize;
+        true
+    });
+    count
+}
+
+/// Largest point subset an LM can be run on (points; 40 bytes each, on the stack).
+pub(crate) const SUBSET_CAP: usize = 256;
+
+/// A subset of the points that a pose explains, spread evenly over the input order: the local
+/// optimisation and the final refinement run their LM steps on it, so that a step visits at most
+/// [`SUBSET_CAP`] points instead of every point, outliers included (at N = 1000 with 100
+/// inliers that had been 1000 points per step).
+pub(crate) struct PointSubset {
+    model: [[f64; 3]; SUBSET_CAP],
+    image: [[f64; 2]; SUBSET_CAP],
+    len: usize,
+}
+
+impl PointSubset {
+    /// `min(count, max)` of the `count` points with r² < `cut2` under `pose` (`max` is clamped
+    /// to 1..=[`SUBSET_CAP`]): qualifying point j is taken when ⌊(j + 1)·max / count⌋ steps
+    /// past ⌊j·max / count⌋ (every one when count <= max), an even spread with no randomness. `count` must be the number of
+    /// qualifying points (from a pass with the same arithmetic: [`msac_cost_counts`],
+    /// [`count_under`]).
+    pub(crate) fn gather(
+        model: &[[f64; 3]],
+        image: &[[f64; 2]],
+        k: &CameraIntrinsics,
+        pose: &Pose,
+        cut2: f64,
+        count: usize,
+        max: usize,
+    ) -> Self {
+        let max = max.clamp(1, SUBSET_CAP);
+        let mut s = Self {
+            model: [[0.0; 3]; SUBSET_CAP],
+            image: [[0.0; 2]; SUBSET_CAP],
+            len: 0,
+        };
+        let count = count.max(max);
+        // (j·max) mod count for the j-th qualifying point: it is taken when adding max wraps
+        let mut acc = 0usize;
+        for_each_residual(model, image, k, pose, |i, e| {
+            if e < cut2 {
+                acc += max;
+                if acc >= count {
+                    acc -= count;
+                    if s.len < max {
+                        s.model[s.len] = model[i];
+                        s.image[s.len] = image[i];
+                        s.len += 1;
+                    }
+                }
+            }
+            true
+        });
+        s
     }
-    (cost, inl, band)
+
+    /// The model points (mm).
+    pub(crate) fn model(&self) -> &[[f64; 3]] {
+        &self.model[..self.len]
+    }
+
+    /// The image points (px).
+    pub(crate) fn image(&self) -> &[[f64; 2]] {
+        &self.image[..self.len]
+    }
 }
 
 /// Robust loss of the refinement, on squared residuals r² (px²).
@@ -118,14 +234,6 @@ impl Loss {
         match self.cauchy_c2 {
             None => e,
             Some(c2) => c2 * libm::log1p(e / c2),
-        }
-    }
-
-    #[inline]
-    fn weight(&self, e: f64) -> f64 {
-        match self.cauchy_c2 {
-            None => 1.0,
-            Some(c2) => 1.0 / (1.0 + e / c2),
         }
     }
 }
@@ -218,16 +326,15 @@ struct Evaluation {
     inliers: usize,
 }
 
-/// One pass over every `stride`-th point: the robust cost and, with `JAC`, the normal equations
-/// (IRLS weights of the loss) of the points with r² under the cutoff. One pass, so that an
-/// accepted LM step has its next normal equations already (the cost used to be a pass of its own).
+/// One pass over the points: the robust cost and, with `JAC`, the normal equations (IRLS
+/// weights of the loss) of the points with r² under the cutoff. One pass, so that an accepted
+/// LM step has its next normal equations already (the cost used to be a pass of its own).
 fn evaluate<const JAC: bool>(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
     k: &CameraIntrinsics,
     pose: &Pose,
     loss: &Loss,
-    stride: usize,
 ) -> Evaluation {
     let r = &pose.rotation;
     let t = &pose.translation_mm;
@@ -240,47 +347,44 @@ fn evaluate<const JAC: bool>(
     let mut g = [0.0f64; 6];
     let mut used = 0usize;
     let n = model.len().min(image.len());
-    let mut i = 0;
-    while i < n {
-        let (p, u) = (&model[i], &image[i]);
-        i += stride;
-        let x = r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + t[0];
-        let y = r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + t[1];
-        let z = r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2];
+    let ic2 = loss.cauchy_c2.map(|c2| 1.0 / c2);
+    for (p, u) in model[..n].iter().zip(&image[..n]) {
+        // q = R·p: the model point turned into the camera axes about the model origin
+        let q = [
+            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2],
+            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2],
+            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2],
+        ];
+        let z = q[2] + t[2];
         if !(z > MIN_DEPTH_MM) {
             acc.add(f64::INFINITY);
             continue;
         }
         let iz = 1.0 / z;
-        let xn = x * iz;
-        let yn = y * iz;
-        let ru = k.fx * xn + k.cx - u[0];
-        let rv = k.fy * yn + k.cy - u[1];
+        let (x, y) = (q[0] + t[0], q[1] + t[1]);
+        // r² with the arithmetic of `scoring_residual_sq`, so that costs of either compare
+        let ru = k.fx * x * iz + k.cx - u[0];
+        let rv = k.fy * y * iz + k.cy - u[1];
         let e = ru * ru + rv * rv;
         acc.add(e);
         if !JAC || !(e < loss.cutoff2) {
             continue;
         }
         used += 1;
-        let w = loss.weight(e);
+        // IRLS weight of the Cauchy loss, 1 / (1 + r²/c²)
+        let w = match ic2 {
+            None => 1.0,
+            Some(ic2) => 1.0 / (1.0 + e * ic2),
+        };
         // d(u)/d(x, y, z) = (a, 0, c), d(v)/d(x, y, z) = (0, b, d) in the camera frame.
         let a = k.fx * iz;
         let b = k.fy * iz;
-        let c = -a * xn;
-        let d = -b * yn;
-        // Rotation part (R ← R·exp([ω]ₓ)): p × (Rᵀ ∇), with Rᵀ(a, 0, c) = a·R₀ + c·R₂ (rows).
-        let gu = [
-            a * r[0][0] + c * r[2][0],
-            a * r[0][1] + c * r[2][1],
-            a * r[0][2] + c * r[2][2],
-        ];
-        let gv = [
-            b * r[1][0] + d * r[2][0],
-            b * r[1][1] + d * r[2][1],
-            b * r[1][2] + d * r[2][2],
-        ];
-        let wu = linalg::cross(*p, gu);
-        let wv = linalg::cross(*p, gv);
+        let c = -a * (x * iz);
+        let d = -b * (y * iz);
+        // Rotation part (R ← exp([ω]ₓ)·R: q turns about the model origin, in camera axes):
+        // d(q)/d(ω) = -[q]ₓ, so the rows are q × (a, 0, c) and q × (0, b, d).
+        let wu = [q[1] * c, q[2] * a - q[0] * c, -q[1] * a];
+        let wv = [q[1] * d - q[2] * b, -q[0] * d, q[0] * b];
         let (wru, wrv) = (w * ru, w * rv);
         let (wa, wb, wc, wd) = (w * a, w * b, w * c, w * d);
         let wwu = [w * wu[0], w * wu[1], w * wu[2]];
@@ -323,17 +427,30 @@ fn evaluate<const JAC: bool>(
     }
 }
 
-/// Applies the update (ω, δt): R ← R·exp([ω]ₓ), t ← t + δt.
+/// The LM step (ω, δt) of damping `lambda` from the normal equations of `ev`, `None` when the
+/// damped system is not positive definite.
+fn damped_step(ev: &Evaluation, lambda: f64) -> Option<[f64; 6]> {
+    let mut ha = ev.h;
+    for d in 0..6 {
+        ha[d][d] += lambda * ev.h[d][d] + 1e-12;
+    }
+    let step = linalg::cholesky_solve6(&ha, &ev.g)?;
+    Some([-step[0], -step[1], -step[2], -step[3], -step[4], -step[5]])
+}
+
+/// Initial LM damping (relative to the diagonal of JᵀWJ).
+const LAMBDA0: f64 = 1e-4;
+
+/// Applies the update (ω, δt): R ← exp([ω]ₓ)·R, t ← t + δt.
 fn apply(pose: &Pose, d: &[f64; 6]) -> Pose {
     let dr = linalg::exp_so3([d[0], d[1], d[2]]);
     Pose {
-        rotation: linalg::mat_mul(&pose.rotation, &dr),
+        rotation: linalg::mat_mul(&dr, &pose.rotation),
         translation_mm: linalg::add(pose.translation_mm, [d[3], d[4], d[5]]),
     }
 }
 
-/// Levenberg-Marquardt on the truncated (MSAC) cost, at most `max_iterations` accepted steps,
-/// over every `stride`-th point (the returned cost and inliers are those of that subset).
+/// Levenberg-Marquardt on the truncated (MSAC) cost, at most `max_iterations` accepted steps.
 pub(crate) fn lm_truncated(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
@@ -341,7 +458,6 @@ pub(crate) fn lm_truncated(
     start: &Pose,
     thr2: f64,
     max_iterations: u32,
-    stride: usize,
 ) -> Refined {
     lm(
         model,
@@ -350,13 +466,11 @@ pub(crate) fn lm_truncated(
         start,
         &Loss::truncated(thr2),
         max_iterations,
-        stride,
     )
 }
 
 /// Levenberg-Marquardt (IRLS weights for the Cauchy loss) on the robust cost of `loss`, at
-/// most `max_iterations` accepted steps, over every `stride`-th point (>= 1; the returned cost
-/// and inliers are those of that subset).
+/// most `max_iterations` accepted steps.
 ///
 /// A candidate step is evaluated together with its normal equations (one pass), which the next
 /// step needs once it is accepted; the last step's candidate gets the cost alone.
@@ -367,20 +481,18 @@ pub(crate) fn lm(
     start: &Pose,
     loss: &Loss,
     max_iterations: u32,
-    stride: usize,
 ) -> Refined {
-    let stride = stride.max(1);
     let mut pose = *start;
     if max_iterations == 0 {
-        let ev = evaluate::<false>(model, image, k, &pose, loss, stride);
+        let ev = evaluate::<false>(model, image, k, &pose, loss);
         return Refined {
             pose,
             cost: ev.cost,
             inliers: ev.inliers,
         };
     }
-    let mut cur = evaluate::<true>(model, image, k, &pose, loss, stride);
-    let mut lambda = 1e-4;
+    let mut cur = evaluate::<true>(model, image, k, &pose, loss);
+    let mut lambda = LAMBDA0;
     for it in 0..max_iterations {
         if cur.used < 3 {
             break;
@@ -389,15 +501,10 @@ pub(crate) fn lm(
         let mut next: Option<Evaluation> = None;
         let mut converged = false;
         for _try in 0..8 {
-            let mut ha = cur.h;
-            for d in 0..6 {
-                ha[d][d] += lambda * cur.h[d][d] + 1e-12;
-            }
-            let Some(step) = linalg::cholesky_solve6(&ha, &cur.g) else {
+            let Some(neg) = damped_step(&cur, lambda) else {
                 lambda *= 10.0;
                 continue;
             };
-            let neg = [-step[0], -step[1], -step[2], -step[3], -step[4], -step[5]];
             // A step below 1e-6 rad / 1e-6 relative translation (1 um at 1 m) is far below any
             // pixel noise: stop without the evaluations a failing step would cost (up to 8).
             let rot2 = neg[0] * neg[0] + neg[1] * neg[1] + neg[2] * neg[2];
@@ -408,9 +515,9 @@ pub(crate) fn lm(
             }
             let cand = apply(&pose, &neg);
             let ev = if last {
-                evaluate::<false>(model, image, k, &cand, loss, stride)
+                evaluate::<false>(model, image, k, &cand, loss)
             } else {
-                evaluate::<true>(model, image, k, &cand, loss, stride)
+                evaluate::<true>(model, image, k, &cand, loss)
             };
             if ev.cost < cur.cost {
                 converged = cur.cost - ev.cost <= REL_DECREASE_TOL * cur.cost;
@@ -434,4 +541,74 @@ pub(crate) fn lm(
         cost: cur.cost,
         inliers: cur.inliers,
     }
+}
+
+/// The final scoring of a pose: robust cost (px²) of a loss, and the inliers under the
+/// threshold with their summed squared error (px²).
+pub(crate) struct FinalScore {
+    /// Σ ρ(rᵢ²) of the loss (px²); 0 without a loss.
+    pub cost: f64,
+    /// Points with r² under the threshold.
+    pub inliers: usize,
+    /// Σ r² over those points (px²).
+    pub sq_sum: f64,
+}
+
+/// One pass: the robust cost of `loss` (if any) and the inliers under `thr2`, written to `mask`
+/// (length = number of points) when given.
+pub(crate) fn final_score(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    loss: Option<&Loss>,
+    thr2: f64,
+    mut mask: Option<&mut [bool]>,
+) -> FinalScore {
+    let mut acc = loss.map(CostSum::new);
+    let mut inliers = 0usize;
+    let mut sq_sum = 0.0;
+    for_each_residual(model, image, k, pose, |i, e| {
+        if let Some(a) = acc.as_mut() {
+            a.add(e);
+        }
+        let is_in = e < thr2;
+        if is_in {
+            inliers += 1;
+            sq_sum += e;
+        }
+        if let Some(m) = mask.as_deref_mut()
+            && let Some(slot) = m.get_mut(i)
+        {
+            *slot = is_in;
+        }
+        true
+    });
+    FinalScore {
+        cost: match (acc, loss) {
+            (Some(a), Some(l)) => a.total(l),
+            _ => 0.0,
+        },
+        inliers,
+        sq_sum,
+    }
+}
+
+/// One Gauss-Newton step (LM at the initial damping) of `loss` over all points from `pose`:
+/// the candidate pose and the cost at `pose` (px²), to be compared with the candidate's cost
+/// from [`final_score`]. `None` when fewer than 3 points are under the cutoff or the system is
+/// singular.
+pub(crate) fn gauss_newton_step(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    loss: &Loss,
+) -> Option<(Pose, f64)> {
+    let ev = evaluate::<true>(model, image, k, pose, loss);
+    if ev.used < 3 {
+        return None;
+    }
+    let step = damped_step(&ev, LAMBDA0)?;
+    Some((apply(pose, &step), ev.cost))
 }

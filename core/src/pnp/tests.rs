@@ -680,9 +680,10 @@ proptest! {
 
 #[test]
 fn refinement_on_a_point_subset_stays_accurate() {
-    // LM on every k-th candidate (refine_max_points) then two steps on all points, against LM on
-    // all points: at N = 1000 with 30% outliers both pass ADD, agree within 0.5% of the diameter
-    // (measured <= 0.15 mm), and the inliers are counted over all points.
+    // LM on a gathered subset (refine_max_points) then one Gauss-Newton step on all points,
+    // against LM on all points: at N = 1000 with 30% outliers both pass ADD, agree within 1% of
+    // the diameter (measured 0.29-1.34 mm, <= 0.7%; two steps gave 0.04-0.2 mm at the cost of a
+    // normal-equations pass over all points), and the inliers are counted over all points.
     for rep in 0..5 {
         let s = scene(900 + rep, 1000, 1.0, 0.3, false);
         let all = RansacParams {
@@ -699,8 +700,8 @@ fn refinement_on_a_point_subset_stays_accurate() {
         assert!(add_corners(&s, &a.pose()) < 0.1 * s.diameter);
         assert!(add_corners(&s, &b.pose()) < 0.1 * s.diameter);
         let d = add_between(&s, &a.pose(), &b.pose());
-        // without the two full-point LM steps at the end this was up to 7 mm (4.6% of the diameter)
-        assert!(d < 0.005 * s.diameter, "rep {rep}: subset vs all {d} mm");
+        // without the full-point step at the end this was up to 7 mm (4.6% of the diameter)
+        assert!(d < 0.01 * s.diameter, "rep {rep}: subset vs all {d} mm");
         // inliers are counted over every point, not the subset
         assert_eq!(b.inliers, mask.iter().filter(|&&m| m).count());
         assert!(b.inliers > 600, "rep {rep}: {} inliers", b.inliers);
