@@ -548,7 +548,9 @@ fn golden_pose_bits_with_generic_kernels() {
     // all points, LO only when a sample beats the best pose (PoseLib's rule), 3 LO / 5 final LM
     // steps: the random test nets' correspondences give the same 4 detections, inliers within
     // 2 (161/284/267/6 -> 160/284/269/6), the three well-supported poses within 0.85 mm.
-    assert_eq!(pose_bits_hash(&v), (0xc9c0_aec5_fc77_b272, 48));
+    // Re-blessed 2026-12-18 (later): the normal equations summed in two lanes (SSE2): poses
+    // within 6e-13 of the bits above, same inliers.
+    assert_eq!(pose_bits_hash(&v), (0xfb3d_317c_9f4e_34ab, 48));
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -587,5 +589,8 @@ fn golden_pose_bits_of_the_shipped_package() {
     // Re-blessed 2026-12-18: the PnP changes above (same 4 objects; this package's
     // correspondences are poor, so RANSAC picks other hypotheses: inliers 131/165/113/126 ->
     // 117/166/119/125).
-    assert_eq!(pose_bits_hash(&v), (0xc509_4700_81b8_4877, 48));
+    // Re-blessed 2026-12-18 (later): two-lane (SSE2) normal equations, poses within 1.3e-12 of
+    // the bits above, same inliers; generic vs native kernels still the same inliers, poses
+    // within 0.0003.
+    assert_eq!(pose_bits_hash(&v), (0x5467_0b9e_cb5d_b1c8, 48));
 }

@@ -11,6 +11,8 @@
 use super::linalg;
 use super::{CameraIntrinsics, Pose};
 
+mod normal_eq;
+
 /// Depth below which a camera-frame point counts as behind the camera (mm).
 pub(crate) const MIN_DEPTH_MM: f64 = 1e-9;
 
@@ -39,9 +41,33 @@ fn scoring_residual_sq(pose: &Pose, k: &CameraIntrinsics, p: &[f64; 3], u: &[f64
 }
 
 /// Calls `f(i, r²)` for every point i in order (r² of [`scoring_residual_sq`]) until `f`
-/// returns false: the one loop of every scoring pass.
+/// returns false: the one loop of every scoring pass. On x86_64 the residuals are computed two
+/// at a time on SSE2 (the same operations per lane, so the same bits; tested).
 #[inline(always)]
 fn for_each_residual<F: FnMut(usize, f64) -> bool>(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    f: F,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: SSE2 is part of the x86_64 baseline; the call is `unsafe` only because the
+        // callee is a `target_feature` function.
+        #[allow(unsafe_code)]
+        unsafe {
+            normal_eq::sse2::for_each_residual(model, image, k, pose, f)
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    for_each_residual_portable(model, image, k, pose, f)
+}
+
+/// [`for_each_residual`] one point at a time.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline(always)]
+fn for_each_residual_portable<F: FnMut(usize, f64) -> bool>(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
     k: &CameraIntrinsics,
@@ -336,92 +362,18 @@ fn evaluate<const JAC: bool>(
     pose: &Pose,
     loss: &Loss,
 ) -> Evaluation {
-    let r = &pose.rotation;
-    let t = &pose.translation_mm;
-    let mut acc = CostSum::new(loss);
-    // Upper triangle of JᵀWJ: rotation block (6), rotation x translation (9), translation (5:
-    // d(u)/dty = d(v)/dtx = 0, so the (tx, ty) entry is 0).
-    let (mut r00, mut r01, mut r02, mut r11, mut r12, mut r22) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let mut rt = [[0.0f64; 3]; 3];
-    let (mut t00, mut t02, mut t11, mut t12, mut t22) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    let mut g = [0.0f64; 6];
-    let mut used = 0usize;
-    let n = model.len().min(image.len());
-    let ic2 = loss.cauchy_c2.map(|c2| 1.0 / c2);
-    for (p, u) in model[..n].iter().zip(&image[..n]) {
-        // q = R·p: the model point turned into the camera axes about the model origin
-        let q = [
-            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2],
-            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2],
-            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2],
-        ];
-        let z = q[2] + t[2];
-        if !(z > MIN_DEPTH_MM) {
-            acc.add(f64::INFINITY);
-            continue;
-        }
-        let iz = 1.0 / z;
-        let (x, y) = (q[0] + t[0], q[1] + t[1]);
-        // r² with the arithmetic of `scoring_residual_sq`, so that costs of either compare
-        let ru = k.fx * x * iz + k.cx - u[0];
-        let rv = k.fy * y * iz + k.cy - u[1];
-        let e = ru * ru + rv * rv;
-        acc.add(e);
-        if !JAC || !(e < loss.cutoff2) {
-            continue;
-        }
-        used += 1;
-        // IRLS weight of the Cauchy loss, 1 / (1 + r²/c²)
-        let w = match ic2 {
-            None => 1.0,
-            Some(ic2) => 1.0 / (1.0 + e * ic2),
-        };
-        // d(u)/d(x, y, z) = (a, 0, c), d(v)/d(x, y, z) = (0, b, d) in the camera frame.
-        let a = k.fx * iz;
-        let b = k.fy * iz;
-        let c = -a * (x * iz);
-        let d = -b * (y * iz);
-        // Rotation part (R ← exp([ω]ₓ)·R: q turns about the model origin, in camera axes):
-        // d(q)/d(ω) = -[q]ₓ, so the rows are q × (a, 0, c) and q × (0, b, d).
-        let wu = [q[1] * c, q[2] * a - q[0] * c, -q[1] * a];
-        let wv = [q[1] * d - q[2] * b, -q[0] * d, q[0] * b];
-        let (wru, wrv) = (w * ru, w * rv);
-        let (wa, wb, wc, wd) = (w * a, w * b, w * c, w * d);
-        let wwu = [w * wu[0], w * wu[1], w * wu[2]];
-        let wwv = [w * wv[0], w * wv[1], w * wv[2]];
-        r00 += wwu[0] * wu[0] + wwv[0] * wv[0];
-        r01 += wwu[0] * wu[1] + wwv[0] * wv[1];
-        r02 += wwu[0] * wu[2] + wwv[0] * wv[2];
-        r11 += wwu[1] * wu[1] + wwv[1] * wv[1];
-        r12 += wwu[1] * wu[2] + wwv[1] * wv[2];
-        r22 += wwu[2] * wu[2] + wwv[2] * wv[2];
-        for i in 0..3 {
-            rt[i][0] += wwu[i] * a;
-            rt[i][1] += wwv[i] * b;
-            rt[i][2] += wwu[i] * c + wwv[i] * d;
-            g[i] += wu[i] * wru + wv[i] * wrv;
-        }
-        t00 += wa * a;
-        t02 += wa * c;
-        t11 += wb * b;
-        t12 += wb * d;
-        t22 += wc * c + wd * d;
-        g[3] += a * wru;
-        g[4] += b * wrv;
-        g[5] += c * wru + d * wrv;
+    if JAC {
+        return normal_eq::normal_equations(model, image, k, pose, loss);
     }
-    let h = [
-        [r00, r01, r02, rt[0][0], rt[0][1], rt[0][2]],
-        [r01, r11, r12, rt[1][0], rt[1][1], rt[1][2]],
-        [r02, r12, r22, rt[2][0], rt[2][1], rt[2][2]],
-        [rt[0][0], rt[1][0], rt[2][0], t00, 0.0, t02],
-        [rt[0][1], rt[1][1], rt[2][1], 0.0, t11, t12],
-        [rt[0][2], rt[1][2], rt[2][2], t02, t12, t22],
-    ];
+    let mut acc = CostSum::new(loss);
+    for_each_residual(model, image, k, pose, |_, e| {
+        acc.add(e);
+        true
+    });
     Evaluation {
-        h,
-        g,
-        used,
+        h: [[0.0; 6]; 6],
+        g: [0.0; 6],
+        used: 0,
         cost: acc.total(loss),
         inliers: acc.inliers,
     }
