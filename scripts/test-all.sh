@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs every test of the project: format, lints, the no_std canary, the Rust tests (with the
-# ONNX Runtime CPU library for the Jetson runner's tests) and the Python training tests.
+# ONNX Runtime CPU library for the Jetson runner's tests), the core and golden tests once more
+# built for aarch64 and run under qemu-user, and the Python training tests.
 # Installs what it needs on a fresh machine (a Python venv with torch, onnxruntime, ...; about
 # 3 GB of downloads the first time, reused afterwards). `.ci/run` calls exactly this.
 set -euo pipefail
@@ -34,6 +35,17 @@ if grep -qw avx2 /proc/cpuinfo 2>/dev/null; then
     --target-dir target/avx2 --test golden_render
 else
   echo "this CPU has no AVX2: skipped"
+fi
+
+echo "== sccn-core and the golden tests on aarch64 under qemu-user (the Jetson's ISA: the core's NEON"
+echo "   and plain paths, which must give the x86_64 SSE2 paths' bits: the committed goldens are the same)"
+if scripts/setup_aarch64.sh; then
+  CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc \
+  CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu" \
+  CARGO_PROFILE_RELEASE_DEBUG=0 cargo test --release --locked -p sccn-core -p sccn-tests \
+    --target aarch64-unknown-linux-gnu --target-dir target/aarch64
+else
+  echo "SKIPPED: the aarch64 toolchain (rustup target, cross gcc, qemu-user) could not be installed here"
 fi
 
 echo "== disk used by the build: $(du -sh target 2>/dev/null | cut -f1) (free: $(df -h . | awk 'NR==2 {print $4}'))"

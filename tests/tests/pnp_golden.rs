@@ -185,3 +185,79 @@ fn golden_poses_of_both_solvers_agree() {
         assert!((a - b).abs() < tol, "component {i}: {a} vs {b}");
     }
 }
+
+/// Cases of every size and outlier ratio (N = 16 ... 1000, 0-60% outliers, three noise levels),
+/// generated like [`case`] with IEEE-exact operations only.
+fn sweep_case(n: usize, outliers: f64, sigma: f64, seed: u64) -> (Vec<[f64; 3]>, Vec<[f64; 2]>) {
+    let pose = truth();
+    let mut g = SplitMix64::new(seed);
+    let mut u = move || (g.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let mut model = Vec::new();
+    let mut image = Vec::new();
+    for _ in 0..n {
+        let x = [110.0 * u() - 55.0, 90.0 * u() - 45.0, 70.0 * u() - 35.0];
+        let p = K.project(pose.transform(x)).expect("in front");
+        let px = if u() < outliers {
+            [p[0] + 160.0 * u() - 80.0, p[1] + 160.0 * u() - 80.0]
+        } else {
+            [
+                p[0] + sigma * (u() + u() - 1.0),
+                p[1] + sigma * (u() + u() - 1.0),
+            ]
+        };
+        model.push(x);
+        image.push(px);
+    }
+    (model, image)
+}
+
+/// FNV-1a over the pose bits, inlier counts and iterations of 45 cases: every path of the
+/// solver (LM on all points and on gathered subsets, the vector and the portable passes) shows
+/// here. The single-case goldens above can keep their bits through a last-bit change of the
+/// normal equations (steps near the optimum fall below the pose's last bit); this one moved in
+/// 1397 of 1440 reference cases when the normal equations went to two lanes. Run on x86_64
+/// (SSE2) and aarch64 (NEON, under qemu in `scripts/test-all.sh`): the same hash.
+#[test]
+fn golden_hash_over_a_sweep_of_cases() {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |x: u64| {
+        for b in x.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    let mut cases = 0;
+    let mut ok = 0;
+    for (ni, &n) in [16usize, 50, 100, 300, 1000].iter().enumerate() {
+        for (oi, &outliers) in [0.0, 0.3, 0.6].iter().enumerate() {
+            for (si, &sigma) in [0.5, 1.5, 3.0].iter().enumerate() {
+                let seed = 1000 + 100 * ni as u64 + 10 * oi as u64 + si as u64;
+                let (model, image) = sweep_case(n, outliers, sigma, seed);
+                let params = RansacParams {
+                    seed,
+                    ..RansacParams::default()
+                };
+                cases += 1;
+                match solve_pnp_ransac(&model, &image, &K, &params, None) {
+                    Ok(est) => {
+                        bits(&est).iter().for_each(|&b| eat(b));
+                        eat(est.inliers as u64);
+                        eat(u64::from(est.iterations));
+                        let t = est.translation_mm;
+                        if (t[2] - 900.0).abs() < 20.0 {
+                            ok += 1;
+                        }
+                    }
+                    Err(e) => eat(0xdead ^ (format!("{e:?}").len() as u64)),
+                }
+            }
+        }
+    }
+    assert_eq!(cases, 45);
+    // plausibility: nearly all sweeps find the object (the hard ones: 16 points, 60% outliers)
+    assert!(ok >= 40, "{ok} of {cases} poses near the truth");
+    if std::env::var_os("SCCN_PRINT_GOLDEN").is_some() {
+        println!("sweep hash {h:#018x}, {ok} of {cases} near the truth");
+    }
+    assert_eq!(h, 0x8fe1_4449_985c_cf31, "sweep hash changed");
+}

@@ -41,8 +41,8 @@ fn scoring_residual_sq(pose: &Pose, k: &CameraIntrinsics, p: &[f64; 3], u: &[f64
 }
 
 /// Calls `f(i, r²)` for every point i in order (r² of [`scoring_residual_sq`]) until `f`
-/// returns false: the one loop of every scoring pass. On x86_64 the residuals are computed two
-/// at a time on SSE2 (the same operations per lane, so the same bits; tested).
+/// returns false: the one loop of every scoring pass. On x86_64 (SSE2) and aarch64 (NEON) the
+/// residuals are computed two at a time (the same operations per lane, so the same bits; tested).
 #[inline(always)]
 fn for_each_residual<F: FnMut(usize, f64) -> bool>(
     model: &[[f64; 3]],
@@ -60,12 +60,20 @@ fn for_each_residual<F: FnMut(usize, f64) -> bool>(
             normal_eq::sse2::for_each_residual(model, image, k, pose, f)
         }
     }
-    #[cfg(not(target_arch = "x86_64"))]
+    #[cfg(target_arch = "aarch64")]
+    {
+        // SAFETY: NEON is part of the aarch64 baseline; as above.
+        #[allow(unsafe_code)]
+        unsafe {
+            normal_eq::neon::for_each_residual(model, image, k, pose, f)
+        }
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
     for_each_residual_portable(model, image, k, pose, f)
 }
 
 /// [`for_each_residual`] one point at a time.
-#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[cfg_attr(any(target_arch = "x86_64", target_arch = "aarch64"), allow(dead_code))]
 #[inline(always)]
 fn for_each_residual_portable<F: FnMut(usize, f64) -> bool>(
     model: &[[f64; 3]],

@@ -3,8 +3,9 @@
 //! Every sum is kept per lane (lane 0 takes the points 0, 2, 4, ..., lane 1 the points 1, 3, 5,
 //! ...) and the two lanes are added at the end: a fixed order of operations that maps onto one
 //! 128-bit register per quantity. On x86_64 the pass runs on SSE2 (part of every x86_64 target),
-//! elsewhere on plain f64 pairs; both do the same IEEE operations in the same order per lane (no
-//! fused multiply-add), so the bits are the same on every machine (tested below). A point behind
+//! on aarch64 on NEON (likewise), elsewhere on plain f64 pairs; all do the same IEEE operations
+//! in the same order per lane (no fused multiply-add), so the bits are the same on every machine
+//! (tested below on each, and the committed goldens pass on x86_64 and, under qemu, aarch64). A point behind
 //! the camera or at or beyond the cutoff has its inputs masked to zero, never multiplied by
 //! zero, so no inf or NaN of its reaches a sum. This pass was 35-55% of a RANSAC call; on SSE2
 //! it takes ~15 ns per point instead of ~25 (`cargo run --release -p sccn-benches --example
@@ -64,7 +65,24 @@ fn lane_sums(
     }
 }
 
-#[cfg(not(target_arch = "x86_64"))]
+#[cfg(target_arch = "aarch64")]
+fn lane_sums(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    loss: &Loss,
+    acc: &mut CostSum,
+) -> (LaneSums, usize) {
+    // SAFETY: NEON is part of the aarch64 baseline (every aarch64 Linux target has it); the
+    // function is `unsafe` to call only because it is a `target_feature` function.
+    #[allow(unsafe_code)]
+    unsafe {
+        neon::lane_sums(model, image, k, pose, loss, acc)
+    }
+}
+
+#[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
 fn lane_sums(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
@@ -95,7 +113,7 @@ fn lane_mask(z: [f64; 2], e: [f64; 2], real1: bool, loss: &Loss, acc: &mut CostS
 }
 
 /// The plain-f64 pass: per lane the operations of the SSE2 pass, in the same order.
-#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[cfg_attr(any(target_arch = "x86_64", target_arch = "aarch64"), allow(dead_code))]
 fn portable_lane_sums(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
@@ -183,6 +201,189 @@ fn portable_lane_sums(
     (s, used)
 }
 
+/// The two passes on a 2 x f64 vector type, written once against the helpers `splat`, `pair`
+/// (lane 0, lane 1), `add`, `sub`, `mul`, `div`, `neg`, `keep` (zero the lanes not taken),
+/// `lanes` and `zero` that each architecture module defines; `$feature` is the module's
+/// target feature. Per lane the operations and their order are those of
+/// [`portable_lane_sums`] and `scoring_residual_sq`.
+macro_rules! two_lane_passes {
+    ($feature:literal) => {
+        /// `refine::for_each_residual` two points at a time: per lane the operations of
+        /// `scoring_residual_sq` (1/z is computed for a point behind the camera too, and
+        /// replaced by infinity), and `f` is called in point order.
+        #[target_feature(enable = $feature)]
+        pub(in crate::pnp::refine) fn for_each_residual<F: FnMut(usize, f64) -> bool>(
+            model: &[[f64; 3]],
+            image: &[[f64; 2]],
+            k: &CameraIntrinsics,
+            pose: &Pose,
+            mut f: F,
+        ) {
+            let r = &pose.rotation;
+            let t = &pose.translation_mm;
+            let rr: [[V; 3]; 3] = [
+                [splat(r[0][0]), splat(r[0][1]), splat(r[0][2])],
+                [splat(r[1][0]), splat(r[1][1]), splat(r[1][2])],
+                [splat(r[2][0]), splat(r[2][1]), splat(r[2][2])],
+            ];
+            let tt = [splat(t[0]), splat(t[1]), splat(t[2])];
+            let (fx, fy) = (splat(k.fx), splat(k.fy));
+            let (cx, cy) = (splat(k.cx), splat(k.cy));
+            let one = splat(1.0);
+            let n = model.len().min(image.len());
+            let mut i = 0;
+            while i + 1 < n {
+                let (p0, p1) = (&model[i], &model[i + 1]);
+                let (u0, u1) = (&image[i], &image[i + 1]);
+                let px = pair(p0[0], p1[0]);
+                let py = pair(p0[1], p1[1]);
+                let pz = pair(p0[2], p1[2]);
+                // x = r00 p0 + r01 p1 + r02 p2 + t0, left to right as in the scalar code
+                let mut c = [zero(); 3];
+                for (m, cm) in c.iter_mut().enumerate() {
+                    *cm = add(
+                        add(add(mul(rr[m][0], px), mul(rr[m][1], py)), mul(rr[m][2], pz)),
+                        tt[m],
+                    );
+                }
+                let [x, y, z] = c;
+                let iz = div(one, z);
+                let du = sub(add(mul(mul(fx, x), iz), cx), pair(u0[0], u1[0]));
+                let dv = sub(add(mul(mul(fy, y), iz), cy), pair(u0[1], u1[1]));
+                let e = lanes(add(mul(du, du), mul(dv, dv)));
+                let z = lanes(z);
+                for l in 0..2 {
+                    let el = if z[l] > MIN_DEPTH_MM {
+                        e[l]
+                    } else {
+                        f64::INFINITY
+                    };
+                    if !f(i + l, el) {
+                        return;
+                    }
+                }
+                i += 2;
+            }
+            if i < n {
+                f(
+                    i,
+                    crate::pnp::refine::scoring_residual_sq(pose, k, &model[i], &image[i]),
+                );
+            }
+        }
+
+        /// [`super::portable_lane_sums`] on vector registers, lane for lane the same
+        /// operations.
+        #[target_feature(enable = $feature)]
+        pub(super) fn lane_sums(
+            model: &[[f64; 3]],
+            image: &[[f64; 2]],
+            k: &CameraIntrinsics,
+            pose: &Pose,
+            loss: &Loss,
+            acc: &mut CostSum,
+        ) -> (LaneSums, usize) {
+            let r = &pose.rotation;
+            let t = &pose.translation_mm;
+            let rr: [[V; 3]; 3] = [
+                [splat(r[0][0]), splat(r[0][1]), splat(r[0][2])],
+                [splat(r[1][0]), splat(r[1][1]), splat(r[1][2])],
+                [splat(r[2][0]), splat(r[2][1]), splat(r[2][2])],
+            ];
+            let tt = [splat(t[0]), splat(t[1]), splat(t[2])];
+            let (fx, fy) = (splat(k.fx), splat(k.fy));
+            let (cx, cy) = (splat(k.cx), splat(k.cy));
+            let one = splat(1.0);
+            let ic2 = loss.cauchy_c2.map(|c2| splat(1.0 / c2));
+            let mut s = [zero(); 26];
+            let mut used = 0usize;
+            let n = model.len().min(image.len());
+            let mut i = 0;
+            while i < n {
+                let real1 = i + 1 < n;
+                let j = if real1 { i + 1 } else { i };
+                let (p0, p1) = (&model[i], &model[j]);
+                let (u0, u1) = (&image[i], &image[j]);
+                let px = pair(p0[0], p1[0]);
+                let py = pair(p0[1], p1[1]);
+                let pz = pair(p0[2], p1[2]);
+                let mut q = [zero(); 3];
+                for (m, qm) in q.iter_mut().enumerate() {
+                    *qm = add(add(mul(rr[m][0], px), mul(rr[m][1], py)), mul(rr[m][2], pz));
+                }
+                let x = add(q[0], tt[0]);
+                let y = add(q[1], tt[1]);
+                let z = add(q[2], tt[2]);
+                let iz = div(one, z);
+                let ru = sub(add(mul(mul(fx, x), iz), cx), pair(u0[0], u1[0]));
+                let rv = sub(add(mul(mul(fy, y), iz), cy), pair(u0[1], u1[1]));
+                let e = add(mul(ru, ru), mul(rv, rv));
+                let take = lane_mask(lanes(z), lanes(e), real1, loss, acc);
+                used += take[0] as usize + take[1] as usize;
+                let w = match ic2 {
+                    None => one,
+                    Some(ic2) => div(one, add(one, mul(e, ic2))),
+                };
+                let w = keep(w, take);
+                let iz = keep(iz, take);
+                let ru = keep(ru, take);
+                let rv = keep(rv, take);
+                let x = keep(x, take);
+                let y = keep(y, take);
+                let a = mul(fx, iz);
+                let b = mul(fy, iz);
+                let c = mul(neg(a), mul(x, iz));
+                let d = mul(neg(b), mul(y, iz));
+                let wu = [
+                    mul(q[1], c),
+                    sub(mul(q[2], a), mul(q[0], c)),
+                    mul(neg(q[1]), a),
+                ];
+                let wv = [
+                    sub(mul(q[1], d), mul(q[2], b)),
+                    mul(neg(q[0]), d),
+                    mul(q[0], b),
+                ];
+                let (wru, wrv) = (mul(w, ru), mul(w, rv));
+                let (wa, wb) = (mul(w, a), mul(w, b));
+                let (wc, wd) = (mul(w, c), mul(w, d));
+                let wwu = [mul(w, wu[0]), mul(w, wu[1]), mul(w, wu[2])];
+                let wwv = [mul(w, wv[0]), mul(w, wv[1]), mul(w, wv[2])];
+                let two = |a1: V, b1: V, a2: V, b2: V| add(mul(a1, b1), mul(a2, b2));
+                s[0] = add(s[0], two(wwu[0], wu[0], wwv[0], wv[0]));
+                s[1] = add(s[1], two(wwu[0], wu[1], wwv[0], wv[1]));
+                s[2] = add(s[2], two(wwu[0], wu[2], wwv[0], wv[2]));
+                s[3] = add(s[3], two(wwu[1], wu[1], wwv[1], wv[1]));
+                s[4] = add(s[4], two(wwu[1], wu[2], wwv[1], wv[2]));
+                s[5] = add(s[5], two(wwu[2], wu[2], wwv[2], wv[2]));
+                for m in 0..3 {
+                    s[6 + 3 * m] = add(s[6 + 3 * m], mul(wwu[m], a));
+                    s[7 + 3 * m] = add(s[7 + 3 * m], mul(wwv[m], b));
+                    s[8 + 3 * m] = add(s[8 + 3 * m], two(wwu[m], c, wwv[m], d));
+                }
+                s[15] = add(s[15], mul(wa, a));
+                s[16] = add(s[16], mul(wa, c));
+                s[17] = add(s[17], mul(wb, b));
+                s[18] = add(s[18], mul(wb, d));
+                s[19] = add(s[19], two(wc, c, wd, d));
+                for m in 0..3 {
+                    s[20 + m] = add(s[20 + m], two(wu[m], wru, wv[m], wrv));
+                }
+                s[23] = add(s[23], mul(a, wru));
+                s[24] = add(s[24], mul(b, wrv));
+                s[25] = add(s[25], two(c, wru, d, wrv));
+                i += 2;
+            }
+            let mut out: LaneSums = [[0.0; 2]; 26];
+            for (o, v) in out.iter_mut().zip(s.iter()) {
+                *o = lanes(*v);
+            }
+            (out, used)
+        }
+    };
+}
+
+/// The passes on SSE2 (x86_64 baseline).
 #[cfg(target_arch = "x86_64")]
 pub(super) mod sse2 {
     use super::super::MIN_DEPTH_MM;
@@ -194,235 +395,139 @@ pub(super) mod sse2 {
         _mm_xor_pd,
     };
 
-    /// `super::super::for_each_residual` two points at a time: per lane the operations of
-    /// `scoring_residual_sq` (1/z is computed for a point behind the camera too, and replaced by
-    /// infinity), and `f` is called in point order.
-    #[target_feature(enable = "sse2")]
-    pub(in crate::pnp::refine) fn for_each_residual<F: FnMut(usize, f64) -> bool>(
-        model: &[[f64; 3]],
-        image: &[[f64; 2]],
-        k: &CameraIntrinsics,
-        pose: &Pose,
-        mut f: F,
-    ) {
-        let r = &pose.rotation;
-        let t = &pose.translation_mm;
-        let rr: [[__m128d; 3]; 3] = [
-            [
-                _mm_set1_pd(r[0][0]),
-                _mm_set1_pd(r[0][1]),
-                _mm_set1_pd(r[0][2]),
-            ],
-            [
-                _mm_set1_pd(r[1][0]),
-                _mm_set1_pd(r[1][1]),
-                _mm_set1_pd(r[1][2]),
-            ],
-            [
-                _mm_set1_pd(r[2][0]),
-                _mm_set1_pd(r[2][1]),
-                _mm_set1_pd(r[2][2]),
-            ],
-        ];
-        let (t0, t1, t2) = (_mm_set1_pd(t[0]), _mm_set1_pd(t[1]), _mm_set1_pd(t[2]));
-        let (fx, fy) = (_mm_set1_pd(k.fx), _mm_set1_pd(k.fy));
-        let (cx, cy) = (_mm_set1_pd(k.cx), _mm_set1_pd(k.cy));
-        let one = _mm_set1_pd(1.0);
-        let n = model.len().min(image.len());
-        let mut i = 0;
-        while i + 1 < n {
-            let (p0, p1) = (&model[i], &model[i + 1]);
-            let (u0, u1) = (&image[i], &image[i + 1]);
-            let px = _mm_set_pd(p1[0], p0[0]);
-            let py = _mm_set_pd(p1[1], p0[1]);
-            let pz = _mm_set_pd(p1[2], p0[2]);
-            // x = r00 p0 + r01 p1 + r02 p2 + t0, left to right as in the scalar code
-            let row = |m: usize, tm: __m128d| {
-                _mm_add_pd(
-                    _mm_add_pd(
-                        _mm_add_pd(_mm_mul_pd(rr[m][0], px), _mm_mul_pd(rr[m][1], py)),
-                        _mm_mul_pd(rr[m][2], pz),
-                    ),
-                    tm,
-                )
-            };
-            let x = row(0, t0);
-            let y = row(1, t1);
-            let z = row(2, t2);
-            let iz = _mm_div_pd(one, z);
-            let du = _mm_sub_pd(
-                _mm_add_pd(_mm_mul_pd(_mm_mul_pd(fx, x), iz), cx),
-                _mm_set_pd(u1[0], u0[0]),
-            );
-            let dv = _mm_sub_pd(
-                _mm_add_pd(_mm_mul_pd(_mm_mul_pd(fy, y), iz), cy),
-                _mm_set_pd(u1[1], u0[1]),
-            );
-            let e = lanes(_mm_add_pd(_mm_mul_pd(du, du), _mm_mul_pd(dv, dv)));
-            let z = lanes(z);
-            for l in 0..2 {
-                let el = if z[l] > MIN_DEPTH_MM {
-                    e[l]
-                } else {
-                    f64::INFINITY
-                };
-                if !f(i + l, el) {
-                    return;
-                }
-            }
-            i += 2;
-        }
-        if i < n {
-            f(
-                i,
-                super::super::scoring_residual_sq(pose, k, &model[i], &image[i]),
-            );
-        }
-    }
+    type V = __m128d;
 
     #[inline]
     #[target_feature(enable = "sse2")]
-    fn lanes(v: __m128d) -> [f64; 2] {
+    fn splat(x: f64) -> V {
+        _mm_set1_pd(x)
+    }
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn pair(lane0: f64, lane1: f64) -> V {
+        _mm_set_pd(lane1, lane0)
+    }
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn zero() -> V {
+        _mm_setzero_pd()
+    }
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn add(a: V, b: V) -> V {
+        _mm_add_pd(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn sub(a: V, b: V) -> V {
+        _mm_sub_pd(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn mul(a: V, b: V) -> V {
+        _mm_mul_pd(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn div(a: V, b: V) -> V {
+        _mm_div_pd(a, b)
+    }
+    /// Sign flip (what `-x` does in f64).
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn neg(a: V) -> V {
+        _mm_xor_pd(a, _mm_set1_pd(-0.0))
+    }
+    /// The lanes not taken become +0.0.
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn keep(a: V, take: [bool; 2]) -> V {
+        _mm_and_pd(
+            a,
+            _mm_castsi128_pd(_mm_set_epi64x(-(take[1] as i64), -(take[0] as i64))),
+        )
+    }
+    #[inline]
+    #[target_feature(enable = "sse2")]
+    fn lanes(v: V) -> [f64; 2] {
         [_mm_cvtsd_f64(v), _mm_cvtsd_f64(_mm_unpackhi_pd(v, v))]
     }
 
-    /// [`super::portable_lane_sums`] on SSE2 registers, lane for lane the same operations.
-    #[target_feature(enable = "sse2")]
-    pub(super) fn lane_sums(
-        model: &[[f64; 3]],
-        image: &[[f64; 2]],
-        k: &CameraIntrinsics,
-        pose: &Pose,
-        loss: &Loss,
-        acc: &mut CostSum,
-    ) -> (LaneSums, usize) {
-        let r = &pose.rotation;
-        let t = &pose.translation_mm;
-        let rr: [[__m128d; 3]; 3] = [
-            [
-                _mm_set1_pd(r[0][0]),
-                _mm_set1_pd(r[0][1]),
-                _mm_set1_pd(r[0][2]),
-            ],
-            [
-                _mm_set1_pd(r[1][0]),
-                _mm_set1_pd(r[1][1]),
-                _mm_set1_pd(r[1][2]),
-            ],
-            [
-                _mm_set1_pd(r[2][0]),
-                _mm_set1_pd(r[2][1]),
-                _mm_set1_pd(r[2][2]),
-            ],
-        ];
-        let (t0, t1, t2) = (_mm_set1_pd(t[0]), _mm_set1_pd(t[1]), _mm_set1_pd(t[2]));
-        let (fx, fy) = (_mm_set1_pd(k.fx), _mm_set1_pd(k.fy));
-        let (cx, cy) = (_mm_set1_pd(k.cx), _mm_set1_pd(k.cy));
-        let one = _mm_set1_pd(1.0);
-        let sign = _mm_set1_pd(-0.0);
-        let ic2 = loss.cauchy_c2.map(|c2| _mm_set1_pd(1.0 / c2));
-        let mut s = [_mm_setzero_pd(); 26];
-        let mut used = 0usize;
-        let n = model.len().min(image.len());
-        let mut i = 0;
-        while i < n {
-            let real1 = i + 1 < n;
-            let j = if real1 { i + 1 } else { i };
-            let (p0, p1) = (&model[i], &model[j]);
-            let (u0, u1) = (&image[i], &image[j]);
-            // _mm_set_pd(hi, lo): lane 0 is point i
-            let px = _mm_set_pd(p1[0], p0[0]);
-            let py = _mm_set_pd(p1[1], p0[1]);
-            let pz = _mm_set_pd(p1[2], p0[2]);
-            let ux = _mm_set_pd(u1[0], u0[0]);
-            let uy = _mm_set_pd(u1[1], u0[1]);
-            let mut q = [_mm_setzero_pd(); 3];
-            for (row, qr) in q.iter_mut().enumerate() {
-                *qr = _mm_add_pd(
-                    _mm_add_pd(_mm_mul_pd(rr[row][0], px), _mm_mul_pd(rr[row][1], py)),
-                    _mm_mul_pd(rr[row][2], pz),
-                );
-            }
-            let x = _mm_add_pd(q[0], t0);
-            let y = _mm_add_pd(q[1], t1);
-            let z = _mm_add_pd(q[2], t2);
-            let iz = _mm_div_pd(one, z);
-            let ru = _mm_sub_pd(_mm_add_pd(_mm_mul_pd(_mm_mul_pd(fx, x), iz), cx), ux);
-            let rv = _mm_sub_pd(_mm_add_pd(_mm_mul_pd(_mm_mul_pd(fy, y), iz), cy), uy);
-            let e = _mm_add_pd(_mm_mul_pd(ru, ru), _mm_mul_pd(rv, rv));
-            let take = lane_mask(lanes(z), lanes(e), real1, loss, acc);
-            used += take[0] as usize + take[1] as usize;
-            let mask = _mm_castsi128_pd(_mm_set_epi64x(-(take[1] as i64), -(take[0] as i64)));
-            let w = match ic2 {
-                None => one,
-                Some(ic2) => _mm_div_pd(one, _mm_add_pd(one, _mm_mul_pd(e, ic2))),
-            };
-            let w = _mm_and_pd(w, mask);
-            let iz = _mm_and_pd(iz, mask);
-            let ru = _mm_and_pd(ru, mask);
-            let rv = _mm_and_pd(rv, mask);
-            let x = _mm_and_pd(x, mask);
-            let y = _mm_and_pd(y, mask);
-            let a = _mm_mul_pd(fx, iz);
-            let b = _mm_mul_pd(fy, iz);
-            let c = _mm_mul_pd(_mm_xor_pd(a, sign), _mm_mul_pd(x, iz));
-            let d = _mm_mul_pd(_mm_xor_pd(b, sign), _mm_mul_pd(y, iz));
-            let wu = [
-                _mm_mul_pd(q[1], c),
-                _mm_sub_pd(_mm_mul_pd(q[2], a), _mm_mul_pd(q[0], c)),
-                _mm_mul_pd(_mm_xor_pd(q[1], sign), a),
-            ];
-            let wv = [
-                _mm_sub_pd(_mm_mul_pd(q[1], d), _mm_mul_pd(q[2], b)),
-                _mm_mul_pd(_mm_xor_pd(q[0], sign), d),
-                _mm_mul_pd(q[0], b),
-            ];
-            let (wru, wrv) = (_mm_mul_pd(w, ru), _mm_mul_pd(w, rv));
-            let (wa, wb) = (_mm_mul_pd(w, a), _mm_mul_pd(w, b));
-            let (wc, wd) = (_mm_mul_pd(w, c), _mm_mul_pd(w, d));
-            let wwu = [
-                _mm_mul_pd(w, wu[0]),
-                _mm_mul_pd(w, wu[1]),
-                _mm_mul_pd(w, wu[2]),
-            ];
-            let wwv = [
-                _mm_mul_pd(w, wv[0]),
-                _mm_mul_pd(w, wv[1]),
-                _mm_mul_pd(w, wv[2]),
-            ];
-            let two = |a1: __m128d, b1: __m128d, a2: __m128d, b2: __m128d| {
-                _mm_add_pd(_mm_mul_pd(a1, b1), _mm_mul_pd(a2, b2))
-            };
-            s[0] = _mm_add_pd(s[0], two(wwu[0], wu[0], wwv[0], wv[0]));
-            s[1] = _mm_add_pd(s[1], two(wwu[0], wu[1], wwv[0], wv[1]));
-            s[2] = _mm_add_pd(s[2], two(wwu[0], wu[2], wwv[0], wv[2]));
-            s[3] = _mm_add_pd(s[3], two(wwu[1], wu[1], wwv[1], wv[1]));
-            s[4] = _mm_add_pd(s[4], two(wwu[1], wu[2], wwv[1], wv[2]));
-            s[5] = _mm_add_pd(s[5], two(wwu[2], wu[2], wwv[2], wv[2]));
-            for m in 0..3 {
-                s[6 + 3 * m] = _mm_add_pd(s[6 + 3 * m], _mm_mul_pd(wwu[m], a));
-                s[7 + 3 * m] = _mm_add_pd(s[7 + 3 * m], _mm_mul_pd(wwv[m], b));
-                s[8 + 3 * m] = _mm_add_pd(s[8 + 3 * m], two(wwu[m], c, wwv[m], d));
-            }
-            s[15] = _mm_add_pd(s[15], _mm_mul_pd(wa, a));
-            s[16] = _mm_add_pd(s[16], _mm_mul_pd(wa, c));
-            s[17] = _mm_add_pd(s[17], _mm_mul_pd(wb, b));
-            s[18] = _mm_add_pd(s[18], _mm_mul_pd(wb, d));
-            s[19] = _mm_add_pd(s[19], two(wc, c, wd, d));
-            for m in 0..3 {
-                s[20 + m] = _mm_add_pd(s[20 + m], two(wu[m], wru, wv[m], wrv));
-            }
-            s[23] = _mm_add_pd(s[23], _mm_mul_pd(a, wru));
-            s[24] = _mm_add_pd(s[24], _mm_mul_pd(b, wrv));
-            s[25] = _mm_add_pd(s[25], two(c, wru, d, wrv));
-            i += 2;
-        }
-        let mut out: LaneSums = [[0.0; 2]; 26];
-        for (o, v) in out.iter_mut().zip(s.iter()) {
-            *o = lanes(*v);
-        }
-        (out, used)
+    two_lane_passes!("sse2");
+}
+
+/// The passes on NEON (aarch64 baseline: the Jetson's CPUs).
+#[cfg(target_arch = "aarch64")]
+pub(super) mod neon {
+    use super::super::MIN_DEPTH_MM;
+    use super::{CostSum, LaneSums, Loss, lane_mask};
+    use crate::pnp::{CameraIntrinsics, Pose};
+    use core::arch::aarch64::{
+        float64x2_t, vaddq_f64, vandq_u64, vcombine_f64, vcombine_u64, vdivq_f64, vdup_n_f64,
+        vdup_n_u64, vdupq_n_f64, vgetq_lane_f64, vmulq_f64, vnegq_f64, vreinterpretq_f64_u64,
+        vreinterpretq_u64_f64, vsubq_f64,
+    };
+
+    type V = float64x2_t;
+
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn splat(x: f64) -> V {
+        vdupq_n_f64(x)
     }
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn pair(lane0: f64, lane1: f64) -> V {
+        vcombine_f64(vdup_n_f64(lane0), vdup_n_f64(lane1))
+    }
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn zero() -> V {
+        vdupq_n_f64(0.0)
+    }
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn add(a: V, b: V) -> V {
+        vaddq_f64(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn sub(a: V, b: V) -> V {
+        vsubq_f64(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn mul(a: V, b: V) -> V {
+        vmulq_f64(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn div(a: V, b: V) -> V {
+        vdivq_f64(a, b)
+    }
+    /// Sign flip (what `-x` does in f64).
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn neg(a: V) -> V {
+        vnegq_f64(a)
+    }
+    /// The lanes not taken become +0.0.
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn keep(a: V, take: [bool; 2]) -> V {
+        let m = vcombine_u64(
+            vdup_n_u64(if take[0] { u64::MAX } else { 0 }),
+            vdup_n_u64(if take[1] { u64::MAX } else { 0 }),
+        );
+        vreinterpretq_f64_u64(vandq_u64(vreinterpretq_u64_f64(a), m))
+    }
+    #[inline]
+    #[target_feature(enable = "neon")]
+    fn lanes(v: V) -> [f64; 2] {
+        [vgetq_lane_f64::<0>(v), vgetq_lane_f64::<1>(v)]
+    }
+
+    two_lane_passes!("neon");
 }
 
 #[cfg(test)]
@@ -448,7 +553,7 @@ mod tests {
     }
 
     #[test]
-    fn sse2_and_portable_passes_give_the_same_bits() {
+    fn vector_and_portable_passes_give_the_same_bits() {
         let k = CameraIntrinsics::new(572.4, 573.6, 325.3, 242.0);
         let pose = Pose {
             rotation: crate::pnp::linalg::exp_so3([0.3, -0.2, 0.1]),
@@ -497,7 +602,7 @@ mod tests {
     }
 
     #[test]
-    fn sse2_and_portable_residual_loops_give_the_same_bits_in_order() {
+    fn vector_and_portable_residual_loops_give_the_same_bits_in_order() {
         let k = CameraIntrinsics::new(572.4, 573.6, 325.3, 242.0);
         let pose = Pose {
             rotation: crate::pnp::linalg::exp_so3([-0.4, 0.2, 0.7]),
