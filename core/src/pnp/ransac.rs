@@ -124,6 +124,8 @@ pub fn solve_pnp_ransac(
     // LM steps on a gathered subset of at most `refine_max_points` points instead of all points
     let subset_lm = p.refine_max_points > 0 && n > p.refine_max_points.min(refine::SUBSET_CAP);
     let mut best_cut: Option<usize> = None;
+    // made (10 KB zeroed) on first use only, then refilled
+    let mut subset: Option<PointSubset> = None;
 
     let mut rng = SplitMix64::new(p.seed);
     let mut idx = [0usize; MAX_SAMPLE];
@@ -194,7 +196,7 @@ pub fn solve_pnp_ransac(
                 // threshold's inliers alone lost a planar case to its flipped pose); its cost
                 // is not comparable with the full costs, so one full pass scores the result
                 // (and counts the stop band and the cutoff on the way)
-                let sub = PointSubset::gather(
+                let sub = subset.get_or_insert_with(PointSubset::new).gather(
                     model_mm,
                     image_px,
                     camera,
@@ -290,7 +292,7 @@ pub fn solve_pnp_ransac(
                 Some(c) => c,
                 None => refine::count_under(model_mm, image_px, camera, &pose, cut2),
             };
-            let sub = PointSubset::gather(
+            let sub = subset.get_or_insert_with(PointSubset::new).gather(
                 model_mm,
                 image_px,
                 camera,

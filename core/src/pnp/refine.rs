@@ -192,12 +192,23 @@ pub(crate) struct PointSubset {
 }
 
 impl PointSubset {
-    /// `min(count, max)` of the `count` points with r² < `cut2` under `pose` (`max` is clamped
-    /// to 1..=[`SUBSET_CAP`]): qualifying point j is taken when ⌊(j + 1)·max / count⌋ steps
-    /// past ⌊j·max / count⌋ (every one when count <= max), an even spread with no randomness. `count` must be the number of
-    /// qualifying points (from a pass with the same arithmetic: [`msac_cost_counts`],
-    /// [`count_under`]).
+    /// An empty subset (the buffer is zeroed once; refill it with [`PointSubset::gather`]).
+    pub(crate) fn new() -> Self {
+        Self {
+            model: [[0.0; 3]; SUBSET_CAP],
+            image: [[0.0; 2]; SUBSET_CAP],
+            len: 0,
+        }
+    }
+
+    /// Refills the subset with `min(count, max)` of the `count` points with r² < `cut2` under
+    /// `pose` (`max` is clamped to 1..=[`SUBSET_CAP`]): qualifying point j is taken when
+    /// ⌊(j + 1)·max / count⌋ steps past ⌊j·max / count⌋ (every one when count <= max), an even
+    /// spread with no randomness. `count` must be the number of qualifying points (from a pass
+    /// with the same arithmetic: [`msac_cost_counts`], [`count_under`]).
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn gather(
+        &mut self,
         model: &[[f64; 3]],
         image: &[[f64; 2]],
         k: &CameraIntrinsics,
@@ -205,13 +216,10 @@ impl PointSubset {
         cut2: f64,
         count: usize,
         max: usize,
-    ) -> Self {
+    ) -> &Self {
         let max = max.clamp(1, SUBSET_CAP);
-        let mut s = Self {
-            model: [[0.0; 3]; SUBSET_CAP],
-            image: [[0.0; 2]; SUBSET_CAP],
-            len: 0,
-        };
+        let s = self;
+        s.len = 0;
         let count = count.max(max);
         // (j·max) mod count for the j-th qualifying point: it is taken when adding max wraps
         let mut acc = 0usize;
