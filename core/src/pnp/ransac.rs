@@ -162,12 +162,10 @@ pub fn solve_pnp_ransac(
                 }
             }
         }
-        // Only the best of the sample's poses (P3P gives up to 4) can become the best minimal
-        // pose, so only it is locally optimised: optimising a worse one first (measured at
-        // N = 1000 / 0%: the first P3P root, often the wrong one, went through LO on all points)
-        // was most of a call's time.
-        // As PoseLib: a sample's pose is locally optimised only when its own cost beats the
-        // best (locally optimised) pose so far; the scoring passes stop at that cost too.
+        // Only the best of the sample's poses (P3P gives up to 4) is locally optimised, and only
+        // when its own cost beats the best (locally optimised) pose so far, PoseLib's rule; the
+        // scoring passes stop at that cost. Optimising every root that beat the best minimal
+        // cost had been most of a call's time (benches/README.md, sessions 7 and 10).
         let best_cost = match &best {
             Some((_, c, _)) => *c,
             None => f64::INFINITY,
