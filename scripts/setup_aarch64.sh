@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Makes this x86_64 machine able to build and run aarch64 (Jetson-class) test binaries: the Rust
 # target, a cross linker with the aarch64 C library, and qemu-user to run them. Idempotent;
-# installs only what is missing (rustup target: ~70 MB; Debian packages: ~150 MB), each step
-# bounded in time so that an unreachable mirror cannot stall the test command.
+# installs only what is missing (measured here: the rustup target 152 MB on disk; the Debian
+# packages a 56 MB download, 267 MB on disk), each step bounded in time so that an unreachable
+# mirror cannot stall the test command.
 # Exit status 0 when everything is there afterwards, 1 otherwise (the caller decides what then).
 set -uo pipefail
 export DEBIAN_FRONTEND=noninteractive

@@ -51,21 +51,13 @@ fn for_each_residual<F: FnMut(usize, f64) -> bool>(
     pose: &Pose,
     f: F,
 ) {
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     {
-        // SAFETY: SSE2 is part of the x86_64 baseline; the call is `unsafe` only because the
-        // callee is a `target_feature` function.
+        // SAFETY: SSE2 / NEON are in the x86_64 / aarch64 baselines; the call is `unsafe` only
+        // because the callee is a `target_feature` function.
         #[allow(unsafe_code)]
         unsafe {
-            normal_eq::sse2::for_each_residual(model, image, k, pose, f)
-        }
-    }
-    #[cfg(target_arch = "aarch64")]
-    {
-        // SAFETY: NEON is part of the aarch64 baseline; as above.
-        #[allow(unsafe_code)]
-        unsafe {
-            normal_eq::neon::for_each_residual(model, image, k, pose, f)
+            normal_eq::simd::for_each_residual(model, image, k, pose, f)
         }
     }
     #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]

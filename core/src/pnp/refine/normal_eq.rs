@@ -48,24 +48,14 @@ pub(super) fn normal_equations(
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-fn lane_sums(
-    model: &[[f64; 3]],
-    image: &[[f64; 2]],
-    k: &CameraIntrinsics,
-    pose: &Pose,
-    loss: &Loss,
-    acc: &mut CostSum,
-) -> (LaneSums, usize) {
-    // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU that runs this code has
-    // it; the function is `unsafe` to call only because it is a `target_feature` function.
-    #[allow(unsafe_code)]
-    unsafe {
-        sse2::lane_sums(model, image, k, pose, loss, acc)
-    }
-}
-
 #[cfg(target_arch = "aarch64")]
+pub(super) use neon as simd;
+/// The vector passes of this target: SSE2 on x86_64, NEON on aarch64, both part of their
+/// architecture's baseline (every CPU of the target has them).
+#[cfg(target_arch = "x86_64")]
+pub(super) use sse2 as simd;
+
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 fn lane_sums(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
@@ -74,11 +64,11 @@ fn lane_sums(
     loss: &Loss,
     acc: &mut CostSum,
 ) -> (LaneSums, usize) {
-    // SAFETY: NEON is part of the aarch64 baseline (every aarch64 Linux target has it); the
-    // function is `unsafe` to call only because it is a `target_feature` function.
+    // SAFETY: the target feature of `simd` is in the target's baseline (see there); the call is
+    // `unsafe` only because the callee is a `target_feature` function.
     #[allow(unsafe_code)]
     unsafe {
-        neon::lane_sums(model, image, k, pose, loss, acc)
+        simd::lane_sums(model, image, k, pose, loss, acc)
     }
 }
 
@@ -208,6 +198,87 @@ fn portable_lane_sums(
 /// [`portable_lane_sums`] and `scoring_residual_sq`.
 macro_rules! two_lane_passes {
     ($feature:literal) => {
+        /// The pose and intrinsics, splat into both lanes.
+        struct Frame {
+            rr: [[V; 3]; 3],
+            tt: [V; 3],
+            fx: V,
+            fy: V,
+            cx: V,
+            cy: V,
+            one: V,
+        }
+
+        #[inline]
+        #[target_feature(enable = $feature)]
+        fn frame(pose: &Pose, k: &CameraIntrinsics) -> Frame {
+            let r = &pose.rotation;
+            let t = &pose.translation_mm;
+            Frame {
+                rr: [
+                    [splat(r[0][0]), splat(r[0][1]), splat(r[0][2])],
+                    [splat(r[1][0]), splat(r[1][1]), splat(r[1][2])],
+                    [splat(r[2][0]), splat(r[2][1]), splat(r[2][2])],
+                ],
+                tt: [splat(t[0]), splat(t[1]), splat(t[2])],
+                fx: splat(k.fx),
+                fy: splat(k.fy),
+                cx: splat(k.cx),
+                cy: splat(k.cy),
+                one: splat(1.0),
+            }
+        }
+
+        /// Two points seen through a [`Frame`]: q = R·p, the camera-frame x, y, z, 1/z, the
+        /// residuals and r², with the operations of `scoring_residual_sq` per lane (x = q + t is
+        /// its r00 p0 + r01 p1 + r02 p2 + t0, left to right).
+        struct Projected {
+            q: [V; 3],
+            x: V,
+            y: V,
+            z: V,
+            iz: V,
+            ru: V,
+            rv: V,
+            e: V,
+        }
+
+        #[inline]
+        #[target_feature(enable = $feature)]
+        fn project(
+            f: &Frame,
+            (p0, p1): (&[f64; 3], &[f64; 3]),
+            (u0, u1): (&[f64; 2], &[f64; 2]),
+        ) -> Projected {
+            let px = pair(p0[0], p1[0]);
+            let py = pair(p0[1], p1[1]);
+            let pz = pair(p0[2], p1[2]);
+            let mut q = [zero(); 3];
+            for (m, qm) in q.iter_mut().enumerate() {
+                *qm = add(
+                    add(mul(f.rr[m][0], px), mul(f.rr[m][1], py)),
+                    mul(f.rr[m][2], pz),
+                );
+            }
+            let x = add(q[0], f.tt[0]);
+            let y = add(q[1], f.tt[1]);
+            let z = add(q[2], f.tt[2]);
+            let iz = div(f.one, z);
+            let ru = sub(add(mul(mul(f.fx, x), iz), f.cx), pair(u0[0], u1[0]));
+            let rv = sub(add(mul(mul(f.fy, y), iz), f.cy), pair(u0[1], u1[1]));
+            let e = add(mul(ru, ru), mul(rv, rv));
+            Projected {
+                q,
+                x,
+                y,
+                z,
+                iz,
+                ru,
+                rv,
+                e,
+            }
+        }
+
         /// `refine::for_each_residual` two points at a time: per lane the operations of
         /// `scoring_residual_sq` (1/z is computed for a point behind the camera too, and
         /// replaced by infinity), and `f` is called in point order.
@@ -219,39 +290,12 @@ macro_rules! two_lane_passes {
             pose: &Pose,
             mut f: F,
         ) {
-            let r = &pose.rotation;
-            let t = &pose.translation_mm;
-            let rr: [[V; 3]; 3] = [
-                [splat(r[0][0]), splat(r[0][1]), splat(r[0][2])],
-                [splat(r[1][0]), splat(r[1][1]), splat(r[1][2])],
-                [splat(r[2][0]), splat(r[2][1]), splat(r[2][2])],
-            ];
-            let tt = [splat(t[0]), splat(t[1]), splat(t[2])];
-            let (fx, fy) = (splat(k.fx), splat(k.fy));
-            let (cx, cy) = (splat(k.cx), splat(k.cy));
-            let one = splat(1.0);
+            let fr = frame(pose, k);
             let n = model.len().min(image.len());
             let mut i = 0;
             while i + 1 < n {
-                let (p0, p1) = (&model[i], &model[i + 1]);
-                let (u0, u1) = (&image[i], &image[i + 1]);
-                let px = pair(p0[0], p1[0]);
-                let py = pair(p0[1], p1[1]);
-                let pz = pair(p0[2], p1[2]);
-                // x = r00 p0 + r01 p1 + r02 p2 + t0, left to right as in the scalar code
-                let mut c = [zero(); 3];
-                for (m, cm) in c.iter_mut().enumerate() {
-                    *cm = add(
-                        add(add(mul(rr[m][0], px), mul(rr[m][1], py)), mul(rr[m][2], pz)),
-                        tt[m],
-                    );
-                }
-                let [x, y, z] = c;
-                let iz = div(one, z);
-                let du = sub(add(mul(mul(fx, x), iz), cx), pair(u0[0], u1[0]));
-                let dv = sub(add(mul(mul(fy, y), iz), cy), pair(u0[1], u1[1]));
-                let e = lanes(add(mul(du, du), mul(dv, dv)));
-                let z = lanes(z);
+                let pr = project(&fr, (&model[i], &model[i + 1]), (&image[i], &image[i + 1]));
+                let (e, z) = (lanes(pr.e), lanes(pr.z));
                 for l in 0..2 {
                     let el = if z[l] > MIN_DEPTH_MM {
                         e[l]
@@ -283,17 +327,8 @@ macro_rules! two_lane_passes {
             loss: &Loss,
             acc: &mut CostSum,
         ) -> (LaneSums, usize) {
-            let r = &pose.rotation;
-            let t = &pose.translation_mm;
-            let rr: [[V; 3]; 3] = [
-                [splat(r[0][0]), splat(r[0][1]), splat(r[0][2])],
-                [splat(r[1][0]), splat(r[1][1]), splat(r[1][2])],
-                [splat(r[2][0]), splat(r[2][1]), splat(r[2][2])],
-            ];
-            let tt = [splat(t[0]), splat(t[1]), splat(t[2])];
-            let (fx, fy) = (splat(k.fx), splat(k.fy));
-            let (cx, cy) = (splat(k.cx), splat(k.cy));
-            let one = splat(1.0);
+            let fr = frame(pose, k);
+            let (fx, fy, one) = (fr.fx, fr.fy, fr.one);
             let ic2 = loss.cauchy_c2.map(|c2| splat(1.0 / c2));
             let mut s = [zero(); 26];
             let mut used = 0usize;
@@ -302,34 +337,20 @@ macro_rules! two_lane_passes {
             while i < n {
                 let real1 = i + 1 < n;
                 let j = if real1 { i + 1 } else { i };
-                let (p0, p1) = (&model[i], &model[j]);
-                let (u0, u1) = (&image[i], &image[j]);
-                let px = pair(p0[0], p1[0]);
-                let py = pair(p0[1], p1[1]);
-                let pz = pair(p0[2], p1[2]);
-                let mut q = [zero(); 3];
-                for (m, qm) in q.iter_mut().enumerate() {
-                    *qm = add(add(mul(rr[m][0], px), mul(rr[m][1], py)), mul(rr[m][2], pz));
-                }
-                let x = add(q[0], tt[0]);
-                let y = add(q[1], tt[1]);
-                let z = add(q[2], tt[2]);
-                let iz = div(one, z);
-                let ru = sub(add(mul(mul(fx, x), iz), cx), pair(u0[0], u1[0]));
-                let rv = sub(add(mul(mul(fy, y), iz), cy), pair(u0[1], u1[1]));
-                let e = add(mul(ru, ru), mul(rv, rv));
-                let take = lane_mask(lanes(z), lanes(e), real1, loss, acc);
+                let pr = project(&fr, (&model[i], &model[j]), (&image[i], &image[j]));
+                let (q, e) = (pr.q, pr.e);
+                let take = lane_mask(lanes(pr.z), lanes(e), real1, loss, acc);
                 used += take[0] as usize + take[1] as usize;
                 let w = match ic2 {
                     None => one,
                     Some(ic2) => div(one, add(one, mul(e, ic2))),
                 };
                 let w = keep(w, take);
-                let iz = keep(iz, take);
-                let ru = keep(ru, take);
-                let rv = keep(rv, take);
-                let x = keep(x, take);
-                let y = keep(y, take);
+                let iz = keep(pr.iz, take);
+                let ru = keep(pr.ru, take);
+                let rv = keep(pr.rv, take);
+                let x = keep(pr.x, take);
+                let y = keep(pr.y, take);
                 let a = mul(fx, iz);
                 let b = mul(fy, iz);
                 let c = mul(neg(a), mul(x, iz));
