@@ -550,7 +550,10 @@ fn golden_pose_bits_with_generic_kernels() {
     // 2 (161/284/267/6 -> 160/284/269/6), the three well-supported poses within 0.85 mm.
     // Re-blessed 2026-12-18 (later): the normal equations summed in two lanes (SSE2): poses
     // within 6e-13 of the bits above, same inliers.
-    assert_eq!(pose_bits_hash(&v), (0xfb3d_317c_9f4e_34ab, 48));
+    // Re-blessed in session 11: the LM subsets collected by the scoring passes (a power-of-two
+    // stride beyond 256 points), the final one from within twice the cutoff: same 4 detections,
+    // inliers 160/284/267/6 (was 160/284/269/6), poses within 0.014 in R and 0.33 mm in t.
+    assert_eq!(pose_bits_hash(&v), (0x963e_0885_5b3e_44fd, 48));
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -592,5 +595,7 @@ fn golden_pose_bits_of_the_shipped_package() {
     // Re-blessed 2026-12-18 (later): two-lane (SSE2) normal equations, poses within 1.3e-12 of
     // the bits above, same inliers; generic vs native kernels still the same inliers, poses
     // within 0.0003.
-    assert_eq!(pose_bits_hash(&v), (0x5467_0b9e_cb5d_b1c8, 48));
+    // Re-blessed in session 11 with the PnP change above: same 4 objects, inliers
+    // 117/166/119/125 -> 118/167/118/127 (poor correspondences: other hypotheses win).
+    assert_eq!(pose_bits_hash(&v), (0x4725_14de_91c2_be9a, 48));
 }

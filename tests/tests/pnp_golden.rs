@@ -81,37 +81,40 @@ fn bits(e: &PoseEstimate) -> [u64; 12] {
 /// R row-major then t, seed 7, P3P samples (27 iterations). Re-blessed when the LM's cost and
 /// normal equations became one pass (one last-bit change in t_y), and on 2026-12-18 when the LM
 /// moved to gathered point subsets with one final Gauss-Newton step over all points (pose moved
-/// by 2e-4 in R and 0.08 mm in t at 898 mm; P3P and EPnP still agree within 3e-5 mm).
+/// by 2e-4 in R and 0.08 mm in t at 898 mm; P3P and EPnP still agree within 3e-5 mm), and in
+/// session 11 when the subsets came to be collected by the scoring passes (a power-of-two
+/// stride over more than 256 points) and the final one from within twice the cutoff (moved by
+/// 3e-4 in R and 0.16 mm in t; P3P and EPnP agree within 2e-6 mm).
 const GOLDEN_P3P: [u64; 12] = [
-    0xbfe559879dabf0ed,
-    0x3fc1555990f8d079,
-    0x3fe77084aa3ce800,
-    0x3fe5526b8f0b360e,
-    0xbfd531278dd20003,
-    0x3fe5613f5b899693,
-    0x3fd550303c001b4c,
-    0x3fede1d8d492feb7,
-    0x3fc0ba71363689ef,
-    0x4041864019616175,
-    0xc033e3f3cee720e4,
-    0x408c1401ac93711f,
+    0xbfe55ac4da3b3ebf,
+    0x3fc15b8bd88e95fb,
+    0x3fe76f1a453268e7,
+    0x3fe551ae2ed2d70f,
+    0xbfd52c228b4f8cfe,
+    0x3fe5633a65eef8bb,
+    0x3fd54e2ea396ce3c,
+    0x3fede282ff15fa5d,
+    0x3fc0b1a81b4eced7,
+    0x4041843b340252ef,
+    0xc033e51b304df8e0,
+    0x408c12b9ea1f86f3,
 ];
 /// Same with EPnP samples (98 iterations). Re-blessed when EPnP moved from Jacobi to
 /// tridiagonal QL for the 12x12 eigen problem (last-bit differences of the refined optimum), and
-/// with the P3P golden on 2026-12-18.
+/// with the P3P golden on 2026-12-18 and in session 11.
 const GOLDEN_EPNP: [u64; 12] = [
-    0xbfe55987891db5dd,
-    0x3fc155597f7eb3cc,
-    0x3fe77084bdc4c11c,
-    0x3fe5526b980c17a0,
-    0xbfd53127cc72a47d,
-    0x3fe5613f4309fd77,
-    0x3fd550306a55b9bb,
-    0x3fede1d8ca1aa8e5,
-    0x3fc0ba717552ae83,
-    0x404186402a817391,
-    0xc033e3f3bf7dd72e,
-    0x408c1401b82f54b8,
+    0xbfe55ac4d87b4769,
+    0x3fc15b8bd953b451,
+    0x3fe76f1a46c17f0e,
+    0x3fe551ae2fccd089,
+    0xbfd52c228e70f6ce,
+    0x3fe5633a642f7115,
+    0x3fd54e2ea6b238d8,
+    0x3fede282fe80de0a,
+    0x3fc0b1a81c20be8d,
+    0x4041843b34c7d8a5,
+    0xc033e51b2fddff65,
+    0x408c12b9eb2681e4,
 ];
 
 fn check(solver: MinimalSolver, golden: &[u64; 12]) {
@@ -259,5 +262,5 @@ fn golden_hash_over_a_sweep_of_cases() {
     if std::env::var_os("SCCN_PRINT_GOLDEN").is_some() {
         println!("sweep hash {h:#018x}, {ok} of {cases} near the truth");
     }
-    assert_eq!(h, 0x8fe1_4449_985c_cf31, "sweep hash changed");
+    assert_eq!(h, 0xe5b9_f1d8_83f5_a728, "sweep hash changed");
 }

@@ -189,8 +189,9 @@ pub struct RansacParams {
     pub stop_band_factor: f64,
     /// Upper bound on the points each LM step of the local optimisation and of the final
     /// refinement looks at (0: all; at most 256, larger values count as 256). With more points
-    /// than this, the points within the refinement cutoff of the pose are gathered once, an
-    /// even spread of at most this many (deterministic), and LM runs on them; the final
+    /// than this, an even spread of at most this many of the points within the refinement
+    /// cutoff of the pose (deterministic; the final refinement's within twice that) is
+    /// collected during a scoring pass, and LM runs on them; the final
     /// refinement then takes one Gauss-Newton step over all points. The hypotheses are still
     /// scored, and the final inliers counted, over all points. Pose precision grows only as √N
     /// while LM time grows as N (benches/README.md: the trade measured on the cases).

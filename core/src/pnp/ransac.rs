@@ -5,19 +5,31 @@
 //! (early exit once it exceeds the best pose so far). The sample's best hypothesis, when it beats
 //! the best pose so far, is locally optimised (LM on the truncated cost; with more than
 //! `refine_max_points` points, on an even spread of at most that many of the points within the
-//! refinement cutoff, gathered once) and kept if it still beats it; the adaptive stop is updated
-//! from the best pose's inlier count (counted within `stop_band_factor` × the threshold). At the
-//! end: optional EPnP refit on the inliers, LM refinement (on a gathered subset, then one
-//! Gauss-Newton step over all points whose cost comes with the final scoring pass).
+//! refinement cutoff, collected by a scoring pass) and kept if it still beats it; the adaptive
+//! stop is updated from the best pose's inlier count (counted within `stop_band_factor` × the
+//! threshold). At the end: optional EPnP refit on the inliers, LM refinement (on a subset that
+//! the best pose's scoring pass collected, then one Gauss-Newton step over all points whose cost
+//! comes with the final scoring pass). With no outliers that is four passes over all points
+//! after the checks: the first sample's score, its optimised pose's score, the Gauss-Newton
+//! step and the final score.
 
 use heapless::Vec as HVec;
 
 use super::linalg;
-use super::refine::{self, PointSubset, msac_cost};
+use super::refine::{self, Candidates, PointSubset, msac_cost};
 use super::rng::SplitMix64;
 use super::{
     CameraIntrinsics, MinimalSolver, PnpError, Pose, PoseEstimate, RansacParams, Subset, epnp, p3p,
 };
+
+/// The final refinement's LM subset is gathered from the points within this multiple of its
+/// loss cutoff (the local optimisation's, truncated at the threshold, from within the cutoff,
+/// 3x): slack for the points that the refined pose comes to explain. Gathered only under the
+/// cutoff, a start pose off by a few px at 2 px of noise kept out the points it explained worst
+/// and converged to the subset's biased optimum (one case of the N=500 / 0 % cell, ADD 0.18 of
+/// the diameter); at 2x, the reference cases gained two such cases and lost two that sit at the
+/// 0.1-diameter line (benches/README.md, session 11).
+const GATHER_FACTOR: f64 = 2.0;
 
 /// Largest supported sample.
 const MAX_SAMPLE: usize = 8;
@@ -120,12 +132,23 @@ pub fn solve_pnp_ransac(
     let stop_thr2 = stop_thr * stop_thr;
     let cut = p.threshold_px * p.refine_cutoff_factor;
     let cut2 = cut * cut;
+    let gather = cut * GATHER_FACTOR;
+    let gather2 = gather * gather;
     let cauchy = p.threshold_px * p.refine_cauchy_factor;
     // LM steps on a gathered subset of at most `refine_max_points` points instead of all points
-    let subset_lm = p.refine_max_points > 0 && n > p.refine_max_points.min(refine::SUBSET_CAP);
-    let mut best_cut: Option<usize> = None;
+    // (the candidates' indices are u32)
+    let subset_lm = p.refine_max_points > 0
+        && n > p.refine_max_points.min(refine::SUBSET_CAP)
+        && n <= u32::MAX as usize;
     // made (10 KB zeroed) on first use only, then refilled
     let mut subset: Option<PointSubset> = None;
+    // The points within the refinement cutoff, collected by the scoring passes themselves: of
+    // the hypothesis being scored and the sample's best so far (which one is which swaps), of
+    // the locally optimised pose, and of the best pose (what the final refinement starts from).
+    let mut scored = [Candidates::new(), Candidates::new()];
+    let mut optimised = Candidates::new();
+    let mut best_under_cut = Candidates::new();
+    let mut best_collected = false;
 
     let mut rng = SplitMix64::new(p.seed);
     let mut idx = [0usize; MAX_SAMPLE];
@@ -170,20 +193,40 @@ pub fn solve_pnp_ransac(
             Some((_, c, _)) => *c,
             None => f64::INFINITY,
         };
-        let mut sample_best: Option<(usize, f64, usize, usize)> = None;
+        // (hypothesis, cost, inliers, which of `scored` holds its points under the cutoff)
+        let mut sample_best: Option<(usize, f64, usize, Option<usize>)> = None;
+        let mut fill = 0usize;
+        // The first sample's best pose is always optimised, so its passes collect the points
+        // within the cutoff on the way (with no outliers it is the only one; later ones mostly
+        // stop early, and collecting in every pass cost 5-20 % at 40-60 % outliers); later
+        // optimised poses collect in a pass of their own.
+        let collect = subset_lm && best.is_none();
         for (j, h) in hyps.iter().enumerate() {
             let bail = match sample_best {
                 Some((_, c, _, _)) if c < best_cost => c,
                 _ => best_cost,
             };
-            let (cost, inl, under_cut) =
-                refine::msac_cost_cut(model_mm, image_px, camera, h, thr2, cut2, bail);
+            let (cost, inl) = if collect {
+                let buf = &mut scored[fill];
+                refine::msac_cost_collect(model_mm, image_px, camera, h, thr2, cut2, bail, buf)
+            } else {
+                msac_cost(model_mm, image_px, camera, h, thr2, bail)
+            };
             if cost < bail {
-                sample_best = Some((j, cost, inl, under_cut));
+                sample_best = Some((j, cost, inl, Some(fill).filter(|_| collect)));
+                fill = 1 - fill;
             }
         }
-        let Some((j, cost, inl, under_cut)) = sample_best else {
+        let Some((j, cost, inl, collected)) = sample_best else {
             continue;
+        };
+        let held = match collected {
+            Some(b) => b,
+            None if subset_lm => {
+                refine::collect_under(model_mm, image_px, camera, &hyps[j], cut2, &mut scored[0]);
+                0
+            }
+            None => 0,
         };
         let h = &hyps[j];
         let (cand, cand_cost, cand_inl, cand_counts) = if p.local_optimization_iterations > 0 {
@@ -193,14 +236,11 @@ pub fn solve_pnp_ransac(
                 // join the truncated cost as they would over all points: gathering the
                 // threshold's inliers alone lost a planar case to its flipped pose); its cost
                 // is not comparable with the full costs, so one full pass scores the result
-                // (and counts the stop band and the cutoff on the way)
-                let sub = subset.get_or_insert_with(PointSubset::new).gather(
+                // (and counts the stop band and collects the cutoff's points on the way)
+                let sub = subset.get_or_insert_with(PointSubset::new).fill(
                     model_mm,
                     image_px,
-                    camera,
-                    h,
-                    cut2,
-                    under_cut,
+                    &scored[held],
                     p.refine_max_points,
                 );
                 let r = refine::lm_truncated(
@@ -211,13 +251,21 @@ pub fn solve_pnp_ransac(
                     thr2,
                     p.local_optimization_iterations,
                 );
-                let (c, i, wide, cut) = refine::msac_cost_counts(
-                    model_mm, image_px, camera, &r.pose, thr2, stop_thr2, cut2,
+                let (c, i, wide) = refine::msac_cost_counts(
+                    model_mm,
+                    image_px,
+                    camera,
+                    &r.pose,
+                    thr2,
+                    stop_thr2,
+                    gather2,
+                    &mut optimised,
                 );
                 if c <= cost {
-                    (r.pose, c, i, Some((wide, cut)))
+                    (r.pose, c, i, Some(wide))
                 } else {
                     // the subset's optimum explains all points worse than the sample's pose did
+                    optimised.copy_from(&scored[held]);
                     (*h, cost, inl, None)
                 }
             } else {
@@ -232,6 +280,9 @@ pub fn solve_pnp_ransac(
                 (r.pose, r.cost, r.inliers, None)
             }
         } else {
+            if subset_lm {
+                optimised.copy_from(&scored[held]);
+            }
             (*h, cost, inl, None)
         };
         let better = match &best {
@@ -240,10 +291,13 @@ pub fn solve_pnp_ransac(
         };
         if better {
             best = Some((cand, cand_cost, cand_inl));
-            best_cut = cand_counts.map(|(_, cut)| cut);
+            if subset_lm {
+                best_under_cut.copy_from(&optimised);
+                best_collected = true;
+            }
             let counted = if p.stop_band_factor > 1.0 {
                 let wide = match cand_counts {
-                    Some((w, _)) => w,
+                    Some(w) => w,
                     None => {
                         msac_cost(model_mm, image_px, camera, &cand, stop_thr2, f64::INFINITY).1
                     }
@@ -270,6 +324,7 @@ pub fn solve_pnp_ransac(
         if c < cost {
             pose = sol.pose;
             cost = c;
+            best_collected = false;
         }
     }
     let _ = cost;
@@ -286,17 +341,20 @@ pub fn solve_pnp_ransac(
             },
         };
         if subset_lm {
-            let count = match best_cut {
-                Some(c) => c,
-                None => refine::count_under(model_mm, image_px, camera, &pose, cut2),
-            };
-            let sub = subset.get_or_insert_with(PointSubset::new).gather(
+            if !best_collected {
+                refine::collect_under(
+                    model_mm,
+                    image_px,
+                    camera,
+                    &pose,
+                    gather2,
+                    &mut best_under_cut,
+                );
+            }
+            let sub = subset.get_or_insert_with(PointSubset::new).fill(
                 model_mm,
                 image_px,
-                camera,
-                &pose,
-                cut2,
-                count,
+                &best_under_cut,
                 p.refine_max_points,
             );
             pose = refine::lm(
@@ -407,23 +465,37 @@ fn has_duplicate(model: &[[f64; 3]], idx: &[usize]) -> bool {
     false
 }
 
+/// [`collinear`] for the tests.
+#[cfg(test)]
+pub(crate) fn collinear_for_tests(model: &[[f64; 3]]) -> bool {
+    collinear(model)
+}
+
 /// Whether all model points lie on one line (second principal variance ~0).
 fn collinear(model: &[[f64; 3]]) -> bool {
+    // One pass: the scatter about the first point, S = Σ d dᵀ - s sᵀ / n with d = x - x₀ and
+    // s = Σ d (shifting by a point of the set keeps the cancellation small; two passes over
+    // the points, mean then scatter, were 3 % of a call at N = 1000).
+    let Some(&x0) = model.first() else {
+        return true;
+    };
     let n = model.len() as f64;
-    let mut c = [0.0; 3];
+    let mut s = [0.0; 3];
+    let mut m = [0.0; 6];
     for x in model {
-        c = linalg::add(c, *x);
+        let d = linalg::sub(*x, x0);
+        s = linalg::add(s, d);
+        m[0] += d[0] * d[0];
+        m[1] += d[0] * d[1];
+        m[2] += d[0] * d[2];
+        m[3] += d[1] * d[1];
+        m[4] += d[1] * d[2];
+        m[5] += d[2] * d[2];
     }
-    c = linalg::scale(c, 1.0 / n);
-    let mut cov = [[0.0; 3]; 3];
-    for x in model {
-        let d = linalg::sub(*x, c);
-        for a in 0..3 {
-            for b in 0..3 {
-                cov[a][b] += d[a] * d[b];
-            }
-        }
-    }
+    let c = |a: usize, b: usize, v: f64| v - s[a] * s[b] / n;
+    let (c00, c01, c02) = (c(0, 0, m[0]), c(0, 1, m[1]), c(0, 2, m[2]));
+    let (c11, c12, c22) = (c(1, 1, m[3]), c(1, 2, m[4]), c(2, 2, m[5]));
+    let cov = [[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]];
     let (ev, _) = linalg::sym_eigen::<3>(&cov, 3);
     !(ev[2] > 0.0) || !(ev[1] > 1e-12 * ev[2])
 }

@@ -92,25 +92,8 @@ pub(crate) fn msac_cost(
     thr2: f64,
     bail: f64,
 ) -> (f64, usize) {
-    let (cost, inl, _) = msac_cost_cut(model, image, k, pose, thr2, thr2, bail);
-    (cost, inl)
-}
-
-/// [`msac_cost`] with the count of the points with r² under `cut2` as well (complete only when
-/// the pass did not stop early, i.e. the cost is at most `bail`).
-#[inline]
-pub(crate) fn msac_cost_cut(
-    model: &[[f64; 3]],
-    image: &[[f64; 2]],
-    k: &CameraIntrinsics,
-    pose: &Pose,
-    thr2: f64,
-    cut2: f64,
-    bail: f64,
-) -> (f64, usize, usize) {
     let mut cost = 0.0;
     let mut inl = 0usize;
-    let mut cut = 0usize;
     for_each_residual(model, image, k, pose, |_, e| {
         if e < thr2 {
             cost += e;
@@ -118,15 +101,48 @@ pub(crate) fn msac_cost_cut(
         } else {
             cost += thr2;
         }
-        cut += (e < cut2) as usize;
         cost <= bail
     });
-    (cost, inl, cut)
+    (cost, inl)
 }
 
-/// MSAC cost (px²) and inlier count of `pose` as [`msac_cost`] (no early exit), with the counts
-/// of the points with r² under `band2` (the adaptive stop's band) and under `cut2` (the final
-/// refinement's cutoff), in the same pass.
+/// [`msac_cost`] that also collects the points with r² under `cut2` into `under_cut` (cleared
+/// first; complete only when the pass did not stop early, i.e. the cost is at most `bail`).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn msac_cost_collect(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    cut2: f64,
+    bail: f64,
+    under_cut: &mut Candidates,
+) -> (f64, usize) {
+    let mut cost = 0.0;
+    let mut inl = 0usize;
+    under_cut.clear();
+    for_each_residual(model, image, k, pose, |i, e| {
+        if e < thr2 {
+            cost += e;
+            inl += 1;
+        } else {
+            cost += thr2;
+        }
+        if e < cut2 {
+            under_cut.offer(i);
+        }
+        cost <= bail
+    });
+    (cost, inl)
+}
+
+/// MSAC cost (px²) and inlier count of `pose` as [`msac_cost`] (no early exit), with the count
+/// of the points with r² under `band2` (the adaptive stop's band), collecting the points with
+/// r² under `cut2` (the final refinement's cutoff) into `under_cut` (cleared first), in the same
+/// pass.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn msac_cost_counts(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
@@ -135,12 +151,13 @@ pub(crate) fn msac_cost_counts(
     thr2: f64,
     band2: f64,
     cut2: f64,
-) -> (f64, usize, usize, usize) {
+    under_cut: &mut Candidates,
+) -> (f64, usize, usize) {
     let mut cost = 0.0;
     let mut inl = 0usize;
     let mut band = 0usize;
-    let mut cut = 0usize;
-    for_each_residual(model, image, k, pose, |_, e| {
+    under_cut.clear();
+    for_each_residual(model, image, k, pose, |i, e| {
         if e < thr2 {
             cost += e;
             inl += 1;
@@ -148,30 +165,108 @@ pub(crate) fn msac_cost_counts(
             cost += thr2;
         }
         band += (e < band2) as usize;
-        cut += (e < cut2) as usize;
+        if e < cut2 {
+            under_cut.offer(i);
+        }
         true
     });
-    (cost, inl, band, cut)
+    (cost, inl, band)
 }
 
-/// Count of the points with r² under `cut2` (px²) under `pose`.
-pub(crate) fn count_under(
+/// Collects the points with r² under `cut2` (px²) under `pose` into `under_cut` (cleared first).
+pub(crate) fn collect_under(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
     k: &CameraIntrinsics,
     pose: &Pose,
     cut2: f64,
-) -> usize {
-    let mut count = 0usize;
-    for_each_residual(model, image, k, pose, |_, e| {
-        count += (e < cut2) as usize;
+    under_cut: &mut Candidates,
+) {
+    under_cut.clear();
+    for_each_residual(model, image, k, pose, |i, e| {
+        if e < cut2 {
+            under_cut.offer(i);
+        }
         true
     });
-    count
 }
 
 /// Largest point subset an LM can be run on (points; 40 bytes each, on the stack).
 pub(crate) const SUBSET_CAP: usize = 256;
+
+/// Indices of an even spread of the points that pass a test, collected during a scoring pass
+/// whose count is not known beforehand: the qualifying points with ordinal (0, 1, 2, ... in
+/// input order) a multiple of `stride` are kept; when [`SUBSET_CAP`] are kept, every other one
+/// is dropped and the stride doubles. So at most [`SUBSET_CAP`] indices, every qualifying point
+/// while there are at most that many, else between half and all of [`SUBSET_CAP`] of them,
+/// evenly spaced. (This replaced a separate gathering pass over all points after the count was
+/// known: two fewer passes per call when the best pose is found at once.)
+#[derive(Clone)]
+pub(crate) struct Candidates {
+    idx: [u32; SUBSET_CAP],
+    len: usize,
+    stride: usize,
+    seen: usize,
+}
+
+impl Candidates {
+    /// None collected.
+    pub(crate) const fn new() -> Self {
+        Self {
+            idx: [0; SUBSET_CAP],
+            len: 0,
+            stride: 1,
+            seen: 0,
+        }
+    }
+
+    /// Forgets what was collected.
+    #[inline]
+    pub(crate) fn clear(&mut self) {
+        self.len = 0;
+        self.stride = 1;
+        self.seen = 0;
+    }
+
+    /// The next qualifying point (index `i` < 2³², ensured by the callers).
+    #[inline(always)]
+    fn offer(&mut self, i: usize) {
+        if self.seen & (self.stride - 1) == 0 {
+            if self.len == SUBSET_CAP {
+                // Keep the ordinals that are multiples of twice the stride (even positions).
+                for p in 0..SUBSET_CAP / 2 {
+                    self.idx[p] = self.idx[2 * p];
+                }
+                self.len = SUBSET_CAP / 2;
+                self.stride *= 2;
+            }
+            if self.seen & (self.stride - 1) == 0 {
+                self.idx[self.len] = i as u32;
+                self.len += 1;
+            }
+        }
+        self.seen += 1;
+    }
+
+    /// [`Candidates::offer`] for the tests.
+    #[cfg(test)]
+    pub(crate) fn offer_for_tests(&mut self, i: usize) {
+        self.offer(i);
+    }
+
+    /// The collected indices, in input order.
+    pub(crate) fn indices(&self) -> &[u32] {
+        &self.idx[..self.len]
+    }
+
+    /// Copies what `other` collected.
+    pub(crate) fn copy_from(&mut self, other: &Candidates) {
+        self.idx[..other.len].copy_from_slice(&other.idx[..other.len]);
+        self.len = other.len;
+        self.stride = other.stride;
+        self.seen = other.seen;
+    }
+}
 
 /// A subset of the points that a pose explains, spread evenly over the input order: the local
 /// optimisation and the final refinement run their LM steps on it, so that a step visits at most
@@ -184,7 +279,7 @@ pub(crate) struct PointSubset {
 }
 
 impl PointSubset {
-    /// An empty subset (the buffer is zeroed once; refill it with [`PointSubset::gather`]).
+    /// An empty subset (the buffer is zeroed once; refill it with [`PointSubset::fill`]).
     pub(crate) fn new() -> Self {
         Self {
             model: [[0.0; 3]; SUBSET_CAP],
@@ -193,42 +288,35 @@ impl PointSubset {
         }
     }
 
-    /// Refills the subset with `min(count, max)` of the `count` points with r² < `cut2` under
-    /// `pose` (`max` is clamped to 1..=[`SUBSET_CAP`]): qualifying point j is taken when
-    /// ⌊(j + 1)·max / count⌋ steps past ⌊j·max / count⌋ (every one when count <= max), an even
-    /// spread with no randomness. `count` must be the number of qualifying points (from a pass
-    /// with the same arithmetic: [`msac_cost_counts`], [`count_under`]).
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn gather(
+    /// Refills the subset with `min(c, max)` of the `c` collected points of `from` (`max` is
+    /// clamped to 1..=[`SUBSET_CAP`]): collected point j is taken when ⌊(j + 1)·max / c⌋ steps
+    /// past ⌊j·max / c⌋ (every one when c <= max), an even spread with no randomness.
+    pub(crate) fn fill(
         &mut self,
         model: &[[f64; 3]],
         image: &[[f64; 2]],
-        k: &CameraIntrinsics,
-        pose: &Pose,
-        cut2: f64,
-        count: usize,
+        from: &Candidates,
         max: usize,
     ) -> &Self {
         let max = max.clamp(1, SUBSET_CAP);
         let s = self;
         s.len = 0;
-        let count = count.max(max);
-        // (j·max) mod count for the j-th qualifying point: it is taken when adding max wraps
+        let count = from.len.max(max);
+        // (j·max) mod count for the j-th collected point: it is taken when adding max wraps
         let mut acc = 0usize;
-        for_each_residual(model, image, k, pose, |i, e| {
-            if e < cut2 {
-                acc += max;
-                if acc >= count {
-                    acc -= count;
-                    if s.len < max {
-                        s.model[s.len] = model[i];
-                        s.image[s.len] = image[i];
-                        s.len += 1;
-                    }
+        for &i in from.indices() {
+            acc += max;
+            if acc >= count {
+                acc -= count;
+                if let (Some(m), Some(u)) = (model.get(i as usize), image.get(i as usize))
+                    && s.len < max
+                {
+                    s.model[s.len] = *m;
+                    s.image[s.len] = *u;
+                    s.len += 1;
                 }
             }
-            true
-        });
+        }
         s
     }
 

@@ -707,3 +707,76 @@ fn refinement_on_a_point_subset_stays_accurate() {
         assert!(b.inliers > 600, "rep {rep}: {} inliers", b.inliers);
     }
 }
+
+#[test]
+fn collinear_points_far_from_the_origin_are_degenerate_and_thin_sets_are_not() {
+    let p = RansacParams::default();
+    let uv: Vec<[f64; 2]> = (0..1000)
+        .map(|i| [300.0 + (i % 37) as f64, 200.0 + (i % 11) as f64])
+        .collect();
+    // 1000 points on a line through (5 m, -3 m, 8 m), spread over 120 mm.
+    let line: Vec<[f64; 3]> = (0..1000)
+        .map(|i| {
+            let l = 0.12 * i as f64;
+            [5000.0 + 0.6 * l, -3000.0 + 0.8 * l, 8000.0 + 0.0 * l]
+        })
+        .collect();
+    assert_eq!(
+        solve_pnp_ransac(&line, &uv, &K, &p, None),
+        Err(PnpError::Degenerate)
+    );
+    // The same line with every other point 0.01 mm off it: a thin set, not a line.
+    let thin: Vec<[f64; 3]> = line
+        .iter()
+        .enumerate()
+        .map(|(i, x)| [x[0], x[1], x[2] + if i % 2 == 0 { 0.01 } else { 0.0 }])
+        .collect();
+    assert!(!ransac::collinear_for_tests(&thin));
+    assert!(ransac::collinear_for_tests(&line));
+}
+
+#[test]
+fn scoring_passes_collect_an_even_spread_of_the_qualifying_points() {
+    use refine::{Candidates, PointSubset, SUBSET_CAP};
+    for count in [
+        0usize, 1, 79, 80, 81, 255, 256, 257, 511, 512, 513, 1000, 5000,
+    ] {
+        let mut c = Candidates::new();
+        // Points 0, 3, 6, ... qualify; the others are never offered (as in the passes).
+        for j in 0..count {
+            c.offer_for_tests(3 * j);
+        }
+        let got = c.indices();
+        if count <= SUBSET_CAP {
+            let all: Vec<u32> = (0..count).map(|j| 3 * j as u32).collect();
+            assert_eq!(got, &all[..], "count {count}");
+        } else {
+            // Every stride-th qualifying point from the first, stride a power of two.
+            assert!(got.len() > SUBSET_CAP / 2 && got.len() <= SUBSET_CAP);
+            let stride = (got[1] - got[0]) / 3;
+            assert!(stride.is_power_of_two());
+            for (p, &i) in got.iter().enumerate() {
+                assert_eq!(i, 3 * stride * p as u32, "count {count}");
+            }
+            assert_eq!(got.len() as u32, (count as u32).div_ceil(stride));
+        }
+        // The subset: min(len, max) of the collected points, spread evenly (the j-th taken
+        // when floor((j + 1) max / len) steps).
+        let model: Vec<[f64; 3]> = (0..3 * count.max(1))
+            .map(|i| [i as f64, 0.0, 0.0])
+            .collect();
+        let image: Vec<[f64; 2]> = (0..3 * count.max(1)).map(|i| [i as f64, 1.0]).collect();
+        let mut sub = PointSubset::new();
+        let max = 80;
+        let s = sub.fill(&model, &image, &c, max);
+        let len = got.len();
+        let expect: Vec<f64> = (0..len)
+            .filter(|&j| len <= max || ((j + 1) * max) / len > (j * max) / len)
+            .map(|j| got[j] as f64)
+            .collect();
+        assert_eq!(s.model().len(), len.min(max), "count {count}");
+        let xs: Vec<f64> = s.model().iter().map(|m| m[0]).collect();
+        assert_eq!(xs, expect, "count {count}");
+        assert!(s.image().iter().zip(s.model()).all(|(u, m)| u[0] == m[0]));
+    }
+}
