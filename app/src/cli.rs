@@ -144,8 +144,9 @@ pub struct BenchArgs {
     /// Timed frames.
     #[arg(long, default_value_t = 100)]
     pub frames: usize,
-    /// Untimed warm-up frames.
-    #[arg(long, default_value_t = 3)]
+    /// Untimed warm-up frames, run by each worker on its own thread before the clock starts (a
+    /// thread's first frames are slower: tract's scratch buffers, the thread's malloc arena).
+    #[arg(long, default_value_t = 10)]
     pub warmup: usize,
     /// Camera (default: LM-O's).
     #[arg(long, value_name = "FILE")]
@@ -158,6 +159,10 @@ pub struct BenchArgs {
     /// at a time.
     #[arg(long, default_value_t = 1)]
     pub workers: usize,
+    /// Also write every timed frame's times here (CSV: frame, total_ms, cpu_ms, then one column
+    /// per stage in ms), to see where and when the slow frames happen.
+    #[arg(long, value_name = "FILE")]
+    pub frames_csv: Option<PathBuf>,
 }
 
 /// Runs one shared subcommand with `provider`'s backend.

@@ -308,7 +308,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// One bench worker's timed frames: total latency (ms), the worker thread's CPU time over the
 /// frame (ms, where the platform has a thread CPU clock) and the per-stage times of each.
-type WorkerFrames = Vec<(f64, Option<f64>, sccn_core::estimator::StageTimings)>;
+type WorkerFrames = Vec<(usize, f64, Option<f64>, sccn_core::estimator::StageTimings)>;
 
 /// Off-CPU time (wall - thread CPU, ms) from which a bench frame counts as preempted.
 const PREEMPTED_MS: f64 = 1.0;
@@ -340,20 +340,31 @@ where
     let objects = a.objects.as_deref();
     let noop = &mut sccn_core::estimator::NoObserver;
     let reference = sessions[0].run_core(&rgb, &camera, objects, noop)?;
-    for session in sessions.iter_mut() {
-        for _ in 0..a.warmup {
-            session.run_core(&rgb, &camera, objects, noop)?;
-        }
-    }
     let next = AtomicUsize::new(0);
+    // Each worker warms up on its own thread: a frame's first runs on a new thread are slow
+    // (tract's per-thread scratch buffers and the thread's malloc arena are made then; warming
+    // up on the main thread left the first timed frame at 1.6x the median, the run's maximum).
+    // The clock starts when every worker is warm.
+    let ready = std::sync::Barrier::new(a.workers + 1);
     let (rgb_ref, camera_ref, reference_ref, next_ref) = (&rgb, &camera, &reference, &next);
-    let t_all = Instant::now();
+    let ready_ref = &ready;
+    let mut t_all = Instant::now();
     let outcomes: Vec<anyhow::Result<WorkerFrames>> = std::thread::scope(|scope| {
         let handles: Vec<_> = sessions
             .iter_mut()
             .map(|session| {
                 scope.spawn(move || -> anyhow::Result<WorkerFrames> {
                     let noop = &mut sccn_core::estimator::NoObserver;
+                    let mut warm = Ok(());
+                    for _ in 0..a.warmup {
+                        if let Err(e) = session.run_core(rgb_ref, camera_ref, objects, noop) {
+                            warm = Err(e);
+                            break;
+                        }
+                    }
+                    // Reached on every path, so that no thread waits for ever.
+                    ready_ref.wait();
+                    warm?;
                     let mut out = Vec::new();
                     loop {
                         let i = next_ref.fetch_add(1, Ordering::Relaxed);
@@ -371,11 +382,13 @@ where
                         if r.detections != reference_ref.detections {
                             bail!("frame {i}: the detections differ from the warm-up frame's");
                         }
-                        out.push((ms, cpu, r.timings));
+                        out.push((i, ms, cpu, r.timings));
                     }
                 })
             })
             .collect();
+        ready_ref.wait();
+        t_all = Instant::now();
         handles
             .into_iter()
             .map(|h| {
@@ -390,8 +403,10 @@ where
         .collect();
     let mut total = Vec::with_capacity(a.frames);
     let mut wall_cpu = Vec::with_capacity(a.frames);
+    let mut rows: WorkerFrames = Vec::with_capacity(a.frames);
     for outcome in outcomes {
-        for (ms, cpu, timings) in outcome? {
+        for (i, ms, cpu, timings) in outcome? {
+            rows.push((i, ms, cpu, timings));
             total.push(ms);
             if let Some(c) = cpu {
                 wall_cpu.push((ms, c));
@@ -400,6 +415,27 @@ where
                 per_stage[s as usize].push(timings.get(s) as f64 / 1e6);
             }
         }
+    }
+    if let Some(path) = &a.frames_csv {
+        rows.sort_by_key(|r| r.0);
+        let mut csv = String::from("frame,total_ms,cpu_ms");
+        for s in Stage::ALL {
+            csv.push(',');
+            csv.push_str(s.name());
+            csv.push_str("_ms");
+        }
+        csv.push('\n');
+        for (i, ms, cpu, timings) in &rows {
+            csv.push_str(&format!("{i},{ms:.4},"));
+            if let Some(c) = cpu {
+                csv.push_str(&format!("{c:.4}"));
+            }
+            for s in Stage::ALL {
+                csv.push_str(&format!(",{:.4}", timings.get(s) as f64 / 1e6));
+            }
+            csv.push('\n');
+        }
+        std::fs::write(path, csv).with_context(|| format!("cannot write {}", path.display()))?;
     }
     say!(
         "{} frames of {} ({}x{}), {} detections per frame, {} worker{}, {}",

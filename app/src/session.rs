@@ -315,6 +315,11 @@ impl<P: BackendProvider> Session<P> {
     }
 
     /// Runs the core pipeline on one frame, with an observer of the intermediate stages.
+    ///
+    /// For a latency-bound loop, run a few frames first on the thread that will run the stream:
+    /// a thread's first frames are slower (the backend's per-thread scratch buffers and the
+    /// thread's malloc arena are made then; the first timed frame of `sccn bench` was 1.6x the
+    /// median when it warmed up on another thread).
     pub fn run_core<O: StageObserver>(
         &mut self,
         rgb: &RgbImage,

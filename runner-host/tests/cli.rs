@@ -206,6 +206,67 @@ fn bench_prints_a_percentile_table() {
 }
 
 #[test]
+fn bench_writes_every_frame_to_the_frames_csv() {
+    // Two workers (each warmed up on its own thread, here with no warm-up at all): the CSV
+    // holds every timed frame once, in frame order, and its stage times add up to at most the
+    // frame's total.
+    let d = tmp("bench-csv");
+    let csv = d.join("frames.csv");
+    let o = sccn(&[
+        "--threads",
+        "1",
+        "bench",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--frames",
+        "5",
+        "--warmup",
+        "0",
+        "--workers",
+        "2",
+        "--frames-csv",
+        csv.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}\n{err}");
+    let body = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = body.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(&header[..3], &["frame", "total_ms", "cpu_ms"]);
+    assert!(
+        header.contains(&"seg_net_ms") && header.contains(&"pose_ms"),
+        "{header:?}"
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 5);
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r.len(), header.len());
+        assert_eq!(r[0], i as f64);
+        let stages: f64 = r[3..].iter().sum();
+        assert!(r[1] > 0.0 && stages <= r[1] * 1.001 + 0.01, "{r:?}");
+    }
+    // An unwritable path is an error, after the run, naming the file.
+    let o = sccn(&[
+        "bench",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--frames",
+        "1",
+        "--frames-csv",
+        "/nonexistent-dir/frames.csv",
+    ]);
+    let (_, err) = text(&o);
+    assert!(!o.status.success());
+    assert!(err.contains("/nonexistent-dir/frames.csv"), "{err}");
+}
+
+#[test]
 fn bench_with_two_workers_reports_the_stream_throughput() {
     // Two sessions run frames from one queue; each frame is checked against the warm-up
     // frame's detections inside the bench (a mismatch fails the run).
