@@ -289,12 +289,24 @@ const DROPPED_VERTEX: ScreenVertex = ScreenVertex {
 pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
     let (w, h) = (camera.width, camera.height);
     let n = w * h;
+    // Buffers of a recycled frame (warm memory, no page faults): 1/z and items are reset; faces
+    // are read only where an item is set, which writes the face too, so they are not cleared.
+    let (mut inv_z, mut item, mut face) =
+        FRAME_BUFFERS.with(|b| std::mem::take(&mut *b.borrow_mut()));
+    inv_z.clear();
+    inv_z.resize(n, 0.0);
+    item.clear();
+    item.resize(n, NO_ITEM);
+    if face.len() != n {
+        face.clear();
+        face.resize(n, 0);
+    }
     let mut frame = Frame {
         width: w,
         height: h,
-        inv_z: vec![0.0; n],
-        item: vec![NO_ITEM; n],
-        face: vec![0; n],
+        inv_z,
+        item,
+        face,
         cam_vertices: Vec::with_capacity(items.len()),
         silhouettes: Vec::with_capacity(items.len()),
     };
@@ -368,7 +380,19 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
     frame
 }
 
+impl Frame {
+    /// Hands the frame's per-pixel buffers back to this thread's [`rasterize`], which reuses
+    /// them for its next frame (optional: without it the next frame allocates afresh).
+    pub fn recycle(self) {
+        FRAME_BUFFERS.with(|b| *b.borrow_mut() = (self.inv_z, self.item, self.face));
+    }
+}
+
 thread_local! {
+    /// Per-pixel buffers of a recycled [`Frame`] (1/z, item, face), reused per thread.
+    #[allow(clippy::type_complexity)]
+    static FRAME_BUFFERS: std::cell::RefCell<(Vec<f32>, Vec<u16>, Vec<u32>)> =
+        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
     /// The all-zero 3x silhouette canvas of [`rasterize`], reused per thread.
     static CANVAS: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per-item scratch of [`rasterize`] (screen vertices, their 1/z, kept faces), reused per
@@ -423,8 +447,11 @@ fn raster_faces<const SIL: bool>(
     let vertex = |k: u32| *screen.get(k as usize).unwrap_or(&DROPPED_VERTEX);
     // Pass 1 (branch-free). Wrapping arithmetic: with a dropped vertex the numbers are garbage
     // (and the face is not kept); with usable ones nothing overflows (|x|, |y| < 2^28).
-    kept.clear();
-    kept.resize(mesh.faces.len(), 0);
+    // The list is written at `nk` for every face and kept or not: it only grows (never cleared
+    // or shortened, so its memory is not zeroed again per item).
+    if kept.len() < mesh.faces.len() {
+        kept.resize(mesh.faces.len(), 0);
+    }
     let mut nk = 0usize;
     for (fi, f) in mesh.faces.iter().enumerate() {
         let (s0, s1, s2) = (vertex(f[0]), vertex(f[1]), vertex(f[2]));
@@ -444,10 +471,9 @@ fn raster_faces<const SIL: bool>(
         }
         nk += usize::from(keep);
     }
-    kept.truncate(nk);
     // Pass 2: the listed faces, in order.
     let mut touched = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
-    for &fi in kept.iter() {
+    for &fi in kept.get(..nk).unwrap_or_default() {
         let Some(f) = mesh.faces.get(fi as usize) else {
             continue;
         };

@@ -638,14 +638,20 @@ fn normal_quantiles() -> &'static [f32; 256] {
     &TABLE
 }
 
-/// Fills `out` with `sigma` x unit normal noise, eight samples per generator draw, in order.
+/// The noise table scaled by `sigma` (the products [`fill_normal`] looks up: one multiply per
+/// entry per image instead of one per sample, the same values).
+fn scaled_normal_table(sigma: f32) -> [f32; 256] {
+    normal_quantiles().map(|t| sigma * t)
+}
+
+/// Fills `out` with noise from `table` (a [`scaled_normal_table`]), eight samples per generator
+/// draw, in order.
 #[inline]
-fn fill_normal(rng: &mut Rng, sigma: f32, out: &mut [f32]) {
-    let table = normal_quantiles();
+fn fill_normal(rng: &mut Rng, table: &[f32; 256], out: &mut [f32]) {
     for block in out.chunks_mut(8) {
         let bytes = rng.next_u64().to_le_bytes();
         for (z, &b) in block.iter_mut().zip(&bytes) {
-            *z = sigma * table[usize::from(b)];
+            *z = table[usize::from(b)];
         }
     }
 }
@@ -953,7 +959,8 @@ pub fn render_image(
             occluders.push(Occluder { poly, fill });
         }
     }
-    let mut occluded = vec![false; n];
+    // An occluded pixel shows no surface: its item is cleared (the frame's items are read only
+    // by the shading below; a separate occlusion map cost a 0.3 MB buffer and a test per pixel).
     for occ in &occluders {
         let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
         for p in &occ.poly {
@@ -975,7 +982,7 @@ pub fn render_image(
                     continue;
                 }
                 let i = v * w + u;
-                occluded[i] = true;
+                frame.item[i] = NO_ITEM;
                 let c = match occ.fill {
                     OccluderFill::Photo { index, dx, dy } => {
                         let ph = &assets.photos[index];
@@ -1034,7 +1041,7 @@ pub fn render_image(
     for (v, &ry) in ray_y.iter().enumerate() {
         for (u, &rx) in ray_x.iter().enumerate() {
             let i = v * w + u;
-            if frame.item[i] == NO_ITEM || occluded[i] {
+            if frame.item[i] == NO_ITEM {
                 continue;
             }
             let Some(fr) = frame.fragment_on_ray(&items, i, [rx, ry, 1.0]) else {
@@ -1096,12 +1103,16 @@ pub fn render_image(
     } else {
         0.0
     };
-    // Per channel (x g - 127.5) c + 127.5 + b, pixel by pixel. (A 12-lane channel pattern was
-    // tried: LLVM then vectorises across blocks with strided shuffles, more instructions.)
+    // Per channel (x g - 127.5) c + 127.5 + b. The gains are laid out as the samples of 512
+    // interleaved pixels, so that the pass is one plain loop over two arrays, which vectorises
+    // (per pixel with the channel index it did not: 3.3 M instructions per image; a 12-lane
+    // channel pattern was vectorised across blocks with strided shuffles, more still). Slices
+    // start at a pixel and chunks hold whole pixels, so the pattern starts at red in each.
+    let gain_pattern: [f32; 1536] = core::array::from_fn(|i| gains[i % 3]);
     let white_balance = |px: &mut [f32]| {
-        for p in px.chunks_exact_mut(3) {
-            for (ch, x) in p.iter_mut().enumerate() {
-                *x = (*x * gains[ch] - 127.5) * contrast + 127.5 + brightness;
+        for chunk in px.chunks_mut(gain_pattern.len()) {
+            for (x, &g) in chunk.iter_mut().zip(&gain_pattern) {
+                *x = (*x * g - 127.5) * contrast + 127.5 + brightness;
             }
         }
     };
@@ -1114,6 +1125,7 @@ pub fn render_image(
     let wb = blur.is_none();
     // Quantisation rounds half up; out-of-range values saturate.
     let mut nz = [0.0f32; 1536];
+    let noise_table = scaled_normal_table(noise);
     for src in img.chunks_mut(nz.len()) {
         if wb {
             // Chunks hold whole pixels (1536 = 3 x 512), so the pattern starts at red.
@@ -1123,7 +1135,7 @@ pub fn render_image(
             // One noise sample per channel in pixel order (the generator is sequential), then
             // added and quantised in a separate, vectorisable loop.
             let len = src.len().min(nz.len());
-            fill_normal(&mut rng, noise, &mut nz[..len]);
+            fill_normal(&mut rng, &noise_table, &mut nz[..len]);
             rgb.extend(src.iter().zip(&nz).map(|(&x, &z)| quantize(x + z + 0.5)));
         } else {
             rgb.extend(src.iter().map(|&x| quantize(x + 0.5)));
@@ -1168,6 +1180,7 @@ pub fn render_image(
         });
     }
     instances.sort_by_key(|g| g.obj_id);
+    frame.recycle();
     Ok(RenderedImage {
         width: w,
         height: h,
@@ -1234,7 +1247,7 @@ mod tests {
         let mut a = Rng::new(3);
         let mut b = a.clone();
         let mut z = [0.0f32; 11];
-        fill_normal(&mut a, 2.0, &mut z);
+        fill_normal(&mut a, &scaled_normal_table(2.0), &mut z);
         let (d0, d1) = (b.next_u64().to_le_bytes(), b.next_u64().to_le_bytes());
         for (k, &zk) in z.iter().enumerate() {
             let byte = if k < 8 { d0[k] } else { d1[k - 8] };
