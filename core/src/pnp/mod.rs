@@ -9,7 +9,8 @@
 //!
 //! Everything is f64, allocation-free (no buffer grows with N: EPnP accumulates MᵀM in one pass,
 //! inlier sets are re-derived from a pose instead of being stored, LM subsets live in a fixed
-//! stack buffer of at most 256 points) and deterministic: the PRNG is
+//! stack buffer of at most 256 points, about 14 KB of stack in all with the index lists the
+//! scoring passes collect them into) and deterministic: the PRNG is
 //! splitmix64 seeded from [`RansacParams::seed`], the maths is plain f64 with `libm`, and all
 //! loops run in a fixed order, so the same input gives the same bits on every machine.
 //!

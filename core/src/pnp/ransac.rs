@@ -23,12 +23,13 @@ use super::{
 };
 
 /// The final refinement's LM subset is gathered from the points within this multiple of its
-/// loss cutoff (the local optimisation's, truncated at the threshold, from within the cutoff,
-/// 3x): slack for the points that the refined pose comes to explain. Gathered only under the
-/// cutoff, a start pose off by a few px at 2 px of noise kept out the points it explained worst
-/// and converged to the subset's biased optimum (one case of the N=500 / 0 % cell, ADD 0.18 of
-/// the diameter); at 2x, the reference cases gained two such cases and lost two that sit at the
-/// 0.1-diameter line (benches/README.md, session 11).
+/// loss cutoff (3x the threshold), as the local optimisation's (loss truncated at the
+/// threshold) is gathered from within that cutoff: slack for the points that the refined pose
+/// comes to explain. Gathered only under the cutoff, a start pose off by a few px at 2 px of
+/// noise kept out the points it explained worst and converged to the subset's biased optimum
+/// (one case of the N=500 / 0 % cell, ADD 0.18 of the diameter); at 2x, the reference cases
+/// gained two such cases and lost two that sit at the 0.1-diameter line (benches/README.md,
+/// session 11).
 const GATHER_FACTOR: f64 = 2.0;
 
 /// Largest supported sample.
@@ -265,6 +266,7 @@ pub fn solve_pnp_ransac(
                     (r.pose, c, i, Some(wide))
                 } else {
                     // the subset's optimum explains all points worse than the sample's pose did
+                    // (the final subset then comes from the sample's points within the cutoff)
                     optimised.copy_from(&scored[held]);
                     (*h, cost, inl, None)
                 }
