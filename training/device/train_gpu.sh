@@ -8,7 +8,8 @@
 #   3. export the package (fp32 + int8, manifest, generated model card) and the two training logs
 #      to $OUT/lmo (8 files: what the device tool brings back).
 # Usage: bash training/device/train_gpu.sh [MINUTES]   (default 6)
-# Dry run on a CPU machine: SCENES=1 PER_SCENE=8 TEST_PER_SCENE=4 WORKERS=1 BATCH=4 bash ... 0.2
+# Dry run on a CPU machine (a few minutes): SCENES=1 PER_SCENE=8 TEST_PER_SCENE=4 WORKERS=1 BATCH=4 \
+#   SEG_EPOCH=16 CC_EPOCH=16 bash ... 0.2
 set -euo pipefail
 minutes="${1:-6}"
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
