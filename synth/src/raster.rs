@@ -349,6 +349,9 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
             };
             if usable { sv } else { DROPPED_VERTEX }
         }));
+        // The sentinel for vertex indices past the list (a mesh with bad indices drops those
+        // faces instead of reading out of bounds).
+        screen.push(DROPPED_VERTEX);
         inv_z.clear();
         inv_z.extend(cam.iter().map(|c| (1.0 / c[2]) as f32));
         let raster = if it.silhouette {
@@ -419,6 +422,52 @@ fn pixel_box(
     (u0.max(rx0), v0.max(ry0), u1.min(rx1 - 1), v1.min(ry1 - 1))
 }
 
+/// Faces per block of the culling pass.
+const CULL_BLOCK: usize = 256;
+
+crate::cpu::avx2_or_baseline! {
+    /// Whether each face can cover a pixel centre: its vertices usable, non-degenerate,
+    /// front-facing (or two-sided), a non-empty pixel box in `region`. Branch-free, in i32 but
+    /// for the area (exact for usable vertices, |x|, |y| < 2^28 in 1/256 px: their differences
+    /// fit in i32 and the products in i64; with a dropped vertex the numbers are garbage and the
+    /// face is not kept). A vertex index past the screen list reads its last entry, the dropped
+    /// sentinel that [`rasterize`] appends.
+    fn face_flags(
+        faces: &[[u32; 3]],
+        screen: &[ScreenVertex],
+        cull_back_faces: bool,
+        region: (i32, i32, i32, i32),
+        out: &mut [bool],
+    ) {
+        let (rx0, ry0, rx1, ry1) = region;
+        let last = screen.len().saturating_sub(1);
+        let Some(&sentinel) = screen.get(last) else {
+            out.iter_mut().for_each(|o| *o = false);
+            return;
+        };
+        let vertex = |k: u32| *screen.get((k as usize).min(last)).unwrap_or(&sentinel);
+        for (f, o) in faces.iter().zip(out.iter_mut()) {
+            let (s0, s1, s2) = (vertex(f[0]), vertex(f[1]), vertex(f[2]));
+            let usable = (s0.x != DROPPED) & (s1.x != DROPPED) & (s2.x != DROPPED);
+            let (dx1, dy1) = (s1.x.wrapping_sub(s0.x), s1.y.wrapping_sub(s0.y));
+            let (dx2, dy2) = (s2.x.wrapping_sub(s0.x), s2.y.wrapping_sub(s0.y));
+            let area = i64::from(dx1) * i64::from(dy2) - i64::from(dx2) * i64::from(dy1);
+            // With y down, a counter-clockwise (outward) face seen from the front has area < 0.
+            let facing = (area < 0) | (!cull_back_faces & (area != 0));
+            // `pixel_box` in i32: the centres u * 256 + 128 within [min x, max x].
+            let (minx, maxx) = (s0.x.min(s1.x).min(s2.x), s0.x.max(s1.x).max(s2.x));
+            let (miny, maxy) = (s0.y.min(s1.y).min(s2.y), s0.y.max(s1.y).max(s2.y));
+            let half = HALF as i32;
+            let step = (1i32 << SUBPIXEL_BITS) - 1;
+            let u0 = (minx.wrapping_sub(half).wrapping_add(step) >> SUBPIXEL_BITS).max(rx0);
+            let u1 = (maxx.wrapping_sub(half) >> SUBPIXEL_BITS).min(rx1 - 1);
+            let v0 = (miny.wrapping_sub(half).wrapping_add(step) >> SUBPIXEL_BITS).max(ry0);
+            let v1 = (maxy.wrapping_sub(half) >> SUBPIXEL_BITS).min(ry1 - 1);
+            *o = usable & facing & (u0 <= u1) & (v0 <= v1);
+        }
+    }
+}
+
 /// Rasterises the faces of one item into the frame (and, with `SIL`, its silhouette into the
 /// 3x canvas). Returns the box (u0, v0, u1, v1) of the triangles that covered a pixel.
 ///
@@ -453,23 +502,24 @@ fn raster_faces<const SIL: bool>(
         kept.resize(mesh.faces.len(), 0);
     }
     let mut nk = 0usize;
-    for (fi, f) in mesh.faces.iter().enumerate() {
-        let (s0, s1, s2) = (vertex(f[0]), vertex(f[1]), vertex(f[2]));
-        let usable = (s0.x != DROPPED) & (s1.x != DROPPED) & (s2.x != DROPPED);
-        let (x0, y0) = (i64::from(s0.x), i64::from(s0.y));
-        let (x1, y1) = (i64::from(s1.x), i64::from(s1.y));
-        let (x2, y2) = (i64::from(s2.x), i64::from(s2.y));
-        let area = (x1.wrapping_sub(x0))
-            .wrapping_mul(y2.wrapping_sub(y0))
-            .wrapping_sub((x2.wrapping_sub(x0)).wrapping_mul(y1.wrapping_sub(y0)));
-        // With y down, a counter-clockwise (outward) face seen from the front has area < 0.
-        let facing = (area < 0) | (!mesh.cull_back_faces & (area != 0));
-        let (u0, v0, u1, v1) = pixel_box([(x0, y0), (x1, y1), (x2, y2)], region);
-        let keep = usable & facing & (u0 <= u1) & (v0 <= v1);
-        if let Some(slot) = kept.get_mut(nk) {
-            *slot = fi as u32;
+    // The flags of a block of faces in one loop without a carried dependency (it vectorises,
+    // with AVX2 where the CPU has it), then the block's kept faces appended.
+    let region32 = (
+        region.0 as i32,
+        region.1 as i32,
+        region.2 as i32,
+        region.3 as i32,
+    );
+    let mut flags = [false; CULL_BLOCK];
+    for (b, block) in mesh.faces.chunks(CULL_BLOCK).enumerate() {
+        let flags = &mut flags[..block.len()];
+        face_flags(block, screen, mesh.cull_back_faces, region32, flags);
+        for (j, &keep) in flags.iter().enumerate() {
+            if let Some(slot) = kept.get_mut(nk) {
+                *slot = (b * CULL_BLOCK + j) as u32;
+            }
+            nk += usize::from(keep);
         }
-        nk += usize::from(keep);
     }
     // Pass 2: the listed faces, in order.
     let mut touched = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
@@ -606,6 +656,86 @@ fn collect_silhouette(
 #[allow(clippy::unwrap_used)]
 pub(crate) mod tests {
     use super::*;
+
+    /// The culling flags (i32, vectorised, both CPU paths) against the i64 arithmetic of the
+    /// drawing pass (`pixel_box` and the edge area) on random faces: sub-pixel, large, off the
+    /// region, degenerate, both windings, dropped vertices and indices past the vertex list.
+    #[test]
+    fn culling_flags_match_the_i64_face_tests() {
+        let mut rng = crate::rng::Rng::new(17);
+        let mut screen: Vec<ScreenVertex> = (0..600)
+            .map(|k| {
+                if k % 37 == 0 {
+                    return DROPPED_VERTEX;
+                }
+                // Mostly near the image, some far out (up to 2^27 in 1/256 px).
+                let span = if k % 5 == 0 { 1i64 << 27 } else { 800 * 256 };
+                let c = |r: &mut crate::rng::Rng| (r.below(2 * span as usize) as i64 - span) as i32;
+                ScreenVertex {
+                    x: c(&mut rng),
+                    y: c(&mut rng),
+                }
+            })
+            .collect();
+        // Tiny faces around one vertex (sub-pixel and pixel-sized).
+        for k in 0..200 {
+            let b = screen[(3 * k) % 599];
+            let jitter = |r: &mut crate::rng::Rng| r.below(600) as i32 - 300;
+            if b.x != DROPPED {
+                screen[(3 * k + 1) % 599] = ScreenVertex {
+                    x: b.x + jitter(&mut rng),
+                    y: b.y + jitter(&mut rng),
+                };
+            }
+        }
+        screen.push(DROPPED_VERTEX);
+        let n = screen.len() as u32;
+        let faces: Vec<[u32; 3]> = (0..3000u32)
+            .map(|f| {
+                let v = |r: &mut crate::rng::Rng| r.below(n as usize + 3) as u32;
+                if f % 3 == 0 {
+                    let a = (3 * (f / 3)) % 599;
+                    [a, a + 1, v(&mut rng)]
+                } else if f % 50 == 1 {
+                    [f % 599, f % 599, (f + 1) % 599]
+                } else {
+                    [v(&mut rng), v(&mut rng), v(&mut rng)]
+                }
+            })
+            .collect();
+        let (w, h) = (640i64, 480i64);
+        for region in [(0, 0, w, h), (-w, -h, 2 * w, 2 * h)] {
+            for cull in [true, false] {
+                let r32 = (
+                    region.0 as i32,
+                    region.1 as i32,
+                    region.2 as i32,
+                    region.3 as i32,
+                );
+                for baseline in [false, true] {
+                    crate::cpu::force_baseline(baseline);
+                    let mut got = vec![false; faces.len()];
+                    face_flags(&faces, &screen, cull, r32, &mut got);
+                    crate::cpu::force_baseline(false);
+                    let mut kept = 0;
+                    for (f, &g) in faces.iter().zip(&got) {
+                        let sv = |k: u32| *screen.get(k as usize).unwrap_or(&DROPPED_VERTEX);
+                        let s = [sv(f[0]), sv(f[1]), sv(f[2])];
+                        let usable = s.iter().all(|v| v.x != DROPPED);
+                        let p = s.map(|v| (i64::from(v.x), i64::from(v.y)));
+                        let area = (p[1].0 - p[0].0) * (p[2].1 - p[0].1)
+                            - (p[2].0 - p[0].0) * (p[1].1 - p[0].1);
+                        let facing = area < 0 || (!cull && area != 0);
+                        let (u0, v0, u1, v1) = pixel_box(p, region);
+                        let want = usable && facing && u0 <= u1 && v0 <= v1;
+                        assert_eq!(g, want, "face {f:?} {s:?} region {region:?} cull {cull}");
+                        kept += usize::from(want);
+                    }
+                    assert!(kept > 100, "the faces exercise the kept case ({kept})");
+                }
+            }
+        }
+    }
 
     /// Rotation from Euler angles (radians, Z * Y * X), for test poses.
     pub(crate) fn euler(ax: f64, ay: f64, az: f64) -> [[f64; 3]; 3] {
