@@ -355,16 +355,16 @@ where
             .map(|session| {
                 scope.spawn(move || -> anyhow::Result<WorkerFrames> {
                     let noop = &mut sccn_core::estimator::NoObserver;
-                    let mut warm = Ok(());
-                    for _ in 0..a.warmup {
-                        if let Err(e) = session.run_core(rgb_ref, camera_ref, objects, noop) {
-                            warm = Err(e);
-                            break;
+                    // A panic is caught here too, so that the barrier is reached on every path
+                    // and no thread waits for ever.
+                    let warm = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        for _ in 0..a.warmup {
+                            session.run_core(rgb_ref, camera_ref, objects, noop)?;
                         }
-                    }
-                    // Reached on every path, so that no thread waits for ever.
+                        anyhow::Ok(())
+                    }));
                     ready_ref.wait();
-                    warm?;
+                    warm.unwrap_or_else(|_| Err(anyhow::anyhow!("a bench worker panicked")))?;
                     let mut out = Vec::new();
                     loop {
                         let i = next_ref.fetch_add(1, Ordering::Relaxed);
