@@ -161,7 +161,8 @@ pub struct RansacParams {
     pub confidence: f64,
     /// Hard cap on iterations (>= 1); bounds the worst-case time.
     pub max_iterations: u32,
-    /// Iterations run even when the adaptive stop says fewer suffice.
+    /// Iterations run even when the adaptive stop says fewer suffice (a planar model gets at
+    /// least 3: planar PnP has two minima, and one sample can start in the wrong one).
     pub min_iterations: u32,
     /// PRNG seed: the same seed gives the same bits.
     pub seed: u64,

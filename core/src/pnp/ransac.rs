@@ -32,6 +32,9 @@ use super::{
 /// session 11).
 const GATHER_FACTOR: f64 = 2.0;
 
+/// Samples drawn at least for a planar model (see [`solve_pnp_ransac`]).
+const PLANAR_MIN_ITERATIONS: u32 = 3;
+
 /// Largest supported sample.
 const MAX_SAMPLE: usize = 8;
 /// Attempts to draw one sample of distinct indices before giving up on the iteration.
@@ -125,9 +128,20 @@ pub fn solve_pnp_ransac(
     if n < needed {
         return Err(PnpError::TooFewPoints { needed, got: n });
     }
-    if collinear(model_mm) {
+    let (is_collinear, planar) = collinear_or_planar(model_mm);
+    if is_collinear {
         return Err(PnpError::Degenerate);
     }
+    // A planar model has two minima of the reprojection error (the plane tilted either way
+    // about the line of sight), and on clean data the adaptive stop ends after one sample: when
+    // its minimal pose lay in the other basin the result stayed there (exact data: 7 of 3,000
+    // random planar cases 2e-5 to 2.8 deg off, at 1e-5 to 0.03 px RMS). A few more samples let
+    // one from the right basin beat it; non-planar models are not affected.
+    let min_iterations = if planar {
+        p.min_iterations.max(PLANAR_MIN_ITERATIONS)
+    } else {
+        p.min_iterations
+    };
     let thr2 = p.threshold_px * p.threshold_px;
     let stop_thr = p.threshold_px * p.stop_band_factor;
     let stop_thr2 = stop_thr * stop_thr;
@@ -157,7 +171,7 @@ pub fn solve_pnp_ransac(
     let mut best: Option<(Pose, f64, usize)> = None;
     let mut budget = p.max_iterations;
     let mut iterations = 0u32;
-    while iterations < p.max_iterations && (iterations < budget || iterations < p.min_iterations) {
+    while iterations < p.max_iterations && (iterations < budget || iterations < min_iterations) {
         iterations += 1;
         if !draw_sample(&mut rng, n, s, &mut idx) {
             continue;
@@ -467,19 +481,21 @@ fn has_duplicate(model: &[[f64; 3]], idx: &[usize]) -> bool {
     false
 }
 
-/// [`collinear`] for the tests.
+/// [`collinear_or_planar`]'s first answer, for the tests.
 #[cfg(test)]
 pub(crate) fn collinear_for_tests(model: &[[f64; 3]]) -> bool {
-    collinear(model)
+    collinear_or_planar(model).0
 }
 
-/// Whether all model points lie on one line (second principal variance ~0).
-fn collinear(model: &[[f64; 3]]) -> bool {
+/// Whether all model points lie on one line (second principal variance ~0), and whether on
+/// one plane (the smallest principal variance under 1e-9 of the largest: planar up to rounding,
+/// e.g. under 3 um of spread for a 100 mm object; a thin object is not).
+fn collinear_or_planar(model: &[[f64; 3]]) -> (bool, bool) {
     // One pass: the scatter about the first point, S = Σ d dᵀ - s sᵀ / n with d = x - x₀ and
     // s = Σ d (shifting by a point of the set keeps the cancellation small; two passes over
     // the points, mean then scatter, were 3 % of a call at N = 1000).
     let Some(&x0) = model.first() else {
-        return true;
+        return (true, false);
     };
     let n = model.len() as f64;
     let mut s = [0.0; 3];
@@ -499,5 +515,6 @@ fn collinear(model: &[[f64; 3]]) -> bool {
     let (c11, c12, c22) = (c(1, 1, m[3]), c(1, 2, m[4]), c(2, 2, m[5]));
     let cov = [[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]];
     let (ev, _) = linalg::sym_eigen::<3>(&cov, 3);
-    !(ev[2] > 0.0) || !(ev[1] > 1e-12 * ev[2])
+    let collinear = !(ev[2] > 0.0) || !(ev[1] > 1e-12 * ev[2]);
+    (collinear, !collinear && !(ev[0] > 1e-9 * ev[2]))
 }

@@ -660,3 +660,54 @@ pub(crate) fn gauss_newton_step(
     let step = damped_step(&ev, LAMBDA0)?;
     Some((apply(pose, &step), ev.cost))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The normal equations' gradient Jᵀr is half the derivative of the cost Σ r² (central
+    /// differences along each of the six update parameters), at a pose off the optimum.
+    #[test]
+    fn gradient_matches_finite_differences_of_the_cost() {
+        let k = CameraIntrinsics::new(572.4114, 573.57043, 325.2611, 242.04899);
+        let truth = Pose {
+            rotation: linalg::exp_so3([0.3, -0.5, 0.2]),
+            translation_mm: [20.0, -10.0, 900.0],
+        };
+        let mut model = [[0.0; 3]; 50];
+        let mut image = [[0.0; 2]; 50];
+        for (i, (m, u)) in model.iter_mut().zip(image.iter_mut()).enumerate() {
+            *m = [
+                ((i * 37) % 100) as f64 - 50.0,
+                ((i * 53) % 80) as f64 - 40.0,
+                ((i * 29) % 60) as f64 - 30.0,
+            ];
+            let x = linalg::add(linalg::mat_vec(&truth.rotation, *m), truth.translation_mm);
+            *u = [k.fx * x[0] / x[2] + k.cx, k.fy * x[1] / x[2] + k.cy];
+        }
+        let start = apply(&truth, &[1e-3, -2e-3, 5e-4, 0.5, -0.3, 2.0]);
+        for loss in [
+            Loss::truncated(1e6),
+            Loss {
+                cutoff2: 1e6,
+                cauchy_c2: Some(81.0),
+            },
+        ] {
+            let ev = evaluate::<true>(&model, &image, &k, &start, &loss);
+            for i in 0..6 {
+                let h = if i < 3 { 1e-7 } else { 1e-5 };
+                let mut d = [0.0; 6];
+                d[i] = h;
+                let cp = evaluate::<false>(&model, &image, &k, &apply(&start, &d), &loss).cost;
+                d[i] = -h;
+                let cm = evaluate::<false>(&model, &image, &k, &apply(&start, &d), &loss).cost;
+                let fd = (cp - cm) / (2.0 * h);
+                assert!(
+                    (fd - 2.0 * ev.g[i]).abs() <= 1e-5 * fd.abs().max(1.0),
+                    "parameter {i}: finite difference {fd}, 2 g {}",
+                    2.0 * ev.g[i]
+                );
+            }
+        }
+    }
+}

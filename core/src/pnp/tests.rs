@@ -780,3 +780,32 @@ fn scoring_passes_collect_an_even_spread_of_the_qualifying_points() {
         assert!(s.image().iter().zip(s.model()).all(|(u, m)| u[0] == m[0]));
     }
 }
+
+/// Exact planar data whose first sample's pose lay in the other basin of planar PnP (found by a
+/// scan of 3,000 random planar scenes, and the proptest case of `proptest-regressions`): before
+/// a planar model got a few samples at least, these ended 2e-5 to 2.8 deg off.
+#[test]
+fn exact_planar_data_in_the_other_basin_is_recovered() {
+    let cases: [(u64, usize); 8] = [
+        (293u64.wrapping_mul(0x9e37_79b9_7f4a_7c15), 119),
+        (557u64.wrapping_mul(0x9e37_79b9_7f4a_7c15), 29),
+        (1145u64.wrapping_mul(0x9e37_79b9_7f4a_7c15), 41),
+        (1650u64.wrapping_mul(0x9e37_79b9_7f4a_7c15), 42),
+        (1777u64.wrapping_mul(0x9e37_79b9_7f4a_7c15), 19),
+        (2302u64.wrapping_mul(0x9e37_79b9_7f4a_7c15), 46),
+        (2465u64.wrapping_mul(0x9e37_79b9_7f4a_7c15), 47),
+        (9_264_952_902_408_699_614, 108),
+    ];
+    for (seed, n) in cases {
+        let s = scene(seed, n, 0.0, 0.0, true);
+        let r = solve_pnp_ransac(&s.model, &s.image, &K, &RansacParams::default(), None).unwrap();
+        assert!(
+            rot_err_deg(&r.rotation, &s.pose.rotation) < 1e-5,
+            "seed {seed}: {} deg",
+            rot_err_deg(&r.rotation, &s.pose.rotation)
+        );
+        assert!(trans_err(&r.translation_mm, &s.pose.translation_mm) < 1e-4);
+        assert_eq!(r.inliers, n);
+        assert!(r.iterations >= 3);
+    }
+}
