@@ -80,6 +80,11 @@ fn parse_args() -> Result<Args, String> {
                 params.refine_iterations = val("--refine")?.parse().map_err(|e| format!("{e}"))?
             }
             "--no-refit" => params.epnp_refit = false,
+            "--min-iterations" => {
+                params.min_iterations = val("--min-iterations")?
+                    .parse()
+                    .map_err(|e| format!("{e}"))?
+            }
             "--refine-max-points" => {
                 params.refine_max_points = val("--refine-max-points")?
                     .parse()
