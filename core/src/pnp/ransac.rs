@@ -135,7 +135,7 @@ pub fn solve_pnp_ransac(
     // A planar model has two minima of the reprojection error (the plane tilted either way
     // about the line of sight), and on clean data the adaptive stop ends after one sample: when
     // its minimal pose lay in the other basin the result stayed there (exact data: 7 of 3,000
-    // random planar cases 2e-5 to 2.8 deg off, at 1e-5 to 0.03 px RMS). A few more samples let
+    // random planar cases 2e-5 to 2.8 deg off, at 6e-6 to 0.03 px RMS). A few more samples let
     // one from the right basin beat it; non-planar models are not affected.
     let min_iterations = if planar {
         p.min_iterations.max(PLANAR_MIN_ITERATIONS)
@@ -213,7 +213,7 @@ pub fn solve_pnp_ransac(
         let mut fill = 0usize;
         // The first sample's best pose is always optimised, so its passes collect the points
         // within the cutoff on the way (with no outliers it is the only one; later ones mostly
-        // stop early, and collecting in every pass cost 5-20 % at 40-60 % outliers); later
+        // stop early, and collecting in every pass cost 3-8 % at 40-60 % outliers, N >= 200); later
         // optimised poses collect in a pass of their own.
         let collect = subset_lm && best.is_none();
         for (j, h) in hyps.iter().enumerate() {
