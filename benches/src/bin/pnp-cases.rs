@@ -91,6 +91,8 @@ fn parse_args() -> Result<Args, String> {
                     .map_err(|e| format!("{e}"))?
             }
             "--trace" => trace = true,
+            // the baseline (SSE2) passes on an AVX2 machine: the same results, for timing
+            "--no-avx2" => sccn_core::pnp::cpu::allow_avx2(false),
             "--method" => method = val("--method")?,
             "--n" => {
                 for s in val("--n")?.split(',') {
@@ -112,7 +114,9 @@ fn parse_args() -> Result<Args, String> {
         }
     }
     if pos.len() != 2 {
-        return Err("usage: pnp-cases <cases.bin> <out.csv> [options]".into());
+        return Err(
+            "usage: pnp-cases <cases.bin> <out.csv> [options] (see benches/README.md)".into(),
+        );
     }
     let out = pos.pop().unwrap_or_default();
     let cases = pos.pop().unwrap_or_default();
@@ -257,6 +261,14 @@ fn run() -> Result<(), String> {
         }
     }
     out.flush().map_err(|e| e.to_string())?;
+    println!(
+        "pnp passes: {}",
+        if sccn_core::pnp::cpu::avx2_active() {
+            "AVX2"
+        } else {
+            "baseline (SSE2 / NEON)"
+        }
+    );
     println!("| N | outliers | cases | median CPU us | p99 CPU us | p99/median | ADD-0.1d % |");
     println!("|---|---|---|---|---|---|---|");
     for ((n, r), (mut t, ok, count)) in cells {

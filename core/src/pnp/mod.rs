@@ -22,6 +22,7 @@
 // index loops mirror the matrix formulas they implement.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+pub mod cpu;
 mod epnp;
 mod linalg;
 mod p3p;

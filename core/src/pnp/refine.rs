@@ -51,6 +51,14 @@ fn for_each_residual<F: FnMut(usize, f64) -> bool>(
     pose: &Pose,
     f: F,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if super::cpu::avx2_active() {
+        // SAFETY: the CPU has AVX2 (run-time detection).
+        #[allow(unsafe_code)]
+        unsafe {
+            return normal_eq::avx2::for_each_residual(model, image, k, pose, f);
+        }
+    }
     #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
     {
         // SAFETY: SSE2 / NEON are in the x86_64 / aarch64 baselines; the call is `unsafe` only
@@ -81,13 +89,44 @@ fn for_each_residual_portable<F: FnMut(usize, f64) -> bool>(
     }
 }
 
-/// MSAC cost (px²) and inlier count of `pose`. Stops early, returning a cost above `bail`, as
-/// soon as the partial cost exceeds `bail`.
+/// MSAC cost (px²) and inlier count of `pose`. Stops early, returning a cost above `bail`, once
+/// the partial cost exceeds `bail` (the AVX2 pass tests it every four points: the same
+/// decisions, other partial sums; the inlier count is then partial too).
 ///
 /// (The MSAC term is written out in each scoring pass: a shared helper returning the term and
 /// the inlier flag compiled to slower loops, up to 16 % of a call at 60 % outliers, measured.)
 #[inline]
 pub(crate) fn msac_cost(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    bail: f64,
+) -> (f64, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if super::cpu::avx2_active() {
+        // SAFETY: the CPU has AVX2 (run-time detection).
+        #[allow(unsafe_code)]
+        let (c, i, _) = unsafe {
+            normal_eq::avx2::msac_scores::<false, false>(
+                model,
+                image,
+                k,
+                pose,
+                (thr2, 0.0, 0.0),
+                bail,
+                None,
+            )
+        };
+        return (c, i);
+    }
+    msac_cost_baseline(model, image, k, pose, thr2, bail)
+}
+
+/// [`msac_cost`] on the baseline passes.
+#[inline]
+fn msac_cost_baseline(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
     k: &CameraIntrinsics,
@@ -123,6 +162,39 @@ pub(crate) fn msac_cost_collect(
     bail: f64,
     under_cut: &mut Candidates,
 ) -> (f64, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if super::cpu::avx2_active() {
+        // SAFETY: the CPU has AVX2 (run-time detection).
+        #[allow(unsafe_code)]
+        let (c, i, _) = unsafe {
+            normal_eq::avx2::msac_scores::<false, true>(
+                model,
+                image,
+                k,
+                pose,
+                (thr2, 0.0, cut2),
+                bail,
+                Some(under_cut),
+            )
+        };
+        return (c, i);
+    }
+    msac_cost_collect_baseline(model, image, k, pose, thr2, cut2, bail, under_cut)
+}
+
+/// [`msac_cost_collect`] on the baseline passes.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn msac_cost_collect_baseline(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    cut2: f64,
+    bail: f64,
+    under_cut: &mut Candidates,
+) -> (f64, usize) {
     let mut cost = 0.0;
     let mut inl = 0usize;
     under_cut.clear();
@@ -147,6 +219,38 @@ pub(crate) fn msac_cost_collect(
 /// pass.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn msac_cost_counts(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    band2: f64,
+    cut2: f64,
+    under_cut: &mut Candidates,
+) -> (f64, usize, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if super::cpu::avx2_active() {
+        // SAFETY: the CPU has AVX2 (run-time detection).
+        #[allow(unsafe_code)]
+        return unsafe {
+            normal_eq::avx2::msac_scores::<true, true>(
+                model,
+                image,
+                k,
+                pose,
+                (thr2, band2, cut2),
+                f64::INFINITY,
+                Some(under_cut),
+            )
+        };
+    }
+    msac_cost_counts_baseline(model, image, k, pose, thr2, band2, cut2, under_cut)
+}
+
+/// [`msac_cost_counts`] on the baseline passes.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn msac_cost_counts_baseline(
     model: &[[f64; 3]],
     image: &[[f64; 2]],
     k: &CameraIntrinsics,
@@ -363,35 +467,61 @@ impl Loss {
     }
 }
 
-/// Factors of (1 + r²/c²) multiplied before one logarithm is taken: each is at most
-/// 1 + cutoff²/c² (10 with the defaults), so 16 of them stay far inside f64's range, and the
-/// Cauchy cost costs one `log` per 16 points instead of one `log1p` per point (that was 15% of a
-/// RANSAC call at N = 1000).
-const LOG_CHUNK: u32 = 16;
+/// The Cauchy cost Σ c²·ln(1 + rᵢ²/c²) is taken as c²·ln Π(1 + rᵢ²/c²): the factors are
+/// multiplied and the product's binary exponent is moved into an integer whenever it passes
+/// 2^RENORM_EXP (an exact scaling by a power of two), so a pass takes one `log` at the end instead
+/// of one `log1p` per point (that was 15 % of a RANSAC call at N = 1000) or one `log` per 16
+/// points (5-7 % at N = 1000, session 12). A factor is at most 1 + cutoff²/c²; where that could
+/// pass 2^MAX_FACTOR_EXP (c far below the cutoff) each point takes its own `log1p`.
+const RENORM_EXP: i64 = 512;
+/// Largest binary exponent of one factor for the product form (see [`RENORM_EXP`]): a product
+/// under 2^RENORM_EXP times such a factor stays finite.
+const MAX_FACTOR_EXP: f64 = 400.0;
+
+/// Splits a finite x >= 1 into m·2^e with m in [1, 2) (exact).
+#[inline]
+fn split_exponent(x: f64) -> (f64, i64) {
+    const EXP_MASK: u64 = 0x7ff << 52;
+    let bits = x.to_bits();
+    let e = ((bits & EXP_MASK) >> 52) as i64 - 1023;
+    (f64::from_bits((bits & !EXP_MASK) | (1023 << 52)), e)
+}
 
 /// Σ ρ(rᵢ²) over a stream of squared residuals, and the count under the cutoff.
 struct CostSum {
     cutoff2: f64,
     /// 1 / c² of the Cauchy loss; `None`: truncated quadratic.
     inv_c2: Option<f64>,
+    /// Factors may pass 2^MAX_FACTOR_EXP: a `log1p` per point into `logs`.
+    per_point_log: bool,
     quad: f64,
     logs: f64,
+    /// Π(1 + rᵢ²/c²) = prod · 2^exp2.
     prod: f64,
-    in_chunk: u32,
+    exp2: i64,
     inliers: usize,
     outside: usize,
 }
 
+/// 2^RENORM_EXP.
+const RENORM_AT: f64 = f64::from_bits(((1023 + RENORM_EXP) as u64) << 52);
+
 impl CostSum {
     #[inline]
     fn new(loss: &Loss) -> Self {
+        let inv_c2 = loss.cauchy_c2.map(|c2| 1.0 / c2);
+        let per_point_log = match inv_c2 {
+            Some(ic2) => !(loss.cutoff2 * ic2 < libm::exp2(MAX_FACTOR_EXP)),
+            None => false,
+        };
         Self {
             cutoff2: loss.cutoff2,
-            inv_c2: loss.cauchy_c2.map(|c2| 1.0 / c2),
+            inv_c2,
+            per_point_log,
             quad: 0.0,
             logs: 0.0,
             prod: 1.0,
-            in_chunk: 0,
+            exp2: 0,
             inliers: 0,
             outside: 0,
         }
@@ -404,13 +534,13 @@ impl CostSum {
             self.inliers += 1;
             match self.inv_c2 {
                 None => self.quad += e,
+                Some(ic2) if self.per_point_log => self.logs += libm::log1p(e * ic2),
                 Some(ic2) => {
                     self.prod *= 1.0 + e * ic2;
-                    self.in_chunk += 1;
-                    if self.in_chunk == LOG_CHUNK {
-                        self.logs += libm::log(self.prod);
-                        self.prod = 1.0;
-                        self.in_chunk = 0;
+                    if self.prod >= RENORM_AT {
+                        let (m, x) = split_exponent(self.prod);
+                        self.prod = m;
+                        self.exp2 += x;
                     }
                 }
             }
@@ -425,7 +555,10 @@ impl CostSum {
         let out = self.outside as f64 * loss.rho(loss.cutoff2);
         match loss.cauchy_c2 {
             None => self.quad + out,
-            Some(c2) => c2 * (self.logs + libm::log(self.prod)) + out,
+            Some(c2) => {
+                let ln = libm::log(self.prod) + self.exp2 as f64 * core::f64::consts::LN_2;
+                c2 * (self.logs + ln) + out
+            }
         }
     }
 }
@@ -667,6 +800,136 @@ pub(crate) fn gauss_newton_step(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The scoring passes (AVX2 where the CPU has it, four points a group) against their
+    /// baseline versions and a plain per-point reference: the same cost bits, inliers, band
+    /// counts and collected points when the pass runs to the end, and the same "worse than
+    /// `bail`" decision when it stops early; on every length from 0 to 13 (the tails of a group)
+    /// and longer ones, with points behind the camera and far off.
+    #[test]
+    fn scoring_passes_agree_with_a_per_point_reference() {
+        let k = CameraIntrinsics::new(572.4, 573.6, 325.3, 242.0);
+        let pose = Pose {
+            rotation: linalg::exp_so3([0.2, -0.3, 0.1]),
+            translation_mm: [10.0, -5.0, 800.0],
+        };
+        let mut rng = crate::pnp::SplitMix64::new(5);
+        let mut u = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+        let (mut model, mut image) = (std::vec::Vec::new(), std::vec::Vec::new());
+        for i in 0..1003 {
+            let mut p = [u() * 200.0, u() * 200.0, u() * 200.0];
+            if i % 11 == 4 {
+                p[2] = -3000.0; // behind the camera
+            }
+            let x = linalg::add(linalg::mat_vec(&pose.rotation, p), pose.translation_mm);
+            let spread = if i % 3 == 1 { 40.0 } else { 4.0 };
+            let z = if x[2].abs() > 1.0 { x[2] } else { 1.0 };
+            model.push(p);
+            image.push([
+                k.fx * x[0] / z + k.cx + u() * spread,
+                k.fy * x[1] / z + k.cy + u() * spread,
+            ]);
+        }
+        let (thr2, band2, cut2) = (9.0, 36.0, 81.0);
+        let lens = (0..=13).chain([64, 101, 1003]);
+        for n in lens {
+            let (m, im) = (&model[..n], &image[..n]);
+            // the reference: one point at a time, no early stop
+            let (mut cost, mut inl, mut band) = (0.0f64, 0usize, 0usize);
+            let mut under = std::vec::Vec::new();
+            for_each_residual_portable(m, im, &k, &pose, |i, e| {
+                if e < thr2 {
+                    cost += e;
+                    inl += 1;
+                } else {
+                    cost += thr2;
+                }
+                band += (e < band2) as usize;
+                if e < cut2 {
+                    under.push(i as u32);
+                }
+                true
+            });
+            let mut c1 = Candidates::new();
+            let mut c2 = Candidates::new();
+            let r = [
+                msac_cost(m, im, &k, &pose, thr2, f64::INFINITY),
+                msac_cost_baseline(m, im, &k, &pose, thr2, f64::INFINITY),
+            ];
+            for (c, i) in r {
+                assert_eq!((c.to_bits(), i), (cost.to_bits(), inl), "n {n}");
+            }
+            let r = [
+                msac_cost_counts(m, im, &k, &pose, thr2, band2, cut2, &mut c1),
+                msac_cost_counts_baseline(m, im, &k, &pose, thr2, band2, cut2, &mut c2),
+            ];
+            for (c, i, b) in r {
+                assert_eq!((c.to_bits(), i, b), (cost.to_bits(), inl, band), "n {n}");
+            }
+            let want: std::vec::Vec<u32> = if under.len() <= SUBSET_CAP {
+                under.clone()
+            } else {
+                std::vec::Vec::from(c2.indices())
+            };
+            assert_eq!(c1.indices(), &want[..], "n {n}");
+            assert_eq!(c2.indices(), &want[..], "n {n}");
+            // early stops: a bail under, at and over the full cost
+            for bail in [cost * 0.3, cost * 0.9, cost, cost * 1.1] {
+                let r = [
+                    msac_cost(m, im, &k, &pose, thr2, bail),
+                    msac_cost_baseline(m, im, &k, &pose, thr2, bail),
+                    msac_cost_collect(m, im, &k, &pose, thr2, cut2, bail, &mut c1),
+                    msac_cost_collect_baseline(m, im, &k, &pose, thr2, cut2, bail, &mut c2),
+                ];
+                for (j, (c, i)) in r.into_iter().enumerate() {
+                    assert_eq!(c <= bail, cost <= bail, "n {n} bail {bail} pass {j}");
+                    if cost <= bail {
+                        assert_eq!((c.to_bits(), i), (cost.to_bits(), inl), "n {n} pass {j}");
+                    } else {
+                        assert!(c > bail);
+                    }
+                }
+                if cost <= bail {
+                    assert_eq!(c1.indices(), &want[..], "n {n}");
+                    assert_eq!(c2.indices(), &want[..], "n {n}");
+                }
+            }
+        }
+    }
+
+    /// The product form of the Cauchy cost (renormalised by powers of two, one `log` a pass)
+    /// equals the sum of one `log1p` per point, over enough points at the largest factor that
+    /// the product is renormalised many times, and with a scale so small that every point takes
+    /// its own `log1p`; points at or beyond the cutoff count ρ(cutoff²).
+    #[test]
+    fn cauchy_cost_product_form_matches_per_point_logs() {
+        for (cutoff2, c2) in [(81.0, 9.0), (81.0, 0.5), (81.0, 1e-130), (4.0, 4.0)] {
+            let loss = Loss {
+                cutoff2,
+                cauchy_c2: Some(c2),
+            };
+            let mut acc = CostSum::new(&loss);
+            let mut direct = 0.0;
+            for i in 0..5000u32 {
+                // residuals up to just under the cutoff, every 7th one beyond it
+                let e = if i % 7 == 3 {
+                    cutoff2 * 1.5
+                } else {
+                    cutoff2 * (f64::from(i % 100) / 100.0)
+                };
+                acc.add(e);
+                direct += loss.rho(e);
+            }
+            let total = acc.total(&loss);
+            assert!(
+                (total - direct).abs() <= 1e-12 * direct.abs(),
+                "c² {c2}: product form {total}, per point {direct}"
+            );
+            assert_eq!(acc.inliers + acc.outside, 5000);
+        }
+        let (m, e) = split_exponent(3.0 * libm::exp2(600.0));
+        assert_eq!((m, e), (1.5, 601));
+    }
 
     /// The normal equations' gradient Jᵀr is half the derivative of the cost Σ r² (central
     /// differences along each of the six update parameters), at a pose off the optimum.

@@ -64,6 +64,12 @@ fn lane_sums(
     loss: &Loss,
     acc: &mut CostSum,
 ) -> (LaneSums, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::pnp::cpu::avx2_active() {
+        // SAFETY: the CPU has AVX2 (run-time detection).
+        #[allow(unsafe_code)]
+        return unsafe { avx2::lane_sums(model, image, k, pose, loss, acc) };
+    }
     // SAFETY: the target feature of `simd` is in the target's baseline (see there); the call is
     // `unsafe` only because the callee is a `target_feature` function.
     #[allow(unsafe_code)]
@@ -477,6 +483,461 @@ pub(super) mod sse2 {
     two_lane_passes!("sse2");
 }
 
+/// The passes on AVX2, four points at a time, for x86_64 CPUs that have it (run-time
+/// detection: [`crate::pnp::cpu`]). The bits are those of the SSE2 passes: every per-point
+/// quantity is computed with the same IEEE operations in the same order (a lane of a 256-bit
+/// register is a lane of a 128-bit one; no fused multiply-add), and the 26 sums stay the SSE2
+/// pass's two lane sums: the terms of points (i, i + 1) are added into them first, then those
+/// of (i + 2, i + 3), as the SSE2 loop does. Only the per-point work runs four wide.
+#[cfg(target_arch = "x86_64")]
+pub(super) mod avx2 {
+    use super::super::{Candidates, MIN_DEPTH_MM};
+    use super::{CostSum, LaneSums, Loss, lane_mask};
+    use crate::pnp::{CameraIntrinsics, Pose};
+    use core::arch::x86_64::{
+        __m128d, __m256d, _CMP_GT_OQ, _CMP_LT_OQ, _mm_add_pd, _mm_cvtsd_f64, _mm_setzero_pd,
+        _mm_unpackhi_pd, _mm256_add_pd, _mm256_and_pd, _mm256_blendv_pd, _mm256_castpd256_pd128,
+        _mm256_castsi256_pd, _mm256_cmp_pd, _mm256_div_pd, _mm256_extractf128_pd,
+        _mm256_movemask_pd, _mm256_mul_pd, _mm256_set_epi64x, _mm256_set_pd, _mm256_set1_pd,
+        _mm256_storeu_pd, _mm256_sub_pd, _mm256_xor_pd,
+    };
+
+    type V = __m256d;
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn splat(x: f64) -> V {
+        _mm256_set1_pd(x)
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn quad(l: [f64; 4]) -> V {
+        _mm256_set_pd(l[3], l[2], l[1], l[0])
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn add(a: V, b: V) -> V {
+        _mm256_add_pd(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn sub(a: V, b: V) -> V {
+        _mm256_sub_pd(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mul(a: V, b: V) -> V {
+        _mm256_mul_pd(a, b)
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn div(a: V, b: V) -> V {
+        _mm256_div_pd(a, b)
+    }
+    /// Sign flip (what `-x` does in f64).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn neg(a: V) -> V {
+        _mm256_xor_pd(a, _mm256_set1_pd(-0.0))
+    }
+    /// The lanes not taken become +0.0.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn keep(a: V, take: [bool; 4]) -> V {
+        let m = |l: usize| -(take[l] as i64);
+        _mm256_and_pd(
+            a,
+            _mm256_castsi256_pd(_mm256_set_epi64x(m(3), m(2), m(1), m(0))),
+        )
+    }
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes(v: V) -> [f64; 4] {
+        let mut out = [0.0; 4];
+        // SAFETY: `out` holds four f64 (an unaligned store).
+        #[allow(unsafe_code)]
+        unsafe {
+            _mm256_storeu_pd(out.as_mut_ptr(), v)
+        };
+        out
+    }
+    /// `s + lanes 0, 1 of t`, then, when `upper`, `+ lanes 2, 3 of t` (two SSE2 loop steps).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn add_halves(s: __m128d, t: V, upper: bool) -> __m128d {
+        let s = _mm_add_pd(s, _mm256_castpd256_pd128(t));
+        if upper {
+            _mm_add_pd(s, _mm256_extractf128_pd::<1>(t))
+        } else {
+            s
+        }
+    }
+
+    /// The pose and intrinsics, splat into the four lanes.
+    struct Frame {
+        rr: [[V; 3]; 3],
+        tt: [V; 3],
+        fx: V,
+        fy: V,
+        cx: V,
+        cy: V,
+        one: V,
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn frame(pose: &Pose, k: &CameraIntrinsics) -> Frame {
+        let r = &pose.rotation;
+        let t = &pose.translation_mm;
+        Frame {
+            rr: [
+                [splat(r[0][0]), splat(r[0][1]), splat(r[0][2])],
+                [splat(r[1][0]), splat(r[1][1]), splat(r[1][2])],
+                [splat(r[2][0]), splat(r[2][1]), splat(r[2][2])],
+            ],
+            tt: [splat(t[0]), splat(t[1]), splat(t[2])],
+            fx: splat(k.fx),
+            fy: splat(k.fy),
+            cx: splat(k.cx),
+            cy: splat(k.cy),
+            one: splat(1.0),
+        }
+    }
+
+    /// Four points seen through a [`Frame`], as the SSE2 `project` computes two.
+    struct Projected {
+        q: [V; 3],
+        x: V,
+        y: V,
+        z: V,
+        iz: V,
+        ru: V,
+        rv: V,
+        e: V,
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn project(f: &Frame, p: [&[f64; 3]; 4], u: [&[f64; 2]; 4]) -> Projected {
+        let px = quad([p[0][0], p[1][0], p[2][0], p[3][0]]);
+        let py = quad([p[0][1], p[1][1], p[2][1], p[3][1]]);
+        let pz = quad([p[0][2], p[1][2], p[2][2], p[3][2]]);
+        let mut q = [splat(0.0); 3];
+        for (m, qm) in q.iter_mut().enumerate() {
+            *qm = add(
+                add(mul(f.rr[m][0], px), mul(f.rr[m][1], py)),
+                mul(f.rr[m][2], pz),
+            );
+        }
+        let x = add(q[0], f.tt[0]);
+        let y = add(q[1], f.tt[1]);
+        let z = add(q[2], f.tt[2]);
+        let iz = div(f.one, z);
+        let uu = quad([u[0][0], u[1][0], u[2][0], u[3][0]]);
+        let vv = quad([u[0][1], u[1][1], u[2][1], u[3][1]]);
+        let ru = sub(add(mul(mul(f.fx, x), iz), f.cx), uu);
+        let rv = sub(add(mul(mul(f.fy, y), iz), f.cy), vv);
+        let e = add(mul(ru, ru), mul(rv, rv));
+        Projected {
+            q,
+            x,
+            y,
+            z,
+            iz,
+            ru,
+            rv,
+            e,
+        }
+    }
+
+    /// `refine::for_each_residual` four points at a time (the same r² bits as the scoring
+    /// passes' scalar and SSE2 arithmetic), `f` called in point order.
+    #[target_feature(enable = "avx2")]
+    pub(in crate::pnp::refine) fn for_each_residual<F: FnMut(usize, f64) -> bool>(
+        model: &[[f64; 3]],
+        image: &[[f64; 2]],
+        k: &CameraIntrinsics,
+        pose: &Pose,
+        mut f: F,
+    ) {
+        let fr = frame(pose, k);
+        let n = model.len().min(image.len());
+        let mut i = 0;
+        while i + 4 <= n {
+            let pr = project(
+                &fr,
+                [&model[i], &model[i + 1], &model[i + 2], &model[i + 3]],
+                [&image[i], &image[i + 1], &image[i + 2], &image[i + 3]],
+            );
+            let (e, z) = (lanes(pr.e), lanes(pr.z));
+            for l in 0..4 {
+                let el = if z[l] > MIN_DEPTH_MM {
+                    e[l]
+                } else {
+                    f64::INFINITY
+                };
+                if !f(i + l, el) {
+                    return;
+                }
+            }
+            i += 4;
+        }
+        while i < n {
+            let e = crate::pnp::refine::scoring_residual_sq(pose, k, &model[i], &image[i]);
+            if !f(i, e) {
+                return;
+            }
+            i += 1;
+        }
+    }
+
+    /// The MSAC scoring passes (`refine::msac_cost`, `msac_cost_collect`, `msac_cost_counts`)
+    /// four points at a time: cost Σ min(r², τ²) (a point behind the camera counts τ²) added in
+    /// point order, so the same bits as one point at a time; the inliers (r² < `thr2`), with
+    /// `BAND` the count under `band2`, with `COLLECT` the points under `cut2` offered to
+    /// `under_cut` in order (cleared first; `COLLECT` and a `None` collect nothing). The test against `bail` is made after each group of
+    /// four: the cost only grows, so the pass stops, with a cost above `bail`, in the same cases
+    /// as a test per point (only the partial sums returned then differ, which every caller
+    /// reads as "worse than `bail`").
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    pub(in crate::pnp::refine) fn msac_scores<const BAND: bool, const COLLECT: bool>(
+        model: &[[f64; 3]],
+        image: &[[f64; 2]],
+        k: &CameraIntrinsics,
+        pose: &Pose,
+        (thr2, band2, cut2): (f64, f64, f64),
+        bail: f64,
+        mut under_cut: Option<&mut Candidates>,
+    ) -> (f64, usize, usize) {
+        let fr = frame(pose, k);
+        let (vthr, vband, vcut) = (splat(thr2), splat(band2), splat(cut2));
+        let (vmin, vinf) = (splat(MIN_DEPTH_MM), splat(f64::INFINITY));
+        let mut cost = 0.0;
+        let mut inl = 0usize;
+        let mut band = 0usize;
+        if COLLECT && let Some(c) = under_cut.as_deref_mut() {
+            c.clear();
+        }
+        let n = model.len().min(image.len());
+        let mut i = 0;
+        while i + 4 <= n {
+            let pr = project(
+                &fr,
+                [&model[i], &model[i + 1], &model[i + 2], &model[i + 3]],
+                [&image[i], &image[i + 1], &image[i + 2], &image[i + 3]],
+            );
+            // r², infinity behind the camera (as the scalar passes)
+            let e = _mm256_blendv_pd(vinf, pr.e, _mm256_cmp_pd::<_CMP_GT_OQ>(pr.z, vmin));
+            let under = _mm256_cmp_pd::<_CMP_LT_OQ>(e, vthr);
+            let t = lanes(_mm256_blendv_pd(vthr, e, under));
+            cost += t[0];
+            cost += t[1];
+            cost += t[2];
+            cost += t[3];
+            inl += _mm256_movemask_pd(under).count_ones() as usize;
+            if BAND {
+                let m = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(e, vband));
+                band += m.count_ones() as usize;
+            }
+            if COLLECT && let Some(c) = under_cut.as_deref_mut() {
+                let mut m = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(e, vcut)) as u32;
+                while m != 0 {
+                    c.offer(i + m.trailing_zeros() as usize);
+                    m &= m - 1;
+                }
+            }
+            if !(cost <= bail) {
+                return (cost, inl, band);
+            }
+            i += 4;
+        }
+        while i < n {
+            let e = crate::pnp::refine::scoring_residual_sq(pose, k, &model[i], &image[i]);
+            if e < thr2 {
+                cost += e;
+                inl += 1;
+            } else {
+                cost += thr2;
+            }
+            if BAND {
+                band += (e < band2) as usize;
+            }
+            if COLLECT
+                && e < cut2
+                && let Some(c) = under_cut.as_deref_mut()
+            {
+                c.offer(i);
+            }
+            if !(cost <= bail) {
+                break;
+            }
+            i += 1;
+        }
+        (cost, inl, band)
+    }
+
+    /// One step of the SSE2 `lane_sums` loop on two point pairs, (i0, i1) and, when `pair2`,
+    /// (i2, i3); `real1` / `real3` tell whether i1 / i3 are real points or copies (masked off).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        fr: &Frame,
+        model: &[[f64; 3]],
+        image: &[[f64; 2]],
+        pts: [usize; 4],
+        (real1, pair2, real3): (bool, bool, bool),
+        loss: &Loss,
+        ic2: Option<V>,
+        acc: &mut CostSum,
+        s: &mut [__m128d; 26],
+        used: &mut usize,
+    ) {
+        // SAFETY (for the whole body): only called from `lane_sums`, an AVX2 function.
+        #[allow(unsafe_code)]
+        unsafe {
+            let pr = project(
+                fr,
+                [
+                    &model[pts[0]],
+                    &model[pts[1]],
+                    &model[pts[2]],
+                    &model[pts[3]],
+                ],
+                [
+                    &image[pts[0]],
+                    &image[pts[1]],
+                    &image[pts[2]],
+                    &image[pts[3]],
+                ],
+            );
+            let (q, e) = (pr.q, pr.e);
+            let (zl, el) = (lanes(pr.z), lanes(e));
+            let t01 = lane_mask([zl[0], zl[1]], [el[0], el[1]], real1, loss, acc);
+            let t23 = if pair2 {
+                lane_mask([zl[2], zl[3]], [el[2], el[3]], real3, loss, acc)
+            } else {
+                [false; 2]
+            };
+            let take = [t01[0], t01[1], t23[0], t23[1]];
+            *used += take.iter().filter(|&&t| t).count();
+            let one = fr.one;
+            let w = match ic2 {
+                None => one,
+                Some(ic2) => div(one, add(one, mul(e, ic2))),
+            };
+            let w = keep(w, take);
+            let iz = keep(pr.iz, take);
+            let ru = keep(pr.ru, take);
+            let rv = keep(pr.rv, take);
+            let x = keep(pr.x, take);
+            let y = keep(pr.y, take);
+            let a = mul(fr.fx, iz);
+            let b = mul(fr.fy, iz);
+            let c = mul(neg(a), mul(x, iz));
+            let d = mul(neg(b), mul(y, iz));
+            let wu = [
+                mul(q[1], c),
+                sub(mul(q[2], a), mul(q[0], c)),
+                mul(neg(q[1]), a),
+            ];
+            let wv = [
+                sub(mul(q[1], d), mul(q[2], b)),
+                mul(neg(q[0]), d),
+                mul(q[0], b),
+            ];
+            let (wru, wrv) = (mul(w, ru), mul(w, rv));
+            let (wa, wb) = (mul(w, a), mul(w, b));
+            let (wc, wd) = (mul(w, c), mul(w, d));
+            let wwu = [mul(w, wu[0]), mul(w, wu[1]), mul(w, wu[2])];
+            let wwv = [mul(w, wv[0]), mul(w, wv[1]), mul(w, wv[2])];
+            let two = |a1: V, b1: V, a2: V, b2: V| add(mul(a1, b1), mul(a2, b2));
+            let mut put = |j: usize, t: V| s[j] = add_halves(s[j], t, pair2);
+            put(0, two(wwu[0], wu[0], wwv[0], wv[0]));
+            put(1, two(wwu[0], wu[1], wwv[0], wv[1]));
+            put(2, two(wwu[0], wu[2], wwv[0], wv[2]));
+            put(3, two(wwu[1], wu[1], wwv[1], wv[1]));
+            put(4, two(wwu[1], wu[2], wwv[1], wv[2]));
+            put(5, two(wwu[2], wu[2], wwv[2], wv[2]));
+            for m in 0..3 {
+                put(6 + 3 * m, mul(wwu[m], a));
+                put(7 + 3 * m, mul(wwv[m], b));
+                put(8 + 3 * m, two(wwu[m], c, wwv[m], d));
+            }
+            put(15, mul(wa, a));
+            put(16, mul(wa, c));
+            put(17, mul(wb, b));
+            put(18, mul(wb, d));
+            put(19, two(wc, c, wd, d));
+            for m in 0..3 {
+                put(20 + m, two(wu[m], wru, wv[m], wrv));
+            }
+            put(23, mul(a, wru));
+            put(24, mul(b, wrv));
+            put(25, two(c, wru, d, wrv));
+        }
+    }
+
+    /// The SSE2 `lane_sums` (the same two lane sums, bit for bit) with the per-point work four
+    /// points wide.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn lane_sums(
+        model: &[[f64; 3]],
+        image: &[[f64; 2]],
+        k: &CameraIntrinsics,
+        pose: &Pose,
+        loss: &Loss,
+        acc: &mut CostSum,
+    ) -> (LaneSums, usize) {
+        let fr = frame(pose, k);
+        let ic2 = loss.cauchy_c2.map(|c2| splat(1.0 / c2));
+        let mut s = [_mm_setzero_pd(); 26];
+        let mut used = 0usize;
+        let n = model.len().min(image.len());
+        let mut i = 0;
+        while i + 4 <= n {
+            let pts = [i, i + 1, i + 2, i + 3];
+            step(
+                &fr,
+                model,
+                image,
+                pts,
+                (true, true, true),
+                loss,
+                ic2,
+                acc,
+                &mut s,
+                &mut used,
+            );
+            i += 4;
+        }
+        let rem = n - i;
+        if rem > 0 {
+            // the SSE2 loop's last steps: a missing partner is a copy of its pair's first point
+            let i1 = if rem > 1 { i + 1 } else { i };
+            let i2 = if rem > 2 { i + 2 } else { i };
+            let i3 = if rem > 3 { i + 3 } else { i2 };
+            step(
+                &fr,
+                model,
+                image,
+                [i, i1, i2, i3],
+                (rem > 1, rem > 2, rem > 3),
+                loss,
+                ic2,
+                acc,
+                &mut s,
+                &mut used,
+            );
+        }
+        let mut out: LaneSums = [[0.0; 2]; 26];
+        for (o, v) in out.iter_mut().zip(s.iter()) {
+            *o = [_mm_cvtsd_f64(*v), _mm_cvtsd_f64(_mm_unpackhi_pd(*v, *v))];
+        }
+        (out, used)
+    }
+}
+
 /// The passes on NEON (aarch64 baseline: the Jetson's CPUs).
 #[cfg(target_arch = "aarch64")]
 pub(super) mod neon {
@@ -573,6 +1034,74 @@ mod tests {
         (model, image)
     }
 
+    type LaneSumsFn = fn(
+        &[[f64; 3]],
+        &[[f64; 2]],
+        &CameraIntrinsics,
+        &Pose,
+        &Loss,
+        &mut CostSum,
+    ) -> (LaneSums, usize);
+    type ResidualLoop =
+        fn(&[[f64; 3]], &[[f64; 2]], &CameraIntrinsics, &Pose, &mut dyn FnMut(usize, f64) -> bool);
+
+    /// Every vector normal-equations pass this machine can run, each called directly (not
+    /// through the dispatch, so the baseline pass is tested on AVX2 machines too).
+    fn vector_passes() -> std::vec::Vec<(&'static str, LaneSumsFn)> {
+        #[allow(unused_mut)]
+        let mut v: std::vec::Vec<(&'static str, LaneSumsFn)> = std::vec::Vec::new();
+        #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+        v.push(("baseline", |m, i, k, p, l, a| {
+            // SAFETY: SSE2 / NEON are in the target's baseline.
+            #[allow(unsafe_code)]
+            unsafe {
+                simd::lane_sums(m, i, k, p, l, a)
+            }
+        }));
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            v.push(("avx2", |m, i, k, p, l, a| {
+                // SAFETY: detected just above.
+                #[allow(unsafe_code)]
+                unsafe {
+                    avx2::lane_sums(m, i, k, p, l, a)
+                }
+            }));
+        } else {
+            std::eprintln!("no AVX2 on this CPU: its pass is not tested here");
+        }
+        v.push(("dispatched", lane_sums));
+        v
+    }
+
+    /// Every residual loop this machine can run (see [`vector_passes`]).
+    fn residual_loops() -> std::vec::Vec<(&'static str, ResidualLoop)> {
+        #[allow(unused_mut)]
+        let mut v: std::vec::Vec<(&'static str, ResidualLoop)> = std::vec::Vec::new();
+        #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+        v.push(("baseline", |m, i, k, p, f| {
+            // SAFETY: SSE2 / NEON are in the target's baseline.
+            #[allow(unsafe_code)]
+            unsafe {
+                simd::for_each_residual(m, i, k, p, f)
+            }
+        }));
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            v.push(("avx2", |m, i, k, p, f| {
+                // SAFETY: detected just above.
+                #[allow(unsafe_code)]
+                unsafe {
+                    avx2::for_each_residual(m, i, k, p, f)
+                }
+            }));
+        }
+        v.push(("dispatched", |m, i, k, p, f| {
+            super::super::for_each_residual(m, i, k, p, f)
+        }));
+        v
+    }
+
     #[test]
     fn vector_and_portable_passes_give_the_same_bits() {
         let k = CameraIntrinsics::new(572.4, 573.6, 325.3, 242.0);
@@ -584,9 +1113,13 @@ mod tests {
             (0usize, 1u64),
             (1, 2),
             (2, 3),
+            (3, 8),
+            (4, 9),
+            (5, 10),
             (7, 4),
             (64, 5),
             (101, 6),
+            (102, 11),
             (1000, 7),
         ] {
             let (model, image) = data(n, seed);
@@ -601,23 +1134,25 @@ mod tests {
                     cauchy_c2: Some(9.0),
                 },
             ] {
-                let mut acc_a = CostSum::new(&loss);
                 let mut acc_b = CostSum::new(&loss);
-                let (sa, ua) = lane_sums(&model, &image, &k, &pose, &loss, &mut acc_a);
                 let (sb, ub) = portable_lane_sums(&model, &image, &k, &pose, &loss, &mut acc_b);
-                assert_eq!(ua, ub, "n {n}");
-                for j in 0..26 {
-                    for l in 0..2 {
-                        assert_eq!(
-                            sa[j][l].to_bits(),
-                            sb[j][l].to_bits(),
-                            "n {n} sum {j} lane {l}"
-                        );
-                        assert!(sa[j][l].is_finite());
+                for (path, pass) in vector_passes() {
+                    let mut acc_a = CostSum::new(&loss);
+                    let (sa, ua) = pass(&model, &image, &k, &pose, &loss, &mut acc_a);
+                    assert_eq!(ua, ub, "{path} n {n}");
+                    for j in 0..26 {
+                        for l in 0..2 {
+                            assert_eq!(
+                                sa[j][l].to_bits(),
+                                sb[j][l].to_bits(),
+                                "{path} n {n} sum {j} lane {l}"
+                            );
+                            assert!(sa[j][l].is_finite());
+                        }
                     }
+                    assert_eq!(acc_a.total(&loss).to_bits(), acc_b.total(&loss).to_bits());
+                    assert_eq!(acc_a.inliers, acc_b.inliers);
                 }
-                assert_eq!(acc_a.total(&loss).to_bits(), acc_b.total(&loss).to_bits());
-                assert_eq!(acc_a.inliers, acc_b.inliers);
             }
         }
     }
@@ -629,28 +1164,41 @@ mod tests {
             rotation: crate::pnp::linalg::exp_so3([-0.4, 0.2, 0.7]),
             translation_mm: [3.0, 2.0, 700.0],
         };
-        for (n, seed) in [(0usize, 11u64), (1, 12), (2, 13), (9, 14), (500, 15)] {
+        for (n, seed) in [
+            (0usize, 11u64),
+            (1, 12),
+            (2, 13),
+            (3, 16),
+            (4, 17),
+            (9, 14),
+            (10, 18),
+            (500, 15),
+        ] {
             let (model, image) = data(n, seed);
-            let mut a = std::vec::Vec::new();
             let mut b = std::vec::Vec::new();
-            super::super::for_each_residual(&model, &image, &k, &pose, |i, e| {
-                a.push((i, e.to_bits()));
-                true
-            });
             super::super::for_each_residual_portable(&model, &image, &k, &pose, |i, e| {
                 b.push((i, e.to_bits()));
                 true
             });
-            assert_eq!(a.len(), n);
-            assert_eq!(a, b, "n {n}");
-            assert!(a.iter().any(|&(_, e)| f64::from_bits(e) == f64::INFINITY) || n < 13);
-            // stopping early stops at the same point
-            let mut c = 0;
-            super::super::for_each_residual(&model, &image, &k, &pose, |_, _| {
-                c += 1;
-                c < 4
-            });
-            assert_eq!(c, n.min(4));
+            for (path, pass) in residual_loops() {
+                let mut a = std::vec::Vec::new();
+                pass(&model, &image, &k, &pose, &mut |i, e| {
+                    a.push((i, e.to_bits()));
+                    true
+                });
+                assert_eq!(a.len(), n);
+                assert_eq!(a, b, "{path} n {n}");
+                assert!(a.iter().any(|&(_, e)| f64::from_bits(e) == f64::INFINITY) || n < 13);
+                // stopping early stops at the same point (inside a group of four, too)
+                for stop in [1, 3, 4, 6] {
+                    let mut c = 0;
+                    pass(&model, &image, &k, &pose, &mut |_, _| {
+                        c += 1;
+                        c < stop
+                    });
+                    assert_eq!(c, n.min(stop), "{path} n {n} stop {stop}");
+                }
+            }
         }
     }
 
