@@ -28,6 +28,18 @@ fn pick(cases: &[PnpCase], n: usize, ratio: f32) -> Option<&PnpCase> {
 }
 
 fn bench_pnp(c: &mut Criterion) {
+    // SCCN_NO_AVX2=1: the baseline (SSE2) passes on an AVX2 machine, same results
+    if std::env::var_os("SCCN_NO_AVX2").is_some_and(|v| v == "1") {
+        sccn_core::pnp::cpu::allow_avx2(false);
+    }
+    eprintln!(
+        "pnp passes: {}",
+        if sccn_core::pnp::cpu::avx2_active() {
+            "AVX2"
+        } else {
+            "baseline"
+        }
+    );
     let path = cases_path();
     let file = match read_cases(&path) {
         Ok(f) => f,

@@ -12,7 +12,9 @@
 //! stack buffer of at most 256 points, about 14 KB of stack in all with the index lists the
 //! scoring passes collect them into) and deterministic: the PRNG is
 //! splitmix64 seeded from [`RansacParams::seed`], the maths is plain f64 with `libm`, and all
-//! loops run in a fixed order, so the same input gives the same bits on every machine.
+//! loops run in a fixed order, so the same input gives the same bits on every machine. The
+//! scoring and normal-equations passes run on SSE2 / NEON (two points at a time), or on AVX2
+//! (four) where an x86_64 CPU has it ([`cpu`]); all of them give the plain code's bits.
 //!
 //! Entry points: [`solve_pnp_ransac`] (robust, the one the pipeline calls), [`solve_epnp`]
 //! (all points, no outliers), [`solve_p3p`] (three points, up to four poses) and
