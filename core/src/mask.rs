@@ -760,7 +760,7 @@ fn flood_fill(
 }
 
 /// Softmax probabilities of K + 1 >= 1 logit planes into `out` (same size and channels), per
-/// pixel with the maximum subtracted first (stable; [`exp_nonpositive`], channel order fixed), for the
+/// pixel with the maximum subtracted first (stable; `exp_nonpositive`, channel order fixed), for the
 /// crop stage, which samples probabilities. NaN logits give NaN probabilities at that pixel.
 pub fn softmax_probabilities(
     logits: &PlanarF32View<'_>,
