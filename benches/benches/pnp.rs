@@ -32,14 +32,7 @@ fn bench_pnp(c: &mut Criterion) {
     if std::env::var_os("SCCN_NO_AVX2").is_some_and(|v| v == "1") {
         sccn_core::pnp::cpu::allow_avx2(false);
     }
-    eprintln!(
-        "pnp passes: {}",
-        if sccn_core::pnp::cpu::avx2_active() {
-            "AVX2"
-        } else {
-            "baseline"
-        }
-    );
+    eprintln!("pnp passes: {}", sccn_core::pnp::cpu::active_passes());
     let path = cases_path();
     let file = match read_cases(&path) {
         Ok(f) => f,

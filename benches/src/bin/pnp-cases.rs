@@ -261,14 +261,7 @@ fn run() -> Result<(), String> {
         }
     }
     out.flush().map_err(|e| e.to_string())?;
-    println!(
-        "pnp passes: {}",
-        if sccn_core::pnp::cpu::avx2_active() {
-            "AVX2"
-        } else {
-            "baseline (SSE2 / NEON)"
-        }
-    );
+    println!("pnp passes: {}", sccn_core::pnp::cpu::active_passes());
     println!("| N | outliers | cases | median CPU us | p99 CPU us | p99/median | ADD-0.1d % |");
     println!("|---|---|---|---|---|---|---|");
     for ((n, r), (mut t, ok, count)) in cells {

@@ -66,6 +66,19 @@ pub fn avx2_active() -> bool {
 #[cfg(not(target_arch = "x86_64"))]
 pub fn allow_avx2(_allowed: bool) {}
 
+/// The passes in use, for benchmark and log lines: "AVX2", "SSE2", "NEON" or "plain f64".
+pub fn active_passes() -> &'static str {
+    if avx2_active() {
+        "AVX2"
+    } else if cfg!(target_arch = "x86_64") {
+        "SSE2"
+    } else if cfg!(target_arch = "aarch64") {
+        "NEON"
+    } else {
+        "plain f64"
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 fn detect_avx2() -> bool {
     if cfg!(target_feature = "avx2") {

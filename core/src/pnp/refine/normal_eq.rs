@@ -197,14 +197,11 @@ fn portable_lane_sums(
     (s, used)
 }
 
-/// The two passes on a 2 x f64 vector type, written once against the helpers `splat`, `pair`
-/// (lane 0, lane 1), `add`, `sub`, `mul`, `div`, `neg`, `keep` (zero the lanes not taken),
-/// `lanes` and `zero` that each architecture module defines; `$feature` is the module's
-/// target feature. Per lane the operations and their order are those of
-/// [`portable_lane_sums`] and `scoring_residual_sq`.
-macro_rules! two_lane_passes {
+/// The pose and intrinsics splat into every lane of the module's vector type `V` (with its
+/// `splat`): the `Frame` and `frame` of the vector passes, `$feature` the module's target feature.
+macro_rules! pose_frame {
     ($feature:literal) => {
-        /// The pose and intrinsics, splat into both lanes.
+        /// The pose and intrinsics, splat into every lane.
         struct Frame {
             rr: [[V; 3]; 3],
             tt: [V; 3],
@@ -234,6 +231,17 @@ macro_rules! two_lane_passes {
                 one: splat(1.0),
             }
         }
+    };
+}
+
+/// The two passes on a 2 x f64 vector type, written once against the helpers `splat`, `pair`
+/// (lane 0, lane 1), `add`, `sub`, `mul`, `div`, `neg`, `keep` (zero the lanes not taken),
+/// `lanes` and `zero` that each architecture module defines; `$feature` is the module's
+/// target feature. Per lane the operations and their order are those of
+/// [`portable_lane_sums`] and `scoring_residual_sq`.
+macro_rules! two_lane_passes {
+    ($feature:literal) => {
+        pose_frame!($feature);
 
         /// Two points seen through a [`Frame`]: q = R·p, the camera-frame x, y, z, 1/z, the
         /// residuals and r², with the operations of `scoring_residual_sq` per lane (x = q + t is
@@ -573,36 +581,7 @@ pub(super) mod avx2 {
         }
     }
 
-    /// The pose and intrinsics, splat into the four lanes.
-    struct Frame {
-        rr: [[V; 3]; 3],
-        tt: [V; 3],
-        fx: V,
-        fy: V,
-        cx: V,
-        cy: V,
-        one: V,
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn frame(pose: &Pose, k: &CameraIntrinsics) -> Frame {
-        let r = &pose.rotation;
-        let t = &pose.translation_mm;
-        Frame {
-            rr: [
-                [splat(r[0][0]), splat(r[0][1]), splat(r[0][2])],
-                [splat(r[1][0]), splat(r[1][1]), splat(r[1][2])],
-                [splat(r[2][0]), splat(r[2][1]), splat(r[2][2])],
-            ],
-            tt: [splat(t[0]), splat(t[1]), splat(t[2])],
-            fx: splat(k.fx),
-            fy: splat(k.fy),
-            cx: splat(k.cx),
-            cy: splat(k.cy),
-            one: splat(1.0),
-        }
-    }
+    pose_frame!("avx2");
 
     /// Four points seen through a [`Frame`], as the SSE2 `project` computes two.
     struct Projected {
