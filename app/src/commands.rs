@@ -438,7 +438,7 @@ where
         std::fs::write(path, csv).with_context(|| format!("cannot write {}", path.display()))?;
     }
     say!(
-        "{} frames of {} ({}x{}), {} detections per frame, {} worker{}, {}",
+        "{} frames of {} ({}x{}), {} detections per frame, {} worker{}, PnP passes {}, {}",
         a.frames,
         a.image.display(),
         rgb.width,
@@ -446,6 +446,7 @@ where
         reference.detections.len(),
         a.workers,
         if a.workers == 1 { "" } else { "s" },
+        sccn_core::pnp::cpu::active_passes(),
         sessions[0].backend()
     );
     say!(
