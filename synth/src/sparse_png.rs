@@ -268,29 +268,57 @@ impl Deflater {
             return;
         }
         self.flush();
-        while i < n {
-            let x = data[i];
-            let mut j = i + 1;
-            while j < n && data[j] == x {
-                j += 1;
-            }
-            if j - i >= 3 || j == n {
-                // A run worth a match, or the last one (kept pending: it may go on in the
-                // next bytes or zero rows).
-                self.run_byte = x;
-                self.pending = j - i;
-                if j < n {
-                    self.flush();
-                }
-            } else {
-                let (code, len) = LITERALS[usize::from(x)];
-                for _ in i..j {
-                    self.bits.put(code, len);
-                }
-                self.last = Some(x);
-            }
-            i = j;
+        // The last group of equal bytes stays pending (it may go on in the next bytes or zero
+        // rows); the complete groups before it are emitted: runs of three or more as matches,
+        // shorter ones as literals.
+        let x_last = data[n - 1];
+        let mut tail = n - 1;
+        while tail > i && data[tail - 1] == x_last {
+            tail -= 1;
         }
+        let body = &data[i..tail];
+        // The bit state in locals while literals go out (reserve once: a literal is at most
+        // 9 bits, so no push below reallocates).
+        self.bits.out.reserve(body.len() + body.len() / 8 + 8);
+        let (mut acc, mut nb) = (self.bits.acc, self.bits.n);
+        let mut k = 0;
+        while k < body.len() {
+            let x = body[k];
+            if body.get(k + 1) == Some(&x) {
+                let mut j = k + 2;
+                while j < body.len() && body[j] == x {
+                    j += 1;
+                }
+                if j - k >= 3 {
+                    // a run: the matches go through `flush`, with the bit state written back
+                    (self.bits.acc, self.bits.n) = (acc, nb);
+                    if k > 0 {
+                        self.last = Some(body[k - 1]);
+                    }
+                    self.run_byte = x;
+                    self.pending = j - k;
+                    self.flush();
+                    (acc, nb) = (self.bits.acc, self.bits.n);
+                    k = j;
+                    continue;
+                }
+            }
+            let (code, len) = LITERALS[usize::from(x)];
+            acc |= u64::from(code) << nb;
+            nb += len;
+            if nb >= 32 {
+                self.bits.out.extend_from_slice(&(acc as u32).to_le_bytes());
+                acc >>= 32;
+                nb -= 32;
+            }
+            k += 1;
+        }
+        (self.bits.acc, self.bits.n) = (acc, nb);
+        if let Some(&b) = body.last() {
+            self.last = Some(b);
+        }
+        self.run_byte = x_last;
+        self.pending = n - tail;
     }
 
     fn finish(mut self) -> Vec<u8> {
