@@ -535,11 +535,29 @@ fn inside_convex(poly: &[[f32; 2]], x: f32, y: f32) -> bool {
 // ---------------------------------------------------------------------------------------------
 // Camera effects.
 
+/// White balance and contrast of the camera effects: per channel c, (x g_c - 127.5) contrast +
+/// 127.5 + brightness.
+#[derive(Clone, Copy, Debug)]
+struct WhiteBalance {
+    gains: [f32; 3],
+    contrast: f32,
+    brightness: f32,
+}
+
+impl WhiteBalance {
+    #[inline(always)]
+    fn apply(&self, x: f32, ch: usize) -> f32 {
+        (x * self.gains[ch] - 127.5) * self.contrast + 127.5 + self.brightness
+    }
+}
+
 crate::cpu::avx2_or_baseline! {
-/// Separable Gaussian blur of an RGB f32 image (edges replicated). Each output sample is
-/// `sum_j k_j x_j` accumulated from 0 in tap order j = 0..=2r, rows first, then columns.
+/// Separable Gaussian blur of an RGB f32 image (edges replicated), with the white balance `wb`
+/// applied to the samples first (as they are read into the row pass: one pass over the image
+/// less than balancing it beforehand, same values). Each output sample is `sum_j k_j x_j`
+/// accumulated from 0 in tap order j = 0..=2r, rows first, then columns.
 #[inline(never)]
-fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
+fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32, wb: &WhiteBalance) {
     let radius = libm::ceilf(2.5 * sigma).max(1.0) as usize;
     let mut k: Vec<f32> = (0..=2 * radius)
         .map(|i| {
@@ -556,21 +574,27 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
     // Rows: the row padded by `radius` replicated pixels on both sides, then one shifted
     // multiply-add pass per tap over the whole row (vectorisable, same order per sample).
     let mut pad = vec![0.0f32; 3 * (w + 2 * radius)];
+    let gain_pattern: [f32; 1536] = core::array::from_fn(|i| wb.gains[i % 3]);
     for src in img.chunks_exact(row_len) {
         let start = tmp.len();
         let (Some(first), Some(last)) = (src.get(..3), src.get(row_len.saturating_sub(3)..)) else {
             tmp.resize(start + row_len, 0.0);
             continue;
         };
-        for (j, p) in pad.chunks_exact_mut(3).enumerate() {
-            let s = if j < radius {
-                first
-            } else if j >= radius + w {
-                last
-            } else {
-                &src[3 * (j - radius)..3 * (j - radius) + 3]
-            };
-            p.copy_from_slice(s);
+        let (first, last) = (
+            [wb.apply(first[0], 0), wb.apply(first[1], 1), wb.apply(first[2], 2)],
+            [wb.apply(last[0], 0), wb.apply(last[1], 1), wb.apply(last[2], 2)],
+        );
+        let (left, rest) = pad.split_at_mut(3 * radius);
+        let (mid, right) = rest.split_at_mut(row_len);
+        left.chunks_exact_mut(3).for_each(|p| p.copy_from_slice(&first));
+        right.chunks_exact_mut(3).for_each(|p| p.copy_from_slice(&last));
+        // one plain loop over the samples and the gain pattern (it vectorises; chunks hold
+        // whole pixels, so the pattern starts at red in each)
+        for (d, s) in mid.chunks_mut(gain_pattern.len()).zip(src.chunks(gain_pattern.len())) {
+            for ((d, &x), &g) in d.iter_mut().zip(s).zip(&gain_pattern) {
+                *d = (x * g - 127.5) * wb.contrast + 127.5 + wb.brightness;
+            }
         }
         let k0 = k[0];
         tmp.extend(pad[..row_len].iter().map(|&x| 0.0 + k0 * x));
@@ -584,12 +608,18 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
     // Columns: output row v accumulates the clamped rows v - r ..= v + r in tap order.
     let r = radius as isize;
     for (v, dst) in img.chunks_exact_mut(row_len).enumerate() {
-        dst.iter_mut().for_each(|x| *x = 0.0);
         for (j, &kj) in k.iter().enumerate() {
             let vv = (v as isize + j as isize - r).clamp(0, h as isize - 1) as usize;
             let src = &tmp[vv * row_len..(vv + 1) * row_len];
-            for (d, &x) in dst.iter_mut().zip(src) {
-                *d += kj * x;
+            if j == 0 {
+                // `0 + k x`: what accumulating from a zeroed row gives, without the zeroing pass
+                for (d, &x) in dst.iter_mut().zip(src) {
+                    *d = 0.0 + kj * x;
+                }
+            } else {
+                for (d, &x) in dst.iter_mut().zip(src) {
+                    *d += kj * x;
+                }
             }
         }
     }
@@ -1118,8 +1148,13 @@ pub fn render_image(
     };
     let mut rgb = Vec::with_capacity(3 * n);
     if let Some(sigma) = blur {
-        white_balance(&mut img);
-        gaussian_blur(&mut img, w, h, sigma);
+        // the blur's row pass applies the white balance as it reads the image
+        let wb = WhiteBalance {
+            gains,
+            contrast,
+            brightness,
+        };
+        gaussian_blur(&mut img, w, h, sigma, &wb);
     }
     // Without a blur the white balance is applied on the way to quantisation (one pass less).
     let wb = blur.is_none();
