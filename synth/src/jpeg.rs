@@ -89,6 +89,16 @@ fn round_even(x: f32) -> f32 {
     (x + MAGIC) - MAGIC
 }
 
+/// `v.clamp(0.0, 255.0) as u8` for an integral `v` (what `round_even` returns), without the
+/// saturating float-to-int conversion (which does not vectorise): after the clamp (`max` maps
+/// NaN to 0, as the cast does) adding 2^23 puts the integer into the low mantissa bits.
+#[inline(always)]
+fn level_u8(v: f32) -> u8 {
+    const TWO_23: f32 = 8_388_608.0;
+    let c = v.max(0.0).min(255.0);
+    ((c + TWO_23).to_bits() & 0xFF) as u8
+}
+
 type Row = [f32; 8];
 type Block = [Row; 8];
 
@@ -310,8 +320,7 @@ fn code_plane(plane: &mut [u8], pw: usize, ph: usize, q: &[u16; 64]) {
             for (y, gr) in g.iter().enumerate() {
                 let dst = &mut rows[y * pw + bx..y * pw + bx + 8];
                 for x in 0..8 {
-                    // In range after the clamp, so the cast is exact.
-                    dst[x] = round_even(gr[x] + 128.0).clamp(0.0, 255.0) as u8;
+                    dst[x] = level_u8(round_even(gr[x] + 128.0));
                 }
             }
         }
@@ -488,6 +497,21 @@ pub fn jpeg_artefacts(rgb: &[u8], w: usize, h: usize, quality: u8) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `level_u8` is the clamp and cast it replaces, on every integral level from far below 0
+    /// to far above 255, on the halves `round_even` never returns, and on NaN and infinities.
+    #[test]
+    fn level_u8_is_the_clamped_cast_on_integral_levels() {
+        for i in -2000..2000 {
+            let v = i as f32;
+            assert_eq!(level_u8(v), v.clamp(0.0, 255.0) as u8, "{v}");
+            let r = round_even(v * 0.37 + 0.5);
+            assert_eq!(level_u8(r), r.clamp(0.0, 255.0) as u8, "{r}");
+        }
+        for v in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1e30, -1e30] {
+            assert_eq!(level_u8(v), v.clamp(0.0, 255.0) as u8, "{v}");
+        }
+    }
 
     /// FNV-1a, 64 bit.
     fn fnv1a(bytes: &[u8]) -> u64 {
