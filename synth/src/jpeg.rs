@@ -93,6 +93,8 @@ fn round_even(x: f32) -> f32 {
 /// saturating float-to-int conversion (which does not vectorise): after the clamp (`max` maps
 /// NaN to 0, as the cast does) adding 2^23 puts the integer into the low mantissa bits.
 #[inline(always)]
+// Not `clamp`: that keeps NaN, which must become 0.
+#[allow(clippy::manual_clamp)]
 fn level_u8(v: f32) -> u8 {
     const TWO_23: f32 = 8_388_608.0;
     let c = v.max(0.0).min(255.0);
