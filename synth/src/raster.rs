@@ -95,12 +95,20 @@ impl Pose {
     }
 }
 
-/// Rounds half up to an integer, exactly, for |x| < 2^40 (as `floor(x + 0.5)`, without a call
-/// into a software `round`).
+/// Rounds half up to an integer, exactly, for |x| < 2^39 (as `floor(x + 0.5)`, without a call
+/// into a software `round`): `floor(x + 0.5 + 2^40) - 2^40`, the floor taken without a
+/// float-to-int conversion (which does not vectorise): adding and taking away 2^52 rounds to the
+/// nearest integer (exact: there one ulp is 1), one less where that rounded up, and the integer
+/// is then the low mantissa bits of itself plus 2^52. (Tested against the truncating cast it
+/// replaces, `(x + 0.5 + 2^40) as i64 - 2^40`.)
 #[inline]
 fn fixed_round(x: f64) -> i64 {
     const OFF: f64 = (1u64 << 40) as f64;
-    (x + 0.5 + OFF) as i64 - (1i64 << 40)
+    const TWO_52: f64 = (1u64 << 52) as f64;
+    let y = x + 0.5 + OFF;
+    let r = (y + TWO_52) - TWO_52;
+    let f = if r > y { r - 1.0 } else { r };
+    ((f + TWO_52).to_bits() & ((1u64 << 52) - 1)) as i64 - (1i64 << 40)
 }
 
 /// One mesh at one pose in a render.
@@ -656,6 +664,34 @@ fn collect_silhouette(
 #[allow(clippy::unwrap_used)]
 pub(crate) mod tests {
     use super::*;
+
+    /// `fixed_round` is the truncating cast it replaced, on random screen positions (x 256, up
+    /// to the largest usable ones), on the halves and their neighbouring doubles, and on
+    /// integers.
+    #[test]
+    fn fixed_round_is_the_truncating_cast() {
+        const OFF: f64 = (1u64 << 40) as f64;
+        let cast = |x: f64| (x + 0.5 + OFF) as i64 - (1i64 << 40);
+        let mut rng = crate::rng::Rng::new(17);
+        let mut xs = std::vec::Vec::new();
+        for _ in 0..200_000 {
+            xs.push((rng.f64() - 0.5) * 2.0 * MAX_SCREEN_PX * SUBPIXEL);
+            xs.push((rng.f64() - 0.5) * 2000.0);
+        }
+        for i in -3000i64..3000 {
+            let h = i as f64 + 0.5;
+            xs.extend([
+                h,
+                h.next_up(),
+                h.next_down(),
+                i as f64,
+                (i as f64).next_down(),
+            ]);
+        }
+        for x in xs {
+            assert_eq!(fixed_round(x), cast(x), "{x}");
+        }
+    }
 
     /// The culling flags (i32, vectorised, both CPU paths) against the i64 arithmetic of the
     /// drawing pass (`pixel_box` and the edge area) on random faces: sub-pixel, large, off the
