@@ -154,6 +154,9 @@ pub struct Frame {
     pub cam_vertices: Vec<Vec<[f64; 3]>>,
     /// Full silhouettes, for the items that asked for one.
     pub silhouettes: Vec<Option<Silhouette>>,
+    /// The image pixels (u0, v0, u1, v1), inclusive, outside which no item was drawn (`None`:
+    /// nothing was drawn); the pixels outside hold 0 and [`NO_ITEM`].
+    pub covered: Option<[usize; 4]>,
 }
 
 /// A visible surface point of a frame, with perspective-correct vertex weights.
@@ -317,6 +320,7 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
         face,
         cam_vertices: Vec::with_capacity(items.len()),
         silhouettes: Vec::with_capacity(items.len()),
+        covered: None,
     };
     let need_canvas = items.iter().any(|it| it.silhouette);
     // The canvas comes back all zero (each silhouette clears what it set), so it is kept per
@@ -376,6 +380,22 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
             &mut frame,
             &mut canvas,
         );
+        // the touched box (faces that covered a pixel centre, on the canvas too) clipped to
+        // the image bounds every z-buffer write of the item
+        let (u0, v0) = (touched.0.max(0), touched.1.max(0));
+        let (u1, v1) = (touched.2.min(w as i64 - 1), touched.3.min(h as i64 - 1));
+        if u0 <= u1 && v0 <= v1 {
+            let b = [u0 as usize, v0 as usize, u1 as usize, v1 as usize];
+            frame.covered = Some(match frame.covered {
+                None => b,
+                Some(c) => [
+                    c[0].min(b[0]),
+                    c[1].min(b[1]),
+                    c[2].max(b[2]),
+                    c[3].max(b[3]),
+                ],
+            });
+        }
         let sil = if it.silhouette {
             Some(collect_silhouette(&mut canvas, touched, w, h))
         } else {
@@ -913,6 +933,10 @@ pub(crate) mod tests {
                 let m = sil.mask.pixel(u, v) != 0;
                 let visible = frame.item[v * w + u] != NO_ITEM;
                 assert_eq!(m, visible, "full mask and z-buffer disagree at ({u}, {v})");
+                if visible {
+                    let [cu0, cv0, cu1, cv1] = frame.covered.unwrap();
+                    assert!((cu0..=cu1).contains(&u) && (cv0..=cv1).contains(&v));
+                }
                 if d > 0.01 {
                     assert!(
                         m,
@@ -1011,5 +1035,14 @@ pub(crate) mod tests {
             .filter(|&i| s0.mask.at(i) != 0 && frame.item[i] == 1)
             .count() as u64;
         assert_eq!(visible0 + hidden, s0.px_count_valid);
+        // a truncated object's drawn pixels lie in the covered box, which stays in the image
+        let [cu0, cv0, cu1, cv1] = frame.covered.unwrap();
+        assert!(cu1 < cam.width && cv1 < cam.height && cu0 == 0);
+        for (i, &it) in frame.item.iter().enumerate() {
+            let (u, v) = (i % cam.width, i / cam.width);
+            if it != NO_ITEM {
+                assert!((cu0..=cu1).contains(&u) && (cv0..=cv1).contains(&v));
+            }
+        }
     }
 }

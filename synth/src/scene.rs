@@ -1068,8 +1068,13 @@ pub fn render_image(
         .map(|&(oi, _)| assets.objects[oi].box_size.map(|s| 65535.0 / s))
         .collect();
     let (ray_x, ray_y) = pixel_rays(camera);
-    for (v, &ry) in ray_y.iter().enumerate() {
-        for (u, &rx) in ray_x.iter().enumerate() {
+    // only the box the items were drawn in has surface pixels
+    let (cols, rows) = match frame.covered {
+        Some([u0, v0, u1, v1]) => (u0..u1 + 1, v0..v1 + 1),
+        None => (0..0, 0..0),
+    };
+    for (v, &ry) in rows.clone().zip(&ray_y[rows]) {
+        for (u, &rx) in cols.clone().zip(&ray_x[cols.clone()]) {
             let i = v * w + u;
             if frame.item[i] == NO_ITEM {
                 continue;
