@@ -300,14 +300,28 @@ const DROPPED_VERTEX: ScreenVertex = ScreenVertex {
 pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
     let (w, h) = (camera.width, camera.height);
     let n = w * h;
-    // Buffers of a recycled frame (warm memory, no page faults): 1/z and items are reset; faces
-    // are read only where an item is set, which writes the face too, so they are not cleared.
-    let (mut inv_z, mut item, mut face) =
+    // Buffers of a recycled frame (warm memory, no page faults): 1/z and items are reset, only
+    // in the box that frame drew in when the size is the same (outside it they hold the reset
+    // values already); faces are read only where an item is set, which writes the face too, so
+    // they are not cleared.
+    let (mut inv_z, mut item, mut face, drawn) =
         FRAME_BUFFERS.with(|b| std::mem::take(&mut *b.borrow_mut()));
-    inv_z.clear();
-    inv_z.resize(n, 0.0);
-    item.clear();
-    item.resize(n, NO_ITEM);
+    match drawn {
+        Some((dw, dh, covered)) if dw == w && dh == h && inv_z.len() == n && item.len() == n => {
+            if let Some([u0, v0, u1, v1]) = covered {
+                for v in v0..=v1 {
+                    inv_z[v * w + u0..=v * w + u1].fill(0.0);
+                    item[v * w + u0..=v * w + u1].fill(NO_ITEM);
+                }
+            }
+        }
+        _ => {
+            inv_z.clear();
+            inv_z.resize(n, 0.0);
+            item.clear();
+            item.resize(n, NO_ITEM);
+        }
+    }
     if face.len() != n {
         face.clear();
         face.resize(n, 0);
@@ -413,17 +427,26 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
 
 impl Frame {
     /// Hands the frame's per-pixel buffers back to this thread's [`rasterize`], which reuses
-    /// them for its next frame (optional: without it the next frame allocates afresh).
+    /// them for its next frame (optional: without it the next frame allocates afresh). The next
+    /// frame resets `inv_z` and `item` only inside [`Frame::covered`]: a caller that changed them
+    /// outside it must have written the reset values (0 and [`NO_ITEM`]) there, as the occluders
+    /// of the scene do.
     pub fn recycle(self) {
-        FRAME_BUFFERS.with(|b| *b.borrow_mut() = (self.inv_z, self.item, self.face));
+        let drawn = Some((self.width, self.height, self.covered));
+        FRAME_BUFFERS.with(|b| *b.borrow_mut() = (self.inv_z, self.item, self.face, drawn));
     }
 }
 
 thread_local! {
-    /// Per-pixel buffers of a recycled [`Frame`] (1/z, item, face), reused per thread.
+    /// Per-pixel buffers of a recycled [`Frame`] (1/z, item, face) and the (width, height,
+    /// covered box) they were drawn with, reused per thread.
     #[allow(clippy::type_complexity)]
-    static FRAME_BUFFERS: std::cell::RefCell<(Vec<f32>, Vec<u16>, Vec<u32>)> =
-        const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new())) };
+    static FRAME_BUFFERS: std::cell::RefCell<(
+        Vec<f32>,
+        Vec<u16>,
+        Vec<u32>,
+        Option<(usize, usize, Option<[usize; 4]>)>,
+    )> = const { std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new(), None)) };
     /// The all-zero 3x silhouette canvas of [`rasterize`], reused per thread.
     static CANVAS: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
     /// Per-item scratch of [`rasterize`] (screen vertices, their 1/z, kept faces), reused per
