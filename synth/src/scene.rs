@@ -327,7 +327,7 @@ fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut 
     let (x0, y0) = (x0 as f32, y0 as f32);
     let maxx = (photo.width - 1) as f32;
     let maxy = (photo.height - 1) as f32;
-    // Per output column: the two source columns (as sample offsets) and the weight.
+    // Per output column: the two source columns (pixels) and the weight.
     let cols: Vec<(usize, usize, f32)> = (0..w)
         .map(|u| {
             let uu = if flip { w - 1 - u } else { u };
@@ -335,7 +335,7 @@ fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut 
             let xi = fx as usize;
             let ax = fx - xi as f32;
             let xj = (xi + 1).min(photo.width - 1);
-            (3 * xi, 3 * xj, ax)
+            (xi, xj, ax)
         })
         .collect();
     let stride = 3 * photo.width;
@@ -345,8 +345,10 @@ fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut 
         let Some(r) = photo.data.get(y * stride..(y + 1) * stride) else {
             return;
         };
+        // the row as pixels: one bounds check per source pixel instead of per slice
+        let (px, _) = r.as_chunks::<3>();
         for (o, &(xi, xj, ax)) in out.chunks_exact_mut(3).zip(&cols) {
-            let (Some(p), Some(q)) = (r.get(xi..xi + 3), r.get(xj..xj + 3)) else {
+            let (Some(p), Some(q)) = (px.get(xi), px.get(xj)) else {
                 continue;
             };
             for c in 0..3 {
