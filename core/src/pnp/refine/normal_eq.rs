@@ -234,6 +234,69 @@ macro_rules! pose_frame {
     };
 }
 
+/// The normal-equation terms of the points of a [`Projected`] `$pr` seen through the `Frame`
+/// `$fr`, handed to `$put(sum index, term)` in the order of [`portable_lane_sums`]: the IRLS
+/// weight (`$ic2`: 1 / c² splat, or `None`), the inputs of the lanes not in `$take` masked to
+/// zero, the Jacobian rows and the 26 products. Written once for the two-lane passes and the
+/// AVX2 one (the module's `V` and its helpers), so that both compute the same operations.
+macro_rules! normal_terms {
+    ($fr:ident, $pr:ident, $take:ident, $ic2:ident, $put:ident) => {{
+        let (q, e, one) = ($pr.q, $pr.e, $fr.one);
+        let w = match $ic2 {
+            None => one,
+            Some(ic2) => div(one, add(one, mul(e, ic2))),
+        };
+        let w = keep(w, $take);
+        let iz = keep($pr.iz, $take);
+        let ru = keep($pr.ru, $take);
+        let rv = keep($pr.rv, $take);
+        let x = keep($pr.x, $take);
+        let y = keep($pr.y, $take);
+        let a = mul($fr.fx, iz);
+        let b = mul($fr.fy, iz);
+        let c = mul(neg(a), mul(x, iz));
+        let d = mul(neg(b), mul(y, iz));
+        let wu = [
+            mul(q[1], c),
+            sub(mul(q[2], a), mul(q[0], c)),
+            mul(neg(q[1]), a),
+        ];
+        let wv = [
+            sub(mul(q[1], d), mul(q[2], b)),
+            mul(neg(q[0]), d),
+            mul(q[0], b),
+        ];
+        let (wru, wrv) = (mul(w, ru), mul(w, rv));
+        let (wa, wb) = (mul(w, a), mul(w, b));
+        let (wc, wd) = (mul(w, c), mul(w, d));
+        let wwu = [mul(w, wu[0]), mul(w, wu[1]), mul(w, wu[2])];
+        let wwv = [mul(w, wv[0]), mul(w, wv[1]), mul(w, wv[2])];
+        let two = |a1: V, b1: V, a2: V, b2: V| add(mul(a1, b1), mul(a2, b2));
+        $put(0, two(wwu[0], wu[0], wwv[0], wv[0]));
+        $put(1, two(wwu[0], wu[1], wwv[0], wv[1]));
+        $put(2, two(wwu[0], wu[2], wwv[0], wv[2]));
+        $put(3, two(wwu[1], wu[1], wwv[1], wv[1]));
+        $put(4, two(wwu[1], wu[2], wwv[1], wv[2]));
+        $put(5, two(wwu[2], wu[2], wwv[2], wv[2]));
+        for m in 0..3 {
+            $put(6 + 3 * m, mul(wwu[m], a));
+            $put(7 + 3 * m, mul(wwv[m], b));
+            $put(8 + 3 * m, two(wwu[m], c, wwv[m], d));
+        }
+        $put(15, mul(wa, a));
+        $put(16, mul(wa, c));
+        $put(17, mul(wb, b));
+        $put(18, mul(wb, d));
+        $put(19, two(wc, c, wd, d));
+        for m in 0..3 {
+            $put(20 + m, two(wu[m], wru, wv[m], wrv));
+        }
+        $put(23, mul(a, wru));
+        $put(24, mul(b, wrv));
+        $put(25, two(c, wru, d, wrv));
+    }};
+}
+
 /// The two passes on a 2 x f64 vector type, written once against the helpers `splat`, `pair`
 /// (lane 0, lane 1), `add`, `sub`, `mul`, `div`, `neg`, `keep` (zero the lanes not taken),
 /// `lanes` and `zero` that each architecture module defines; `$feature` is the module's
@@ -342,7 +405,6 @@ macro_rules! two_lane_passes {
             acc: &mut CostSum,
         ) -> (LaneSums, usize) {
             let fr = frame(pose, k);
-            let (fx, fy, one) = (fr.fx, fr.fy, fr.one);
             let ic2 = loss.cauchy_c2.map(|c2| splat(1.0 / c2));
             let mut s = [zero(); 26];
             let mut used = 0usize;
@@ -352,61 +414,10 @@ macro_rules! two_lane_passes {
                 let real1 = i + 1 < n;
                 let j = if real1 { i + 1 } else { i };
                 let pr = project(&fr, (&model[i], &model[j]), (&image[i], &image[j]));
-                let (q, e) = (pr.q, pr.e);
-                let take = lane_mask(lanes(pr.z), lanes(e), real1, loss, acc);
+                let take = lane_mask(lanes(pr.z), lanes(pr.e), real1, loss, acc);
                 used += take[0] as usize + take[1] as usize;
-                let w = match ic2 {
-                    None => one,
-                    Some(ic2) => div(one, add(one, mul(e, ic2))),
-                };
-                let w = keep(w, take);
-                let iz = keep(pr.iz, take);
-                let ru = keep(pr.ru, take);
-                let rv = keep(pr.rv, take);
-                let x = keep(pr.x, take);
-                let y = keep(pr.y, take);
-                let a = mul(fx, iz);
-                let b = mul(fy, iz);
-                let c = mul(neg(a), mul(x, iz));
-                let d = mul(neg(b), mul(y, iz));
-                let wu = [
-                    mul(q[1], c),
-                    sub(mul(q[2], a), mul(q[0], c)),
-                    mul(neg(q[1]), a),
-                ];
-                let wv = [
-                    sub(mul(q[1], d), mul(q[2], b)),
-                    mul(neg(q[0]), d),
-                    mul(q[0], b),
-                ];
-                let (wru, wrv) = (mul(w, ru), mul(w, rv));
-                let (wa, wb) = (mul(w, a), mul(w, b));
-                let (wc, wd) = (mul(w, c), mul(w, d));
-                let wwu = [mul(w, wu[0]), mul(w, wu[1]), mul(w, wu[2])];
-                let wwv = [mul(w, wv[0]), mul(w, wv[1]), mul(w, wv[2])];
-                let two = |a1: V, b1: V, a2: V, b2: V| add(mul(a1, b1), mul(a2, b2));
-                s[0] = add(s[0], two(wwu[0], wu[0], wwv[0], wv[0]));
-                s[1] = add(s[1], two(wwu[0], wu[1], wwv[0], wv[1]));
-                s[2] = add(s[2], two(wwu[0], wu[2], wwv[0], wv[2]));
-                s[3] = add(s[3], two(wwu[1], wu[1], wwv[1], wv[1]));
-                s[4] = add(s[4], two(wwu[1], wu[2], wwv[1], wv[2]));
-                s[5] = add(s[5], two(wwu[2], wu[2], wwv[2], wv[2]));
-                for m in 0..3 {
-                    s[6 + 3 * m] = add(s[6 + 3 * m], mul(wwu[m], a));
-                    s[7 + 3 * m] = add(s[7 + 3 * m], mul(wwv[m], b));
-                    s[8 + 3 * m] = add(s[8 + 3 * m], two(wwu[m], c, wwv[m], d));
-                }
-                s[15] = add(s[15], mul(wa, a));
-                s[16] = add(s[16], mul(wa, c));
-                s[17] = add(s[17], mul(wb, b));
-                s[18] = add(s[18], mul(wb, d));
-                s[19] = add(s[19], two(wc, c, wd, d));
-                for m in 0..3 {
-                    s[20 + m] = add(s[20 + m], two(wu[m], wru, wv[m], wrv));
-                }
-                s[23] = add(s[23], mul(a, wru));
-                s[24] = add(s[24], mul(b, wrv));
-                s[25] = add(s[25], two(c, wru, d, wrv));
+                let mut put = |m: usize, t: V| s[m] = add(s[m], t);
+                normal_terms!(fr, pr, take, ic2, put);
                 i += 2;
             }
             let mut out: LaneSums = [[0.0; 2]; 26];
@@ -790,8 +801,7 @@ pub(super) mod avx2 {
                     &image[pts[3]],
                 ],
             );
-            let (q, e) = (pr.q, pr.e);
-            let (zl, el) = (lanes(pr.z), lanes(e));
+            let (zl, el) = (lanes(pr.z), lanes(pr.e));
             let t01 = lane_mask([zl[0], zl[1]], [el[0], el[1]], real1, loss, acc);
             let t23 = if pair2 {
                 lane_mask([zl[2], zl[3]], [el[2], el[3]], real3, loss, acc)
@@ -800,60 +810,8 @@ pub(super) mod avx2 {
             };
             let take = [t01[0], t01[1], t23[0], t23[1]];
             *used += take.iter().filter(|&&t| t).count();
-            let one = fr.one;
-            let w = match ic2 {
-                None => one,
-                Some(ic2) => div(one, add(one, mul(e, ic2))),
-            };
-            let w = keep(w, take);
-            let iz = keep(pr.iz, take);
-            let ru = keep(pr.ru, take);
-            let rv = keep(pr.rv, take);
-            let x = keep(pr.x, take);
-            let y = keep(pr.y, take);
-            let a = mul(fr.fx, iz);
-            let b = mul(fr.fy, iz);
-            let c = mul(neg(a), mul(x, iz));
-            let d = mul(neg(b), mul(y, iz));
-            let wu = [
-                mul(q[1], c),
-                sub(mul(q[2], a), mul(q[0], c)),
-                mul(neg(q[1]), a),
-            ];
-            let wv = [
-                sub(mul(q[1], d), mul(q[2], b)),
-                mul(neg(q[0]), d),
-                mul(q[0], b),
-            ];
-            let (wru, wrv) = (mul(w, ru), mul(w, rv));
-            let (wa, wb) = (mul(w, a), mul(w, b));
-            let (wc, wd) = (mul(w, c), mul(w, d));
-            let wwu = [mul(w, wu[0]), mul(w, wu[1]), mul(w, wu[2])];
-            let wwv = [mul(w, wv[0]), mul(w, wv[1]), mul(w, wv[2])];
-            let two = |a1: V, b1: V, a2: V, b2: V| add(mul(a1, b1), mul(a2, b2));
             let mut put = |j: usize, t: V| s[j] = add_halves(s[j], t, pair2);
-            put(0, two(wwu[0], wu[0], wwv[0], wv[0]));
-            put(1, two(wwu[0], wu[1], wwv[0], wv[1]));
-            put(2, two(wwu[0], wu[2], wwv[0], wv[2]));
-            put(3, two(wwu[1], wu[1], wwv[1], wv[1]));
-            put(4, two(wwu[1], wu[2], wwv[1], wv[2]));
-            put(5, two(wwu[2], wu[2], wwv[2], wv[2]));
-            for m in 0..3 {
-                put(6 + 3 * m, mul(wwu[m], a));
-                put(7 + 3 * m, mul(wwv[m], b));
-                put(8 + 3 * m, two(wwu[m], c, wwv[m], d));
-            }
-            put(15, mul(wa, a));
-            put(16, mul(wa, c));
-            put(17, mul(wb, b));
-            put(18, mul(wb, d));
-            put(19, two(wc, c, wd, d));
-            for m in 0..3 {
-                put(20 + m, two(wu[m], wru, wv[m], wrv));
-            }
-            put(23, mul(a, wru));
-            put(24, mul(b, wrv));
-            put(25, two(c, wru, d, wrv));
+            normal_terms!(fr, pr, take, ic2, put);
         }
     }
 
