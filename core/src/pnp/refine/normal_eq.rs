@@ -788,7 +788,9 @@ pub(super) mod avx2 {
         s: &mut [__m128d; 26],
         used: &mut usize,
     ) {
-        // SAFETY (for the whole body): only called from `lane_sums`, an AVX2 function.
+        // SAFETY (for the whole body): only called from `lane_sums`, an AVX2 function. (A
+        // `target_feature` function of its own instead was not inlined there: 4.8% more
+        // instructions on the reference cases at N = 200 / 1000, cachegrind.)
         #[allow(unsafe_code)]
         unsafe {
             let pr = project(
