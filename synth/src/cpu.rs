@@ -53,3 +53,19 @@ macro_rules! avx2_or_baseline {
     };
 }
 pub(crate) use avx2_or_baseline;
+
+/// Asks the CPU to bring the cache line that holds `p` into its caches: a hint, with no effect
+/// on any result, that never faults whatever the address (so `p` may point anywhere, e.g. from
+/// `wrapping_add`). A no-op off x86_64.
+#[inline(always)]
+pub fn prefetch<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: PREFETCHT0 needs SSE, part of every x86_64 CPU; it reads nothing into the
+    // program's state and does not fault on any address.
+    #[allow(unsafe_code)]
+    unsafe {
+        core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(p.cast());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}

@@ -1041,6 +1041,10 @@ pub fn render_image(
     }
 
     // 6. Shading and ground truth of visible pixels.
+    // How far ahead the faces and the vertex data are asked for, in pixels (16 / 6 measured
+    // 7 % faster than none, 32 / 10 no faster; one thread, synth/README.md).
+    const FACE_AHEAD: usize = 16;
+    const VERTICES_AHEAD: usize = 6;
     let n_gt = gt_items.len();
     let empty = BoxImage::<u8>::empty(w, h);
     let sil_box = |k: usize| frame.silhouettes[k].as_ref().map_or(&empty, |s| &s.mask);
@@ -1075,9 +1079,42 @@ pub fn render_image(
         Some([u0, v0, u1, v1]) => (u0..u1 + 1, v0..v1 + 1),
         None => (0..0, 0..0),
     };
+    // The shading reads each pixel's face and its vertices' data from meshes of megabytes, at
+    // places that jump about from pixel to pixel: the loads missed the caches (a fifth of the
+    // pass's time). Faces are asked for a few pixels ahead, then the vertex data of the pixels
+    // nearer by (whose faces have arrived); hints only, results unchanged.
+    let prefetch_face = |j: usize| {
+        if let (Some(&it), Some(&f)) = (frame.item.get(j), frame.face.get(j))
+            && let Some(item) = items.get(usize::from(it))
+        {
+            crate::cpu::prefetch(item.mesh.faces.as_ptr().wrapping_add(f as usize));
+        }
+    };
+    let prefetch_vertices = |j: usize| {
+        if let (Some(&it), Some(&f)) = (frame.item.get(j), frame.face.get(j))
+            && let (Some(item), Some(cam)) = (
+                items.get(usize::from(it)),
+                frame.cam_vertices.get(usize::from(it)),
+            )
+            && let Some(face) = item.mesh.faces.get(f as usize)
+        {
+            let mesh = item.mesh;
+            for &x in face {
+                let x = x as usize;
+                crate::cpu::prefetch(cam.as_ptr().wrapping_add(x));
+                crate::cpu::prefetch(mesh.colors.as_ptr().wrapping_add(x));
+                crate::cpu::prefetch(mesh.normals.as_ptr().wrapping_add(x));
+                if usize::from(it) < n_gt {
+                    crate::cpu::prefetch(mesh.positions.as_ptr().wrapping_add(x));
+                }
+            }
+        }
+    };
     for (v, &ry) in rows.clone().zip(&ray_y[rows]) {
         for (u, &rx) in cols.clone().zip(&ray_x[cols.clone()]) {
             let i = v * w + u;
+            prefetch_face(i + FACE_AHEAD);
+            prefetch_vertices(i + VERTICES_AHEAD);
             if frame.item[i] == NO_ITEM {
                 continue;
             }
