@@ -529,6 +529,102 @@ fn madd(acc: &mut [f32; LANES], w: &[f32; LANES], x: &[f32; LANES]) {
 /// zeros), whatever the block or vector width, so results are bit-identical on every CPU.
 #[inline(always)]
 fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]) {
+    // The shipped nets' kernels, 3x3 and 5x5, with the tap count known at compile time: the
+    // generic loop kept the weight address and the tap offsets on the stack and recomputed them
+    // at every tap (a dozen scalar instructions beside four to eight vector products). Same
+    // summation order, so the same bits.
+    match g.kernel[0] * g.kernel[1] {
+        9 => {
+            if rows_fixed::<9>(g, phases, k, bias, out) {
+                return;
+            }
+        }
+        25 => {
+            if rows_fixed::<25>(g, phases, k, bias, out) {
+                return;
+            }
+        }
+        _ => {}
+    }
+    rows_generic(g, phases, k, bias, out);
+}
+
+/// [`rows_body`] for kernels of `T` taps: returns false (having written nothing) when the
+/// geometry does not fit the slices, for the generic loop to handle.
+#[inline(always)]
+fn rows_fixed<const T: usize>(
+    g: &Geometry,
+    phases: &[f32],
+    k: &[f32],
+    bias: f32,
+    out: &mut [f32],
+) -> bool {
+    let (pwq, wo, ho) = (g.pwq, g.wo, g.ho);
+    let (Some(offs), Some(k)) = (g.offs.first_chunk::<T>(), k.first_chunk::<T>()) else {
+        return false;
+    };
+    let reach = offs.iter().copied().max().unwrap_or(0);
+    // every read of the last output row stays inside `phases`
+    if ho == 0 || wo == 0 || (ho - 1) * pwq + wo + reach > phases.len() || out.len() < ho * wo {
+        return false;
+    }
+    for (oy, row) in out.chunks_exact_mut(wo).take(ho).enumerate() {
+        // the phase memory this output row reads: taps at offs[t] + x, x < wo
+        let win = &phases[oy * pwq..oy * pwq + wo + reach];
+        let mut ox = 0;
+        while ox + 64 <= wo {
+            block_fixed::<64, T>(win, offs, k, bias, ox, &mut row[ox..ox + 64]);
+            ox += 64;
+        }
+        if ox + 32 <= wo {
+            block_fixed::<32, T>(win, offs, k, bias, ox, &mut row[ox..ox + 32]);
+            ox += 32;
+        }
+        if ox + 16 <= wo {
+            block_fixed::<16, T>(win, offs, k, bias, ox, &mut row[ox..ox + 16]);
+            ox += 16;
+        }
+        if ox + 8 <= wo {
+            block_fixed::<8, T>(win, offs, k, bias, ox, &mut row[ox..ox + 8]);
+            ox += 8;
+        }
+        for (j, o) in row.iter_mut().enumerate().skip(ox) {
+            let mut acc = bias;
+            for (&off, &wt) in offs.iter().zip(k) {
+                acc += wt * win[off + j];
+            }
+            *o = acc;
+        }
+    }
+    true
+}
+
+/// `B` consecutive outputs of one row from its phase window `win`, starting at output `i0`.
+#[inline(always)]
+fn block_fixed<const B: usize, const T: usize>(
+    win: &[f32],
+    offs: &[usize; T],
+    k: &[f32; T],
+    bias: f32,
+    i0: usize,
+    out: &mut [f32],
+) {
+    let mut acc = [bias; B];
+    for t in 0..T {
+        let Some(src) = win.get(offs[t] + i0..).and_then(|s| s.first_chunk::<B>()) else {
+            return;
+        };
+        let wt = k[t];
+        for j in 0..B {
+            acc[j] += wt * src[j];
+        }
+    }
+    out.copy_from_slice(&acc);
+}
+
+/// [`rows_body`] for any kernel.
+#[inline(always)]
+fn rows_generic(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]) {
     let [kh, kw] = g.kernel;
     let (pwq, wo) = (g.pwq, g.wo);
     let taps = kh * kw;
