@@ -533,20 +533,14 @@ fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]
     // generic loop kept the weight address and the tap offsets on the stack and recomputed them
     // at every tap (a dozen scalar instructions beside four to eight vector products). Same
     // summation order, so the same bits.
-    match g.kernel[0] * g.kernel[1] {
-        9 => {
-            if rows_fixed::<9>(g, phases, k, bias, out) {
-                return;
-            }
-        }
-        25 => {
-            if rows_fixed::<25>(g, phases, k, bias, out) {
-                return;
-            }
-        }
-        _ => {}
+    let done = match g.kernel[0] * g.kernel[1] {
+        9 => rows_fixed::<9>(g, phases, k, bias, out),
+        25 => rows_fixed::<25>(g, phases, k, bias, out),
+        _ => false,
+    };
+    if !done {
+        rows_generic(g, phases, k, bias, out);
     }
-    rows_generic(g, phases, k, bias, out);
 }
 
 /// [`rows_body`] for kernels of `T` taps: returns false (having written nothing) when the
