@@ -42,7 +42,8 @@ macro_rules! avx2_or_baseline {
             }
             #[cfg(target_arch = "x86_64")]
             if $crate::cpu::avx2() {
-                // The crate's one kind of unsafe call: entering a `target_feature` function.
+                // One of the crate's two kinds of unsafe call (the other: `prefetch`): entering a
+                // `target_feature` function.
                 // SAFETY: the CPU has AVX2 (`cpu::avx2` detected it at run time), the only
                 // requirement of `body_avx2`.
                 #[allow(unsafe_code)]

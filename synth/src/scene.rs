@@ -1042,7 +1042,7 @@ pub fn render_image(
 
     // 6. Shading and ground truth of visible pixels.
     // How far ahead the faces and the vertex data are asked for, in pixels (16 / 6 measured
-    // 7 % faster than none, 32 / 10 no faster; one thread, synth/README.md).
+    // 4-7 % faster than none, 32 / 10 no faster; one thread, synth/README.md).
     const FACE_AHEAD: usize = 16;
     const VERTICES_AHEAD: usize = 6;
     let n_gt = gt_items.len();
