@@ -199,12 +199,23 @@ fn scatter(g: &Geometry, input: &[f32], h: usize, w: usize, phases: &mut [f32]) 
                 let (first, second) = if pl % 2 == 0 { (0, 1) } else { (1, 0) };
                 let a = row0 + first * plane + pl / 2;
                 let b = row0 + second * plane + pl.div_ceil(2);
-                for (j, pr) in src.chunks_exact(2).enumerate() {
-                    phases[a + j] = pr[0];
-                    phases[b + j] = pr[1];
+                // The two destinations as disjoint slices (the even column phase lies below the
+                // odd one), so that the split of the pairs vectorises (written through one slice
+                // at two offsets it went element by element: the 5x5 stride-2 convs spent a large
+                // part of their time here).
+                let (lo, hi) = (a.min(b), a.max(b));
+                let (head, tail) = phases.split_at_mut(hi);
+                let (da, db) = if a < b {
+                    (&mut head[lo..], &mut tail[..])
+                } else {
+                    (&mut tail[..], &mut head[lo..])
+                };
+                for ((pr, x), y) in src.chunks_exact(2).zip(da.iter_mut()).zip(db.iter_mut()) {
+                    *x = pr[0];
+                    *y = pr[1];
                 }
                 if w % 2 == 1 {
-                    phases[a + w / 2] = src[w - 1];
+                    da[w / 2] = src[w - 1];
                 }
             }
             _ => {
