@@ -573,7 +573,66 @@ fn rows_fixed<const T: usize>(
     if ho == 0 || wo == 0 || (ho - 1) * pwq + wo + reach > phases.len() || out.len() < ho * wo {
         return false;
     }
-    for (oy, row) in out.chunks_exact_mut(wo).take(ho).enumerate() {
+    // Rows narrower than 64 outputs go two at a time: one block of 32 has four accumulator
+    // chains, too few to hide the add latency at every tap; two rows' blocks give eight.
+    let mut first = 0;
+    if wo < 64 {
+        while first + 2 <= ho {
+            let win = &phases[first * pwq..(first + 1) * pwq + wo + reach];
+            let (r0, r1) = out[first * wo..(first + 2) * wo].split_at_mut(wo);
+            let mut ox = 0;
+            if ox + 32 <= wo {
+                block2_fixed::<32, T>(
+                    win,
+                    pwq,
+                    offs,
+                    k,
+                    bias,
+                    ox,
+                    &mut r0[ox..ox + 32],
+                    &mut r1[ox..ox + 32],
+                );
+                ox += 32;
+            }
+            if ox + 16 <= wo {
+                block2_fixed::<16, T>(
+                    win,
+                    pwq,
+                    offs,
+                    k,
+                    bias,
+                    ox,
+                    &mut r0[ox..ox + 16],
+                    &mut r1[ox..ox + 16],
+                );
+                ox += 16;
+            }
+            if ox + 8 <= wo {
+                block2_fixed::<8, T>(
+                    win,
+                    pwq,
+                    offs,
+                    k,
+                    bias,
+                    ox,
+                    &mut r0[ox..ox + 8],
+                    &mut r1[ox..ox + 8],
+                );
+                ox += 8;
+            }
+            for (r, row) in [r0, r1].into_iter().enumerate() {
+                for (j, o) in row.iter_mut().enumerate().skip(ox) {
+                    let mut acc = bias;
+                    for (&off, &wt) in offs.iter().zip(k) {
+                        acc += wt * win[r * pwq + off + j];
+                    }
+                    *o = acc;
+                }
+            }
+            first += 2;
+        }
+    }
+    for (oy, row) in out.chunks_exact_mut(wo).take(ho).enumerate().skip(first) {
         // the phase memory this output row reads: taps at offs[t] + x, x < wo
         let win = &phases[oy * pwq..oy * pwq + wo + reach];
         let mut ox = 0;
@@ -625,6 +684,40 @@ fn block_fixed<const B: usize, const T: usize>(
         }
     }
     out.copy_from_slice(&acc);
+}
+
+/// [`block_fixed`] for two output rows at once (`pitch` apart in `win`, the phase row length):
+/// their accumulators are independent, so each tap has twice the chains.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn block2_fixed<const B: usize, const T: usize>(
+    win: &[f32],
+    pitch: usize,
+    offs: &[usize; T],
+    k: &[f32; T],
+    bias: f32,
+    i0: usize,
+    out0: &mut [f32],
+    out1: &mut [f32],
+) {
+    let mut a0 = [bias; B];
+    let mut a1 = [bias; B];
+    for t in 0..T {
+        let o = offs[t] + i0;
+        let (Some(s0), Some(s1)) = (
+            win.get(o..).and_then(|s| s.first_chunk::<B>()),
+            win.get(o + pitch..).and_then(|s| s.first_chunk::<B>()),
+        ) else {
+            return;
+        };
+        let wt = k[t];
+        for j in 0..B {
+            a0[j] += wt * s0[j];
+            a1[j] += wt * s1[j];
+        }
+    }
+    out0.copy_from_slice(&a0);
+    out1.copy_from_slice(&a1);
 }
 
 /// [`rows_body`] for any kernel.
