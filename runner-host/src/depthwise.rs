@@ -6,7 +6,9 @@
 //!
 //! How: each channel plane is copied once into zero-padded "phase" planes (one per stride phase,
 //! so a stride-2 conv reads contiguous memory like a stride-1 one), then each output row is
-//! computed in register blocks of 64, 32, 16 and 8 outputs, accumulating over the taps. The code is
+//! computed in register blocks of 64, 32, 16 and 8 outputs, accumulating over the taps (rows under
+//! 64 outputs two at a time, for more independent sums; 3x3 and 5x5 kernels with their tap count
+//! fixed at compile time). The code is
 //! compiled twice, for the baseline target and for AVX2 (picked at run time); neither uses FMA
 //! and every output sums its bias and then its taps in row-major order (padding taps as zeros),
 //! so the result is bit-identical on every CPU and path (tested against a naive sum).
