@@ -583,6 +583,8 @@ fn rows_fixed<const T: usize>(
             let win = &phases[first * pwq..(first + 1) * pwq + wo + reach];
             let (r0, r1) = out[first * wo..(first + 2) * wo].split_at_mut(wo);
             let mut ox = 0;
+            // Spelled out: the same three calls through a macro (slicing the outputs first)
+            // compiled to a slower loop (192 x 32 x 32 3x3: 220 against 133 us, depthwise_min).
             if ox + 32 <= wo {
                 block2_fixed::<32, T>(
                     win,
