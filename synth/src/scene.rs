@@ -1080,8 +1080,8 @@ pub fn render_image(
         None => (0..0, 0..0),
     };
     // The shading reads each pixel's face and its vertices' data from meshes of megabytes, at
-    // places that jump about from pixel to pixel: the loads missed the caches (a fifth of the
-    // pass's time). Faces are asked for a few pixels ahead, then the vertex data of the pixels
+    // places that jump about from pixel to pixel: the loads missed the caches (about a fifth of
+    // `render_image`'s samples, synth/README.md). Faces are asked for a few pixels ahead, then the vertex data of the pixels
     // nearer by (whose faces have arrived); hints only, results unchanged.
     let prefetch_face = |j: usize| {
         if let (Some(&it), Some(&f)) = (frame.item.get(j), frame.face.get(j))
