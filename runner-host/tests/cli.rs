@@ -614,7 +614,10 @@ fn golden_pose_bits_with_generic_kernels() {
     // Re-blessed in session 11: the LM subsets collected by the scoring passes (a power-of-two
     // stride beyond 256 points), the final one from within twice the cutoff: same 4 detections,
     // inliers 160/284/267/6 (was 160/284/269/6), poses within 0.014 in R and 0.33 mm in t.
-    assert_eq!(pose_bits_hash(&v), (0x963e_0885_5b3e_44fd, 48));
+    // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 detections, poses
+    // 1 and 3 bit-identical, pose 2 inliers 284 -> 269 (0.52 in R, 4.8 mm), pose 4 (6 inliers)
+    // 1.5 in R, 29 mm: the random test nets' correspondences have several basins.
+    assert_eq!(pose_bits_hash(&v), (0x6f41_0dac_2b69_2c1c, 48));
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -658,5 +661,7 @@ fn golden_pose_bits_of_the_shipped_package() {
     // within 0.0003.
     // Re-blessed in session 11 with the PnP change above: same 4 objects, inliers
     // 117/166/119/125 -> 118/167/118/127 (poor correspondences: other hypotheses win).
-    assert_eq!(pose_bits_hash(&v), (0x4725_14de_91c2_be9a, 48));
+    // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 objects, three
+    // poses bit-identical, obj 5 inliers 167 -> 190 (another hypothesis: 439 mm away).
+    assert_eq!(pose_bits_hash(&v), (0x8522_3843_bc68_1cb8, 48));
 }

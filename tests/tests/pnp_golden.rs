@@ -262,5 +262,5 @@ fn golden_hash_over_a_sweep_of_cases() {
     if std::env::var_os("SCCN_PRINT_GOLDEN").is_some() {
         println!("sweep hash {h:#018x}, {ok} of {cases} near the truth");
     }
-    assert_eq!(h, 0xe5b9_f1d8_83f5_a728, "sweep hash changed");
+    assert_eq!(h, 0xd5bf_571f_b92d_1922, "sweep hash changed");
 }

@@ -90,6 +90,10 @@ fn parse_args() -> Result<Args, String> {
                     .parse()
                     .map_err(|e| format!("{e}"))?
             }
+            "--no-support-lo" => params.support_lo = false,
+            "--min-inliers" => {
+                params.min_inliers = val("--min-inliers")?.parse().map_err(|e| format!("{e}"))?
+            }
             "--trace" => trace = true,
             // the baseline (SSE2) passes on an AVX2 machine: the same results, for timing
             "--no-avx2" => sccn_core::pnp::cpu::allow_avx2(false),

@@ -147,9 +147,10 @@ pub enum MinimalSolver {
 /// RANSAC settings.
 ///
 /// [`Default`] is the robust setting measured in `benches/README.md`: P3P samples, 3 LM steps
-/// of local optimisation per new best, 3 px, ≤ 1000 iterations, confidence 0.99, adaptive stop
-/// counting inliers within 2 × the threshold, final Cauchy-weighted LM (≤ 5 steps) on the
-/// points within 3 × the threshold; every LM on at most 80 gathered points, then one
+/// of local optimisation per new best (and per sample that explains 2 more points within the
+/// stop band than the best pose), 3 px, ≤ 1000 iterations, confidence 0.99, adaptive stop
+/// counting inliers within 2 × the threshold, at least 5 inliers, final Cauchy-weighted LM
+/// (≤ 5 steps) on the points within 3 × the threshold; every LM on at most 80 gathered points, then one
 /// Gauss-Newton step on all; no EPnP refit (after the local optimisation it never changed an ADD outcome on the reference
 /// cases and cost 40-60% of the time at small N). [`RansacParams::opencv_parity`]
 /// mirrors what the SCCN paper's code gets from OpenCV's `solvePnPRansac` defaults. The shipped
@@ -201,6 +202,23 @@ pub struct RansacParams {
     /// scored, and the final inliers counted, over all points. Pose precision grows only as √N
     /// while LM time grows as N (benches/README.md: the trade measured on the cases).
     pub refine_max_points: usize,
+    /// Fewest inliers (error under `threshold_px`) a returned pose explains; fewer give
+    /// [`PnpError::NoConsensus`] (values under the minimal solver's 4 points count as 4; with
+    /// fewer points than this, all of them must be explained). It also caps the search: it
+    /// ends once the adaptive stop says that a pose explaining this many points would have been
+    /// sampled (at `confidence`; with 16 points, 5 caps it at 149 samples). Of the 1440
+    /// reference cases, the 16 poses that ended with 4 or 5 inliers were all wrong (ADD over
+    /// 0.1 x the diameter), and the ones with 4 of 16 ran 293 samples, 3.4x the usual 86
+    /// (benches/README.md, session 14).
+    pub min_inliers: usize,
+    /// Whether a sample whose pose does not beat the best cost is optimised anyway when it
+    /// explains more points in the stop band (`stop_band_factor × threshold_px`) than the best
+    /// pose, by at least 2, counted over the points its scoring pass looked at before it
+    /// stopped. With noise of the order of the threshold, a minimal pose of the right basin
+    /// often costs more than an optimised wrong pose, so the search stayed in the wrong one and
+    /// the adaptive stop, fed by the wrong pose's few inliers, ran 4x the usual samples
+    /// (benches/README.md, session 14).
+    pub support_lo: bool,
 }
 
 impl Default for RansacParams {
@@ -220,6 +238,8 @@ impl Default for RansacParams {
             refine_cauchy_factor: 1.0,
             stop_band_factor: 2.0,
             refine_max_points: 80,
+            min_inliers: 5,
+            support_lo: true,
         }
     }
 }
@@ -244,6 +264,8 @@ impl RansacParams {
             refine_cauchy_factor: 0.0,
             stop_band_factor: 1.0,
             refine_max_points: 0,
+            min_inliers: 0,
+            support_lo: false,
         }
     }
 

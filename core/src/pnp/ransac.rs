@@ -5,11 +5,14 @@
 //! (early exit once it exceeds the best pose so far). The sample's best hypothesis, when it beats
 //! the best pose so far, is locally optimised (LM on the truncated cost; with more than
 //! `refine_max_points` points, on an even spread of at most that many of the points within the
-//! refinement cutoff, collected by a scoring pass) and kept if it still beats it; the adaptive
-//! stop is updated from the best pose's inlier count (counted within `stop_band_factor` × the
-//! threshold). At the end: optional EPnP refit on the inliers, LM refinement (on a subset that
-//! the best pose's scoring pass collected, then one Gauss-Newton step over all points whose cost
-//! comes with the final scoring pass). With no outliers that is four passes over all points
+//! refinement cutoff, collected by a scoring pass) and kept if it still beats it; so is a sample
+//! whose pose does not beat it but explains more points in the stop band than the best pose
+//! (`support_lo`, counted by the same early-stopping pass). The adaptive stop is updated from
+//! the best pose's inlier count (counted within `stop_band_factor` × the threshold, and never
+//! under `min_inliers`, so the search ends once a pose explaining that many points would have
+//! been sampled; a final pose with fewer inliers is no consensus). At the end: optional EPnP
+//! refit on the inliers, LM refinement (on a subset that the best pose's scoring pass collected,
+//! then one Gauss-Newton step over all points whose cost comes with the final scoring pass). With no outliers that is four passes over all points
 //! after the checks: the first sample's score, its optimised pose's score, the Gauss-Newton
 //! step and the final score.
 
@@ -31,6 +34,12 @@ use super::{
 /// gained two such cases and lost two that sit at the 0.1-diameter line (benches/README.md,
 /// session 11).
 const GATHER_FACTOR: f64 = 2.0;
+
+/// [`RansacParams::support_lo`]: the stop-band count a sample's pose must exceed the best
+/// pose's by (so by at least 2 points). Measured at N = 16 with complete counts: 0 (any larger
+/// count) optimised so many samples that the 40 % outlier cell's tail grew (p99 3.05x its
+/// median); 1 and 2 gave the same tails and ADD, 1 one case more at 60 %.
+const SUPPORT_MARGIN: usize = 1;
 
 /// Samples drawn at least for a planar model (see [`solve_pnp_ransac`]).
 const PLANAR_MIN_ITERATIONS: u32 = 3;
@@ -128,6 +137,8 @@ pub fn solve_pnp_ransac(
     if n < needed {
         return Err(PnpError::TooFewPoints { needed, got: n });
     }
+    // with fewer points than `min_inliers`, every point must be explained
+    let accept = p.min_inliers.max(needed).min(n);
     let (is_collinear, planar) = collinear_or_planar(model_mm);
     if is_collinear {
         return Err(PnpError::Degenerate);
@@ -169,7 +180,8 @@ pub fn solve_pnp_ransac(
     let mut idx = [0usize; MAX_SAMPLE];
     let mut hyps: HVec<Pose, 4> = HVec::new();
     let mut best: Option<(Pose, f64, usize)> = None;
-    let mut budget = p.max_iterations;
+    let mut budget = needed_iterations(accept, n, s, p.confidence, p.max_iterations);
+    let mut best_band = 0usize;
     let mut iterations = 0u32;
     while iterations < p.max_iterations && (iterations < budget || iterations < min_iterations) {
         iterations += 1;
@@ -216,6 +228,8 @@ pub fn solve_pnp_ransac(
         // stop early, and collecting in every pass cost 3-8 % at 40-60 % outliers, N >= 200); later
         // optimised poses collect in a pass of their own.
         let collect = subset_lm && best.is_none();
+        let trigger = p.support_lo && best.is_some();
+        let mut support: Option<(usize, usize)> = None;
         for (j, h) in hyps.iter().enumerate() {
             let bail = match sample_best {
                 Some((_, c, _, _)) if c < best_cost => c,
@@ -224,6 +238,16 @@ pub fn solve_pnp_ransac(
             let (cost, inl) = if collect {
                 let buf = &mut scored[fill];
                 refine::msac_cost_collect(model_mm, image_px, camera, h, thr2, cut2, bail, buf)
+            } else if trigger {
+                let (c, i, b) =
+                    refine::msac_cost_band(model_mm, image_px, camera, h, thr2, stop_thr2, bail);
+                if !(c < bail)
+                    && b > best_band + SUPPORT_MARGIN
+                    && support.is_none_or(|(_, sb)| b > sb)
+                {
+                    support = Some((j, b));
+                }
+                (c, i)
             } else {
                 msac_cost(model_mm, image_px, camera, h, thr2, bail)
             };
@@ -232,6 +256,33 @@ pub fn solve_pnp_ransac(
                 fill = 1 - fill;
             }
         }
+        // A sample whose pose does not beat the best cost but explains more points in the stop
+        // band than the best pose does, even over the points scored before the pass stopped, is
+        // optimised as well (`RansacParams::support_lo`); its pass stopped early, so it is
+        // scored again in full
+        let sample_best = match (sample_best, support) {
+            (None, Some((j, _))) => {
+                let h = &hyps[j];
+                if subset_lm {
+                    let buf = &mut scored[0];
+                    let (c, i) = refine::msac_cost_collect(
+                        model_mm,
+                        image_px,
+                        camera,
+                        h,
+                        thr2,
+                        cut2,
+                        f64::INFINITY,
+                        buf,
+                    );
+                    Some((j, c, i, Some(0)))
+                } else {
+                    let (c, i) = msac_cost(model_mm, image_px, camera, h, thr2, f64::INFINITY);
+                    Some((j, c, i, None))
+                }
+            }
+            (sb, _) => sb,
+        };
         let Some((j, cost, inl, collected)) = sample_best else {
             continue;
         };
@@ -322,7 +373,8 @@ pub fn solve_pnp_ransac(
             } else {
                 cand_inl
             };
-            budget = needed_iterations(counted, n, s, p.confidence, p.max_iterations);
+            best_band = counted;
+            budget = needed_iterations(counted.max(accept), n, s, p.confidence, p.max_iterations);
         }
     }
     let Some((mut pose, mut cost, _)) = best else {
@@ -400,7 +452,7 @@ pub fn solve_pnp_ransac(
                 );
                 if score.cost < cost_before {
                     pose = cand;
-                    if score.inliers < needed {
+                    if score.inliers < accept {
                         return Err(PnpError::NoConsensus);
                     }
                     return Ok(estimate(&pose, &score, iterations));
@@ -427,7 +479,7 @@ pub fn solve_pnp_ransac(
         iterations,
         inlier_mask,
     );
-    if est.inliers < needed {
+    if est.inliers < accept {
         return Err(PnpError::NoConsensus);
     }
     Ok(est)

@@ -213,6 +213,69 @@ fn msac_cost_collect_baseline(
     (cost, inl)
 }
 
+/// MSAC cost (px²), inlier count and the count of the points with r² under `band2` (the
+/// adaptive stop's band) of `pose`, stopping early as [`msac_cost`] does. After an early stop
+/// the counts are partial: those of the points up to the end of the group of four (from the
+/// first point) in which the cost passed `bail`, or up to the point where it did after the last
+/// whole group, on every path alike (the AVX2 pass tests the bail once per group).
+#[inline]
+pub(crate) fn msac_cost_band(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    band2: f64,
+    bail: f64,
+) -> (f64, usize, usize) {
+    #[cfg(target_arch = "x86_64")]
+    if super::cpu::avx2_active() {
+        // SAFETY: the CPU has AVX2 (run-time detection).
+        #[allow(unsafe_code)]
+        return unsafe {
+            normal_eq::avx2::msac_scores::<true, false>(
+                model,
+                image,
+                k,
+                pose,
+                (thr2, band2, 0.0),
+                bail,
+                None,
+            )
+        };
+    }
+    msac_cost_band_baseline(model, image, k, pose, thr2, band2, bail)
+}
+
+/// [`msac_cost_band`] on the baseline passes.
+#[inline]
+fn msac_cost_band_baseline(
+    model: &[[f64; 3]],
+    image: &[[f64; 2]],
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    thr2: f64,
+    band2: f64,
+    bail: f64,
+) -> (f64, usize, usize) {
+    let mut cost = 0.0;
+    let mut inl = 0usize;
+    let mut band = 0usize;
+    let whole = model.len().min(image.len()) / 4 * 4;
+    for_each_residual(model, image, k, pose, |i, e| {
+        if e < thr2 {
+            cost += e;
+            inl += 1;
+        } else {
+            cost += thr2;
+        }
+        band += (e < band2) as usize;
+        // within a whole group of four, the bail is tested at its last point only
+        cost <= bail || (i < whole && (i + 1) % 4 != 0)
+    });
+    (cost, inl, band)
+}
+
 /// MSAC cost (px²) and inlier count of `pose` as [`msac_cost`] (no early exit), with the count
 /// of the points with r² under `band2` (the adaptive stop's band), collecting the points with
 /// r² under `cut2` (the final refinement's cutoff) into `under_cut` (cleared first), in the same
@@ -875,6 +938,30 @@ mod tests {
             assert_eq!(c2.indices(), &want[..], "n {n}");
             // early stops: a bail under, at and over the full cost
             for bail in [cost * 0.3, cost * 0.9, cost, cost * 1.1] {
+                // the band pass's partial counts, from the definition
+                let (mut pc, mut pi, mut pb) = (0.0f64, 0usize, 0usize);
+                let whole = n / 4 * 4;
+                for_each_residual_portable(m, im, &k, &pose, |i, e| {
+                    if e < thr2 {
+                        pc += e;
+                        pi += 1;
+                    } else {
+                        pc += thr2;
+                    }
+                    pb += (e < band2) as usize;
+                    pc <= bail || (i < whole && (i + 1) % 4 != 0)
+                });
+                let r = [
+                    msac_cost_band(m, im, &k, &pose, thr2, band2, bail),
+                    msac_cost_band_baseline(m, im, &k, &pose, thr2, band2, bail),
+                ];
+                for (j, (c, i, b)) in r.into_iter().enumerate() {
+                    assert_eq!(
+                        (c.to_bits(), i, b),
+                        (pc.to_bits(), pi, pb),
+                        "n {n} bail {bail} band pass {j}"
+                    );
+                }
                 let r = [
                     msac_cost(m, im, &k, &pose, thr2, bail),
                     msac_cost_baseline(m, im, &k, &pose, thr2, bail),

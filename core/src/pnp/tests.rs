@@ -262,7 +262,10 @@ fn ransac_exact_data_both_solvers() {
             solver,
             ..RansacParams::default()
         };
-        for n in [5usize, 10, 50, 200] {
+        for n in [4usize, 5, 10, 50, 200] {
+            if solver == MinimalSolver::Epnp && n < params.epnp_sample_size {
+                continue;
+            }
             let s = scene(31 + n as u64, n, 0.0, 0.0, false);
             let mut mask = vec![false; n];
             let est = solve_pnp_ransac(&s.model, &s.image, &K, &params, Some(&mut mask)).unwrap();
@@ -807,5 +810,82 @@ fn exact_planar_data_in_the_other_basin_is_recovered() {
         assert!(trans_err(&r.translation_mm, &s.pose.translation_mm) < 1e-4);
         assert_eq!(r.inliers, n);
         assert!(r.iterations >= 3);
+    }
+}
+
+#[test]
+fn poses_explaining_fewer_than_min_inliers_are_not_returned() {
+    // 4 exact correspondences among 12 outliers: P3P on three of them and the fourth agree,
+    // so with `min_inliers` 4 the pose is found, but 5 (the default) refuses it
+    let mut s = scene(4242, 16, 0.0, 0.75, false);
+    assert_eq!(s.is_outlier.iter().filter(|&&o| !o).count(), 4);
+    let four = RansacParams {
+        min_inliers: 4,
+        ..RansacParams::default()
+    };
+    let est = solve_pnp_ransac(&s.model, &s.image, &K, &four, None).unwrap();
+    assert!(est.inliers >= 4);
+    assert!(add_corners(&s, &est.pose()) < 0.01 * s.diameter);
+    let r = solve_pnp_ransac(&s.model, &s.image, &K, &RansacParams::default(), None);
+    assert_eq!(r.unwrap_err(), PnpError::NoConsensus);
+    // values under 4 count as 4
+    let zero = RansacParams {
+        min_inliers: 0,
+        ..RansacParams::default()
+    };
+    let est0 = solve_pnp_ransac(&s.model, &s.image, &K, &zero, None).unwrap();
+    assert_eq!(est0.rotation, est.rotation);
+    // one more exact point: the default takes it
+    let i = s.is_outlier.iter().position(|&o| o).unwrap();
+    s.image[i] = K.project(s.pose.transform(s.model[i])).unwrap();
+    let est5 = solve_pnp_ransac(&s.model, &s.image, &K, &RansacParams::default(), None).unwrap();
+    assert!(est5.inliers >= 5);
+    assert!(add_corners(&s, &est5.pose()) < 0.01 * s.diameter);
+}
+
+#[test]
+fn support_lo_finds_poses_a_wrong_optimised_pose_hid() {
+    // Few points, noise of the order of the threshold (2 px against 3), the objects further
+    // away than `scene` puts them: where a minimal pose of the right basin costs more than an
+    // optimised wrong one. Optimising the samples that explain more points in the stop band
+    // finds the right pose sooner (fewer samples in all) and as often or more often.
+    let on = RansacParams::default();
+    assert!(on.support_lo);
+    let off = RansacParams {
+        support_lo: false,
+        ..RansacParams::default()
+    };
+    for (n, outliers, zoom) in [(16usize, 0.2, 1.0), (16, 0.2, 1.5), (50, 0.6, 1.5)] {
+        let (mut ok_on, mut ok_off, mut it_on, mut it_off) = (0, 0, 0u32, 0u32);
+        for rep in 0..100 {
+            let mut s = scene(9000 + rep, n, 0.0, outliers, false);
+            s.pose.translation_mm = linalg::scale(s.pose.translation_mm, zoom);
+            let mut g = Gen::new(rep);
+            let c = K.project(s.pose.translation_mm).unwrap();
+            for i in 0..s.model.len() {
+                s.image[i] = if s.is_outlier[i] {
+                    [c[0] + g.range(-40.0, 40.0), c[1] + g.range(-40.0, 40.0)]
+                } else {
+                    let uv = K.project(s.pose.transform(s.model[i])).unwrap();
+                    [uv[0] + 2.0 * g.gauss(), uv[1] + 2.0 * g.gauss()]
+                };
+            }
+            for (p, ok, it) in [
+                (&on, &mut ok_on, &mut it_on),
+                (&off, &mut ok_off, &mut it_off),
+            ] {
+                if let Ok(est) = solve_pnp_ransac(&s.model, &s.image, &K, p, None) {
+                    *it += est.iterations;
+                    if add_corners(&s, &est.pose()) < 0.1 * s.diameter {
+                        *ok += 1;
+                    }
+                }
+            }
+        }
+        let what = format!(
+            "n {n}, outliers {outliers}, x{zoom}: on {ok_on} in {it_on} samples, off {ok_off} in {it_off}"
+        );
+        assert!(ok_on >= ok_off, "{what}");
+        assert!(it_on < it_off, "{what}");
     }
 }
