@@ -216,8 +216,8 @@ pub struct RansacParams {
     /// pose, by at least 2, counted over the points its scoring pass looked at before it
     /// stopped. With noise of the order of the threshold, a minimal pose of the right basin
     /// often costs more than an optimised wrong pose, so the search stayed in the wrong one and
-    /// the adaptive stop, fed by the wrong pose's few inliers, ran 4x the usual samples
-    /// (benches/README.md, session 14).
+    /// the adaptive stop, fed by the wrong pose's few inliers, ran on (one reference case: 331
+    /// samples against its cell's median of 67; benches/README.md, session 14).
     pub support_lo: bool,
 }
 
