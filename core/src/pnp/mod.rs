@@ -211,10 +211,10 @@ pub struct RansacParams {
     /// 0.1 x the diameter), and the ones with 4 of 16 ran 293 samples, 3.4x the usual 86
     /// (benches/README.md, session 14).
     pub min_inliers: usize,
-    /// Whether a sample whose pose does not beat the best cost is optimised anyway when it
-    /// explains more points in the stop band (`stop_band_factor × threshold_px`) than the best
-    /// pose, by at least 2, counted over the points its scoring pass looked at before it
-    /// stopped. With noise of the order of the threshold, a minimal pose of the right basin
+    /// Whether a sample whose pose does not beat the best cost is optimised anyway (with
+    /// `local_optimization_iterations` > 0) when it explains more points in the stop band
+    /// (`stop_band_factor × threshold_px`) than the best pose, by at least 2, counted over the
+    /// points its scoring pass looked at before it stopped. With noise of the order of the threshold, a minimal pose of the right basin
     /// often costs more than an optimised wrong pose, so the search stayed in the wrong one and
     /// the adaptive stop, fed by the wrong pose's few inliers, ran on (one reference case: 331
     /// samples against its cell's median of 67; benches/README.md, session 14).

@@ -228,7 +228,8 @@ pub fn solve_pnp_ransac(
         // stop early, and collecting in every pass cost 3-8 % at 40-60 % outliers, N >= 200); later
         // optimised poses collect in a pass of their own.
         let collect = subset_lm && best.is_none();
-        let trigger = p.support_lo && best.is_some();
+        // (with no local optimisation such a sample could not beat the best pose)
+        let trigger = p.support_lo && p.local_optimization_iterations > 0 && best.is_some();
         let mut support: Option<(usize, usize)> = None;
         for (j, h) in hyps.iter().enumerate() {
             let bail = match sample_best {
