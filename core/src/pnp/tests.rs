@@ -857,6 +857,9 @@ fn support_lo_finds_poses_a_wrong_optimised_pose_hid() {
     };
     for (n, outliers, zoom) in [(16usize, 0.2, 1.0), (16, 0.2, 1.5), (50, 0.6, 1.5)] {
         let (mut ok_on, mut ok_off, mut it_on, mut it_off) = (0, 0, 0u32, 0u32);
+        // calls that found no pose (their samples are not reported): `on` may not have more, so
+        // that its smaller sample count is not just fewer poses returned
+        let (mut none_on, mut none_off) = (0, 0);
         for rep in 0..100 {
             let mut s = scene(9000 + rep, n, 0.0, outliers, false);
             s.pose.translation_mm = linalg::scale(s.pose.translation_mm, zoom);
@@ -870,22 +873,26 @@ fn support_lo_finds_poses_a_wrong_optimised_pose_hid() {
                     [uv[0] + 2.0 * g.gauss(), uv[1] + 2.0 * g.gauss()]
                 };
             }
-            for (p, ok, it) in [
-                (&on, &mut ok_on, &mut it_on),
-                (&off, &mut ok_off, &mut it_off),
+            for (p, ok, it, none) in [
+                (&on, &mut ok_on, &mut it_on, &mut none_on),
+                (&off, &mut ok_off, &mut it_off, &mut none_off),
             ] {
-                if let Ok(est) = solve_pnp_ransac(&s.model, &s.image, &K, p, None) {
-                    *it += est.iterations;
-                    if add_corners(&s, &est.pose()) < 0.1 * s.diameter {
-                        *ok += 1;
+                match solve_pnp_ransac(&s.model, &s.image, &K, p, None) {
+                    Ok(est) => {
+                        *it += est.iterations;
+                        if add_corners(&s, &est.pose()) < 0.1 * s.diameter {
+                            *ok += 1;
+                        }
                     }
+                    Err(_) => *none += 1,
                 }
             }
         }
         let what = format!(
-            "n {n}, outliers {outliers}, x{zoom}: on {ok_on} in {it_on} samples, off {ok_off} in {it_off}"
+            "n {n}, outliers {outliers}, x{zoom}: on {ok_on} in {it_on} samples ({none_on} none), off {ok_off} in {it_off} ({none_off} none)"
         );
         assert!(ok_on >= ok_off, "{what}");
+        assert!(none_on <= none_off, "{what}");
         assert!(it_on < it_off, "{what}");
     }
 }
