@@ -7,9 +7,10 @@
 //! How: each channel plane is copied once into zero-padded "phase" planes (one per stride phase,
 //! so a stride-2 conv reads contiguous memory like a stride-1 one), then each output row is
 //! computed in register blocks of 64, 32, 16 and 8 outputs, accumulating over the taps (rows under
-//! 64 outputs two at a time, for more independent sums; 3x3 and 5x5 kernels with their tap count
-//! fixed at compile time). The code is
-//! compiled twice, for the baseline target and for AVX2 (picked at run time); neither uses FMA
+//! 64 outputs two at a time at column stride 1, for more independent sums; 3x3 and 5x5 kernels
+//! with their taps and column stride fixed at compile time, each kernel row sliced once so that
+//! its taps are loads at constant offsets). Planes under 32 outputs wide go 8 channels at a time,
+//! interleaved (the same compile-time kernels there). The code is compiled twice, for the baseline target and for AVX2 (picked at run time); neither uses FMA
 //! and every output sums its bias and then its taps in row-major order (padding taps as zeros),
 //! so the result is bit-identical on every CPU and path (tested against a naive sum).
 //!
@@ -476,9 +477,30 @@ fn lanes_body(
                 // 4 pixels at a time: 4 independent accumulator chains (one chain alone waits on
                 // the add latency at every tap; blocks of 8 measured slower, the cc net's convs
                 // 1.71-1.88 ms against 1.59-1.60, `examples/depthwise_min`); each pixel still sums
-                // in the same order.
+                // in the same order. The shipped nets' kernels go through `lane_row_fixed`
+                // (taps known at compile time: 1.1-1.2x faster, benches/README.md), the rest and
+                // any remainder through `lane_block`.
+                let o0 = ob + oy * wo;
+                let fixed = match (kh, kw, sx) {
+                    (3, 3, 1) => {
+                        lane_row_fixed::<4, 9, 3, 1>(px, pw, wl, bl, row, wo, nl, out, o0, osz)
+                    }
+                    (3, 3, 2) => {
+                        lane_row_fixed::<4, 9, 3, 2>(px, pw, wl, bl, row, wo, nl, out, o0, osz)
+                    }
+                    (5, 5, 1) => {
+                        lane_row_fixed::<4, 25, 5, 1>(px, pw, wl, bl, row, wo, nl, out, o0, osz)
+                    }
+                    (5, 5, 2) => {
+                        lane_row_fixed::<4, 25, 5, 2>(px, pw, wl, bl, row, wo, nl, out, o0, osz)
+                    }
+                    _ => None,
+                };
+                if let Some(done) = fixed {
+                    ox = done;
+                }
                 while ox + 4 <= wo {
-                    lane_block::<4>(px, offs, wl, bl, row, ox, sx, nl, out, ob + oy * wo, osz);
+                    lane_block::<4>(px, offs, wl, bl, row, ox, sx, nl, out, o0, osz);
                     ox += 4;
                 }
                 for ox in ox..wo {
@@ -495,6 +517,54 @@ fn lanes_body(
             }
         }
     }
+}
+
+/// The blocks of `P` pixels of one output row for a kernel of `T` taps, `KW` wide, column
+/// stride `SX` (the tap count, offsets and stride fixed at compile time; each kernel row's pixels
+/// sliced once, so the taps are loads at constant offsets). Returns how many outputs it wrote
+/// (a multiple of `P`, from the row's start), or `None` (nothing written) when `wl` does not
+/// hold `T` taps.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn lane_row_fixed<const P: usize, const T: usize, const KW: usize, const SX: usize>(
+    px: &[[f32; LANES]],
+    pw: usize,
+    wl: &[[f32; LANES]],
+    bl: [f32; LANES],
+    row: usize,
+    wo: usize,
+    nl: usize,
+    out: &mut [f32],
+    o0: usize,
+    osz: usize,
+) -> Option<usize> {
+    let wl = wl.first_chunk::<T>()?;
+    let mut ox = 0;
+    'blocks: while ox + P <= wo {
+        let mut acc = [bl; P];
+        for ky in 0..T / KW {
+            let start = row + ky * pw + ox * SX;
+            let Some(r) = px.get(start..start + (P - 1) * SX + KW) else {
+                break 'blocks;
+            };
+            for kx in 0..KW {
+                let wt = &wl[ky * KW + kx];
+                for (q, a) in acc.iter_mut().enumerate() {
+                    madd(a, wt, &r[q * SX + kx]);
+                }
+            }
+        }
+        for j in 0..nl {
+            let Some(dst) = out.get_mut(o0 + j * osz + ox..o0 + j * osz + ox + P) else {
+                break 'blocks;
+            };
+            for (d, a) in dst.iter_mut().zip(&acc) {
+                *d = a[j];
+            }
+        }
+        ox += P;
+    }
+    Some(ox)
 }
 
 /// `P` consecutive output pixels of one row for the 8 channels of a group: `px` the interleaved
@@ -546,9 +616,11 @@ fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]
     // generic loop kept the weight address and the tap offsets on the stack and recomputed them
     // at every tap (a dozen scalar instructions beside four to eight vector products). Same
     // summation order, so the same bits.
-    let done = match g.kernel[0] * g.kernel[1] {
-        9 => rows_fixed::<9>(g, phases, k, bias, out),
-        25 => rows_fixed::<25>(g, phases, k, bias, out),
+    let done = match (g.kernel, g.stride[1]) {
+        ([3, 3], 1) => rows_fixed::<9, 3, 1>(g, phases, k, bias, out),
+        ([3, 3], 2) => rows_fixed::<9, 3, 2>(g, phases, k, bias, out),
+        ([5, 5], 1) => rows_fixed::<25, 5, 1>(g, phases, k, bias, out),
+        ([5, 5], 2) => rows_fixed::<25, 5, 2>(g, phases, k, bias, out),
         _ => false,
     };
     if !done {
@@ -556,10 +628,11 @@ fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]
     }
 }
 
-/// [`rows_body`] for kernels of `T` taps: returns false (having written nothing) when the
-/// geometry does not fit the slices, for the generic loop to handle.
+/// [`rows_body`] for kernels of `T` taps, `KW` wide, at column stride `SX`: returns false
+/// (having written nothing) when the geometry does not fit the slices, for the generic loop to
+/// handle.
 #[inline(always)]
-fn rows_fixed<const T: usize>(
+fn rows_fixed<const T: usize, const KW: usize, const SX: usize>(
     g: &Geometry,
     phases: &[f32],
     k: &[f32],
@@ -570,15 +643,20 @@ fn rows_fixed<const T: usize>(
     let (Some(offs), Some(k)) = (g.offs.first_chunk::<T>(), k.first_chunk::<T>()) else {
         return false;
     };
+    if g.kernel[1] != KW || g.stride[1] != SX || !T.is_multiple_of(KW) {
+        return false;
+    }
     let reach = offs.iter().copied().max().unwrap_or(0);
     // every read of the last output row stays inside `phases`
     if ho == 0 || wo == 0 || (ho - 1) * pwq + wo + reach > phases.len() || out.len() < ho * wo {
         return false;
     }
     // Rows narrower than 64 outputs go two at a time: one block of 32 has four accumulator
-    // chains, too few to hide the add latency at every tap; two rows' blocks give eight.
+    // chains, too few to hide the add latency at every tap; two rows' blocks give eight. Not at
+    // column stride 2, where each kernel row reads two phase rows: there two rows at a time were
+    // 1.8x slower (96 x 64 x 64 5x5/2: 332-377 against 183-188 us, depthwise_min).
     let mut first = 0;
-    if wo < 64 {
+    if wo < 64 && SX == 1 {
         while first + 2 <= ho {
             let win = &phases[first * pwq..(first + 1) * pwq + wo + reach];
             let (r0, r1) = out[first * wo..(first + 2) * wo].split_at_mut(wo);
@@ -586,7 +664,7 @@ fn rows_fixed<const T: usize>(
             // Spelled out: the same three calls through a macro (slicing the outputs first)
             // compiled to a slower loop (192 x 32 x 32 3x3: 220 against 133 us, depthwise_min).
             if ox + 32 <= wo {
-                block2_fixed::<32, T>(
+                block2_fixed::<32, T, KW, SX>(
                     win,
                     pwq,
                     offs,
@@ -599,7 +677,7 @@ fn rows_fixed<const T: usize>(
                 ox += 32;
             }
             if ox + 16 <= wo {
-                block2_fixed::<16, T>(
+                block2_fixed::<16, T, KW, SX>(
                     win,
                     pwq,
                     offs,
@@ -612,7 +690,7 @@ fn rows_fixed<const T: usize>(
                 ox += 16;
             }
             if ox + 8 <= wo {
-                block2_fixed::<8, T>(
+                block2_fixed::<8, T, KW, SX>(
                     win,
                     pwq,
                     offs,
@@ -641,19 +719,19 @@ fn rows_fixed<const T: usize>(
         let win = &phases[oy * pwq..oy * pwq + wo + reach];
         let mut ox = 0;
         while ox + 64 <= wo {
-            block_fixed::<64, T>(win, offs, k, bias, ox, &mut row[ox..ox + 64]);
+            block_fixed::<64, T, KW, SX>(win, offs, k, bias, ox, &mut row[ox..ox + 64]);
             ox += 64;
         }
         if ox + 32 <= wo {
-            block_fixed::<32, T>(win, offs, k, bias, ox, &mut row[ox..ox + 32]);
+            block_fixed::<32, T, KW, SX>(win, offs, k, bias, ox, &mut row[ox..ox + 32]);
             ox += 32;
         }
         if ox + 16 <= wo {
-            block_fixed::<16, T>(win, offs, k, bias, ox, &mut row[ox..ox + 16]);
+            block_fixed::<16, T, KW, SX>(win, offs, k, bias, ox, &mut row[ox..ox + 16]);
             ox += 16;
         }
         if ox + 8 <= wo {
-            block_fixed::<8, T>(win, offs, k, bias, ox, &mut row[ox..ox + 8]);
+            block_fixed::<8, T, KW, SX>(win, offs, k, bias, ox, &mut row[ox..ox + 8]);
             ox += 8;
         }
         for (j, o) in row.iter_mut().enumerate().skip(ox) {
@@ -667,9 +745,29 @@ fn rows_fixed<const T: usize>(
     true
 }
 
+/// The phase rows that kernel row `ky` reads for `B` outputs from `i0`: tap `kx` reads row
+/// `kx % SX` at `kx / SX`. Each slice is checked once, so the taps are loads at constant offsets
+/// from one base (indexing every tap through its offset into the window, each with its own
+/// bounds check, kept an address register per tap and took up to 1.8x the time on the 32- and
+/// 40-wide 3x3 convs, benches/README.md).
+#[inline(always)]
+fn kernel_row<'a, const B: usize, const T: usize, const KW: usize, const SX: usize>(
+    win: &'a [f32],
+    offs: &[usize; T],
+    ky: usize,
+    i0: usize,
+) -> Option<[&'a [f32]; SX]> {
+    let mut rows: [&[f32]; SX] = [&[]; SX];
+    for (qx, row) in rows.iter_mut().enumerate().take(KW) {
+        let start = offs.get(ky * KW + qx)? + i0;
+        *row = win.get(start..start + B + (KW - 1 - qx) / SX)?;
+    }
+    Some(rows)
+}
+
 /// `B` consecutive outputs of one row from its phase window `win`, starting at output `i0`.
 #[inline(always)]
-fn block_fixed<const B: usize, const T: usize>(
+fn block_fixed<const B: usize, const T: usize, const KW: usize, const SX: usize>(
     win: &[f32],
     offs: &[usize; T],
     k: &[f32; T],
@@ -678,13 +776,21 @@ fn block_fixed<const B: usize, const T: usize>(
     out: &mut [f32],
 ) {
     let mut acc = [bias; B];
-    for t in 0..T {
-        let Some(src) = win.get(offs[t] + i0..).and_then(|s| s.first_chunk::<B>()) else {
+    for ky in 0..T / KW {
+        let Some(rows) = kernel_row::<B, T, KW, SX>(win, offs, ky, i0) else {
             return;
         };
-        let wt = k[t];
-        for j in 0..B {
-            acc[j] += wt * src[j];
+        for kx in 0..KW {
+            let Some(src) = rows[kx % SX]
+                .get(kx / SX..)
+                .and_then(|s| s.first_chunk::<B>())
+            else {
+                return;
+            };
+            let wt = k[ky * KW + kx];
+            for j in 0..B {
+                acc[j] += wt * src[j];
+            }
         }
     }
     out.copy_from_slice(&acc);
@@ -694,7 +800,7 @@ fn block_fixed<const B: usize, const T: usize>(
 /// their accumulators are independent, so each tap has twice the chains.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn block2_fixed<const B: usize, const T: usize>(
+fn block2_fixed<const B: usize, const T: usize, const KW: usize, const SX: usize>(
     win: &[f32],
     pitch: usize,
     offs: &[usize; T],
@@ -706,18 +812,29 @@ fn block2_fixed<const B: usize, const T: usize>(
 ) {
     let mut a0 = [bias; B];
     let mut a1 = [bias; B];
-    for t in 0..T {
-        let o = offs[t] + i0;
-        let (Some(s0), Some(s1)) = (
-            win.get(o..).and_then(|s| s.first_chunk::<B>()),
-            win.get(o + pitch..).and_then(|s| s.first_chunk::<B>()),
+    for ky in 0..T / KW {
+        let (Some(r0), Some(r1)) = (
+            kernel_row::<B, T, KW, SX>(win, offs, ky, i0),
+            kernel_row::<B, T, KW, SX>(win, offs, ky, i0 + pitch),
         ) else {
             return;
         };
-        let wt = k[t];
-        for j in 0..B {
-            a0[j] += wt * s0[j];
-            a1[j] += wt * s1[j];
+        for kx in 0..KW {
+            let (Some(s0), Some(s1)) = (
+                r0[kx % SX]
+                    .get(kx / SX..)
+                    .and_then(|s| s.first_chunk::<B>()),
+                r1[kx % SX]
+                    .get(kx / SX..)
+                    .and_then(|s| s.first_chunk::<B>()),
+            ) else {
+                return;
+            };
+            let wt = k[ky * KW + kx];
+            for j in 0..B {
+                a0[j] += wt * s0[j];
+                a1[j] += wt * s1[j];
+            }
         }
     }
     out0.copy_from_slice(&a0);
@@ -1015,6 +1132,7 @@ mod tests {
         let mut scratch = PlaneScratch::default();
         for (kernel, stride, pad) in [
             ([3, 3], [1, 1], [1, 1, 1, 1]),
+            ([5, 5], [1, 1], [2, 2, 2, 2]),
             ([5, 5], [2, 2], [2, 2, 2, 2]),
             ([5, 5], [2, 2], [2, 2, 1, 1]),
             ([3, 3], [2, 2], [1, 1, 1, 1]),
@@ -1038,6 +1156,7 @@ mod tests {
                 (20, 64),
                 (16, 16),
                 (6, 121),
+                (11, 200),
             ] {
                 let k = data(kernel[0] * kernel[1], 7);
                 let Some([ho, wo]) = op.output_hw(h, w) else {
@@ -1103,6 +1222,11 @@ mod tests {
             ([5, 5], [2, 2], [1, 3, 2, 0], 7, 13),
             ([3, 5], [2, 1], [0, 2, 1, 1], 6, 9),
             ([3, 3], [1, 1], [1, 1, 1, 1], 8, 8),
+            // the compile-time kernels with row tails (widths not a multiple of 4)
+            ([5, 5], [1, 1], [2, 2, 2, 2], 9, 11),
+            ([3, 3], [2, 2], [1, 1, 1, 1], 10, 23),
+            ([3, 3], [1, 1], [1, 1, 1, 1], 5, 30),
+            ([3, 3], [1, 1], [0, 0, 0, 0], 4, 7),
         ] {
             let op = DepthwiseConv2d {
                 kernel,
