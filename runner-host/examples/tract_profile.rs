@@ -4,11 +4,12 @@
 //! the slowest nodes. The ONNX Runtime side of the comparison is `benches/ort_profile.py`.
 //!
 //! ```text
-//! cargo run --release -p sccn-host --example tract_profile -- models/lmo/cc.onnx 1x13x128x128 [runs] [sccn|tract] [sccn|tract]
+//! cargo run --release -p sccn-host --example tract_profile -- models/lmo/cc.onnx 1x13x128x128 [runs] [sccn|tract] [sccn|tract] [sccn|tract] [sccn|tract]
 //! ```
 //!
-//! The last three arguments pick the depthwise, the 1x1 convolution and the int8 QuantizeLinear
-//! code as `--depthwise`, `--pointwise` and `--quantize` do (default sccn for all).
+//! The last four arguments pick the depthwise, the 1x1 convolution, the int8 QuantizeLinear
+//! and the small dense (stem) convolution code (default sccn for all); `--depthwise` of the
+//! runner sets the first and the last together, `--pointwise` and `--quantize` the others.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -66,6 +67,11 @@ fn run() -> Result<(), String> {
         Some("tract") => 0,
         Some(o) => return Err(format!("depthwise: {o:?} is not sccn or tract")),
     };
+    let dense = match args.get(6).map(String::as_str) {
+        None | Some("sccn") => sccn_host::dense::replace_dense_convs(&mut typed).map_err(e)?,
+        Some("tract") => 0,
+        Some(o) => return Err(format!("dense: {o:?} is not sccn or tract")),
+    };
     let mut typed = typed.into_optimized().map_err(e)?;
     let quantize = match args.get(5).map(String::as_str) {
         None | Some("sccn") => sccn_host::quantize::replace_quantize_ops(&mut typed).map_err(e)?,
@@ -122,7 +128,7 @@ fn run() -> Result<(), String> {
     let mut kinds: Vec<_> = by_kind.into_iter().collect();
     kinds.sort_by(|a, b| b.1.1.total_cmp(&a.1.1));
     println!(
-        "{}: input {:?}, {} runs, {replaced} depthwise and {pointwise} 1x1 convs and {quantize} QuantizeLinear on sccn's ops, whole-net median {median:.2} ms (sum of nodes {total:.2} ms)",
+        "{}: input {:?}, {} runs, {replaced} depthwise, {dense} dense and {pointwise} 1x1 convs and {quantize} QuantizeLinear on sccn's ops, whole-net median {median:.2} ms (sum of nodes {total:.2} ms)",
         args[0], shape, runs
     );
     println!("\n| op (tract, optimised plan) | nodes | ms per run | share |\n|---|---|---|---|");

@@ -184,6 +184,95 @@ impl DepthwiseConv2d {
             out,
         );
     }
+
+    /// A dense (group 1) convolution of `cin` input channels with this geometry, on the same
+    /// kernels: the `cin` padded input planes lie one after another in `scratch`, and each
+    /// output is one "depthwise" sum over a virtual kernel of `cin x kh` rows (channel 0's rows,
+    /// then channel 1's, ...), so it sums its bias, then channel 0's taps in row-major order, then
+    /// channel 1's, and so on (padding taps as zeros, no FMA: the same bits on every CPU and
+    /// path, tested against a naive sum). `input` holds `cin` planes of `h x w` (one image), `k`
+    /// the `[cout][cin][kh][kw]` weights, `bias` `cout` values, `out` `cout` output planes.
+    /// Returns false (having written nothing) when the sizes do not fit or the virtual kernel has
+    /// more than 64 taps.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_dense(
+        &self,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        cin: usize,
+        k: &[f32],
+        bias: &[f32],
+        out: &mut [f32],
+        scratch: &mut PlaneScratch,
+    ) -> bool {
+        let Some([ho, wo]) = self.output_hw(h, w) else {
+            return false;
+        };
+        let [kh, kw] = self.kernel;
+        let taps = kh * kw;
+        let cout = bias.len();
+        if cin == 0
+            || cout == 0
+            || cin * taps > MAX_TAPS
+            || h * w == 0
+            || ho * wo == 0
+            || input.len() < cin * h * w
+            || k.len() < cout * cin * taps
+            || out.len() < cout * ho * wo
+        {
+            return false;
+        }
+        let (pt, pl) = (self.pad[0], self.pad[1]);
+        let ph = h + pt + self.pad[2];
+        let pw = w + pl + self.pad[3];
+        let [sy, sx] = self.stride;
+        let (phq, pwq) = (ph.div_ceil(sy), pw.div_ceil(sx));
+        let plane = phq * pwq;
+        // one input channel's phase planes
+        let cstride = sy * sx * plane;
+        let need = cin * cstride;
+        let key = (h, w, false, self.clone());
+        if scratch.zeroed_for.as_ref() != Some(&key) || scratch.buf.len() != need {
+            scratch.buf.clear();
+            scratch.buf.resize(need, 0.0);
+            scratch.zeroed_for = Some(key);
+        }
+        let mut offs = [0usize; MAX_TAPS];
+        for c in 0..cin {
+            for ky in 0..kh {
+                for kx in 0..kw {
+                    offs[c * taps + ky * kw + kx] = c * cstride
+                        + ((ky % sy) * sx + kx % sx) * plane
+                        + (ky / sy) * pwq
+                        + kx / sx;
+                }
+            }
+        }
+        let g = Geometry {
+            kernel: [cin * kh, kw],
+            stride: [sy, sx],
+            pad_top_left: [pt, pl],
+            pwq,
+            plane,
+            ho,
+            wo,
+            offs,
+        };
+        dense_dispatch(
+            &g,
+            input,
+            h,
+            w,
+            cin,
+            cstride,
+            &mut scratch.buf,
+            k,
+            bias,
+            out,
+        );
+        true
+    }
 }
 
 /// Copies the `h x w` input plane into the zero-padded phase planes (see `run_plane`).
@@ -269,9 +358,8 @@ struct Geometry {
 /// Dispatch, once per call: the same Rust code (scatter and rows) compiled for AVX2 where the
 /// CPU has it (8-wide f32; no FMA, so every product and sum is rounded as in the baseline build
 /// and the bits do not depend on the path), else for the baseline target.
-// One of the crate's three unsafe calls (with `pointwise` and `memory`): entering a
-// `target_feature` function, which is sound once
-// the feature is detected at run time.
+// The crate's unsafe calls (these dispatches, `pointwise`'s and `memory`'s) only enter a
+// `target_feature` function, which is sound once the feature is detected at run time.
 #[allow(unsafe_code, clippy::too_many_arguments)]
 fn planes_dispatch(
     g: &Geometry,
@@ -339,6 +427,82 @@ fn planes_body(
             &k[c * taps..(c + 1) * taps],
             bias[c],
             &mut out[p * osz..(p + 1) * osz],
+        );
+    }
+}
+
+// See `planes_dispatch`.
+#[allow(unsafe_code, clippy::too_many_arguments)]
+fn dense_dispatch(
+    g: &Geometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    cin: usize,
+    cstride: usize,
+    phases: &mut [f32],
+    k: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            unsafe { dense_avx2(g, input, h, w, cin, cstride, phases, k, bias, out) };
+            return;
+        }
+    }
+    dense_body(g, input, h, w, cin, cstride, phases, k, bias, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn dense_avx2(
+    g: &Geometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    cin: usize,
+    cstride: usize,
+    phases: &mut [f32],
+    k: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+) {
+    dense_body(g, input, h, w, cin, cstride, phases, k, bias, out);
+}
+
+/// [`DepthwiseConv2d::run_dense`]: every input channel scattered into its phase planes, then
+/// each output plane as one sum over the virtual kernel.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn dense_body(
+    g: &Geometry,
+    input: &[f32],
+    h: usize,
+    w: usize,
+    cin: usize,
+    cstride: usize,
+    phases: &mut [f32],
+    k: &[f32],
+    bias: &[f32],
+    out: &mut [f32],
+) {
+    let isz = h * w;
+    for (c, dst) in phases.chunks_exact_mut(cstride).take(cin).enumerate() {
+        scatter(g, &input[c * isz..(c + 1) * isz], h, w, dst);
+    }
+    let t = g.kernel[0] * g.kernel[1];
+    let osz = g.ho * g.wo;
+    for (o, &b) in bias.iter().enumerate() {
+        rows_body(
+            g,
+            phases,
+            &k[o * t..(o + 1) * t],
+            b,
+            &mut out[o * osz..(o + 1) * osz],
         );
     }
 }
@@ -621,6 +785,11 @@ fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]
         ([3, 3], 2) => rows_fixed::<9, 3, 2>(g, phases, k, bias, out),
         ([5, 5], 1) => rows_fixed::<25, 5, 1>(g, phases, k, bias, out),
         ([5, 5], 2) => rows_fixed::<25, 5, 2>(g, phases, k, bias, out),
+        // dense convolutions of 2, 3 and 4 input channels (`run_dense`)
+        ([6, 3], 1) => rows_fixed::<18, 3, 1>(g, phases, k, bias, out),
+        ([9, 3], 1) => rows_fixed::<27, 3, 1>(g, phases, k, bias, out),
+        ([12, 3], 1) => rows_fixed::<36, 3, 1>(g, phases, k, bias, out),
+        ([12, 3], 2) => rows_fixed::<36, 3, 2>(g, phases, k, bias, out),
         _ => false,
     };
     if !done {

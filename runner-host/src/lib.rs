@@ -2,6 +2,7 @@
 //! with tract; the `sccn` binary is the shared CLI of `sccn-app` over it.
 #![deny(missing_docs)]
 
+pub mod dense;
 pub mod depthwise;
 pub mod memory;
 pub mod pointwise;

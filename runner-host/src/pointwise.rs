@@ -175,8 +175,8 @@ impl PointwiseConv2d {
     }
 }
 
-// One of the crate's three unsafe calls (with `depthwise` and `memory`): entering a `target_feature`
-// function, which is sound once the feature is detected at run time.
+// As in `depthwise`: the unsafe call enters a `target_feature` function, which is sound once
+// the feature is detected at run time.
 #[allow(unsafe_code)]
 fn dispatch(
     op: &PointwiseConv2d,

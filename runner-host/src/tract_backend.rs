@@ -157,7 +157,9 @@ pub enum DepthwiseImpl {
     /// sccn's op ([`crate::depthwise`], the default for f32 nets): phase-split padded planes,
     /// register-blocked rows, AVX2 where the CPU has it, one fixed summation order and no FMA,
     /// so the same bits on every CPU. Measured 1.5-1.7x faster than tract's on the colour-code
-    /// net and on par on the segmentation net (benches/README.md). int8 nets keep tract's op.
+    /// net and on par on the segmentation net (benches/README.md). In int8 QDQ nets the
+    /// depthwise convs are f32 convs on dequantized values after declutter, and run on it too.
+    /// Also runs a net's stem of 2-4 input channels ([`crate::dense`]).
     Sccn,
 }
 
@@ -211,8 +213,8 @@ pub struct TractOptions {
     /// The environment variable TRACT_CPU_ISA, when set, takes precedence.
     #[arg(long, value_enum, default_value_t = KernelSet::Native, global = true)]
     pub kernels: KernelSet,
-    /// Depthwise convolutions: sccn (sccn's op, the default: faster, same bits on every CPU) or
-    /// tract (tract's own).
+    /// Depthwise convolutions, and a net's stem of 2-4 input channels: sccn (sccn's ops, the
+    /// default: faster, same bits on every CPU) or tract (tract's own).
     #[arg(long, value_enum, default_value_t = DepthwiseImpl::Sccn, global = true)]
     pub depthwise: DepthwiseImpl,
     /// 1x1 convolutions: sccn (sccn's op, the default: faster, same bits on every CPU) or
@@ -260,6 +262,7 @@ pub struct TractBackend {
     path: PathBuf,
     int8: bool,
     depthwise_ops: usize,
+    dense_ops: usize,
     pointwise_ops: usize,
     quantize_ops: usize,
     input: TensorShape,
@@ -350,10 +353,12 @@ impl TractBackend {
                 crate::pointwise::replace_pointwise_convs(&mut typed).map_err(load_err)?;
         }
         let mut typed = typed.into_decluttered().map_err(load_err)?;
-        let mut depthwise_ops = 0;
+        let (mut depthwise_ops, mut dense_ops) = (0, 0);
         if depthwise == DepthwiseImpl::Sccn {
             depthwise_ops =
                 crate::depthwise::replace_depthwise_convs(&mut typed).map_err(load_err)?;
+            // the stem's dense conv of few channels, on the same kernels
+            dense_ops = crate::dense::replace_dense_convs(&mut typed).map_err(load_err)?;
         }
         let mut typed = typed.into_optimized().map_err(load_err)?;
         let mut quantize_ops = 0;
@@ -385,6 +390,7 @@ impl TractBackend {
             path: path.to_path_buf(),
             int8: false,
             depthwise_ops,
+            dense_ops,
             quantize_ops,
             pointwise_ops,
             input,
@@ -416,6 +422,12 @@ impl TractBackend {
     /// How many of the net's depthwise convolutions run on sccn's op.
     pub fn sccn_depthwise_ops(&self) -> usize {
         self.depthwise_ops
+    }
+
+    /// How many of the net's dense convolutions of few input channels (a stem) run on sccn's
+    /// op ([`crate::dense`]).
+    pub fn sccn_dense_ops(&self) -> usize {
+        self.dense_ops
     }
 }
 
@@ -560,13 +572,15 @@ impl BackendProvider for TractProvider {
 
     fn describe_net(&self, net: &TractBackend) -> String {
         format!(
-            "tract {TRACT_VERSION} {} {}, {} thread{}, {} depthwise conv{} and {} 1x1 conv{} on sccn's ops{}",
+            "tract {TRACT_VERSION} {} {}, {} thread{}, {} depthwise conv{}, {} dense conv{} and {} 1x1 conv{} on sccn's ops{}",
             if net.int8 { "int8" } else { "fp32" },
             net.path.display(),
             self.options.threads,
             if self.options.threads == 1 { "" } else { "s" },
             net.depthwise_ops,
             if net.depthwise_ops == 1 { "" } else { "s" },
+            net.dense_ops,
+            if net.dense_ops == 1 { "" } else { "s" },
             net.pointwise_ops,
             if net.pointwise_ops == 1 { "" } else { "s" },
             if net.quantize_ops > 0 {

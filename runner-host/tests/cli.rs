@@ -663,5 +663,8 @@ fn golden_pose_bits_of_the_shipped_package() {
     // 117/166/119/125 -> 118/167/118/127 (poor correspondences: other hypotheses win).
     // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 objects, three
     // poses bit-identical, obj 5 inliers 167 -> 190 (another hypothesis: 439 mm away).
-    assert_eq!(pose_bits_hash(&v), (0x8522_3843_bc68_1cb8, 48));
+    // Re-blessed in session 15: the segmentation net's stem runs on sccn's dense op (bias first,
+    // then the taps channel by channel; tract's generic im2col product adds the bias last): same
+    // 4 objects, points and inliers, poses within 6e-7 in R and 0.0002 mm in t.
+    assert_eq!(pose_bits_hash(&v), (0x6124_5150_7cd6_7854, 48));
 }

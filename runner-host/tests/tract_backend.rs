@@ -208,6 +208,57 @@ fn sccn_depthwise_op_agrees_with_tracts() {
     assert!(worst < 1e-5, "max abs diff {worst}");
 }
 
+/// sccn's dense op for the shipped segmentation net's stem (4 -> 16 channels, 3x3), switched on
+/// with the depthwise op: the rewrite takes the stem, also of the int8 net (whose stem, like its
+/// depthwise convs, is an f32 conv on dequantized values after declutter), and nothing of the
+/// colour-code net (13 input channels); the outputs agree with tract's to float rounding.
+#[test]
+fn sccn_dense_op_takes_the_stem_and_agrees_with_tracts() {
+    use sccn_host::{DepthwiseImpl, OpChoice};
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo");
+    let (si, so) = (
+        TensorShape::nchw(1, 4, 120, 160),
+        TensorShape::nchw(1, 9, 120, 160),
+    );
+    let load = |file: &str, depthwise, (si, so)| {
+        let ops = OpChoice {
+            depthwise,
+            ..OpChoice::default()
+        };
+        TractBackend::load_with(&dir.join(file), si, so, 1, ops).unwrap()
+    };
+    let mut tract = load("seg.onnx", DepthwiseImpl::Tract, (si, so));
+    let mut sccn = load("seg.onnx", DepthwiseImpl::Sccn, (si, so));
+    assert_eq!(tract.sccn_dense_ops(), 0);
+    assert_eq!(sccn.sccn_dense_ops(), 1);
+    let cc = (
+        TensorShape::nchw(1, 13, 64, 64),
+        TensorShape::nchw(1, 6, 64, 64),
+    );
+    assert_eq!(load("cc.onnx", DepthwiseImpl::Sccn, cc).sccn_dense_ops(), 0);
+    assert_eq!(
+        load("seg.int8.onnx", DepthwiseImpl::Sccn, (si, so)).sccn_dense_ops(),
+        1
+    );
+    let input: Vec<f32> = (0..4 * 120 * 160)
+        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
+        .collect();
+    let (mut a, mut b) = (vec![0.0; 9 * 120 * 160], vec![0.0; 9 * 120 * 160]);
+    tract.run(&input, &mut a).unwrap();
+    sccn.run(&input, &mut b).unwrap();
+    let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(scale > 1.0, "degenerate output (max |logit| {scale})");
+    assert!(
+        worst < 1e-4 * scale,
+        "max abs diff {worst} (max |logit| {scale})"
+    );
+}
+
 /// sccn's 1x1 conv op in place of tract's matrix product, on the shipped segmentation net (its
 /// wide 1x1 convs, one of a concatenation with the net's input): the rewrite takes 4 of them,
 /// the outputs agree with tract's to float rounding, and int8 nets are left alone.
