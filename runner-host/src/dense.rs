@@ -17,11 +17,10 @@
 //! input channels, 3x3 kernel at stride 1 (or 4 channels at stride 2), constant kernel and bias,
 //! no dilation, explicit or no padding); anything else keeps tract's op.
 
-use crate::depthwise::{DepthwiseConv2d, PlaneScratch};
+use crate::depthwise::{DepthwiseConv2d, PlaneScratch, plain_conv_geometry, replace_convs};
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
-use tract_onnx::tract_core::ops::cnn::{Conv, KernelFormat, PaddingSpec};
-use tract_onnx::tract_core::ops::nn::DataFormat;
+use tract_onnx::tract_core::ops::cnn::Conv;
 
 /// A dense 2D convolution of few input channels (see the module docs).
 #[derive(Debug, Clone, Hash, PartialEq, Eq)]
@@ -138,53 +137,13 @@ impl TypedOp for DenseConv2d {
 
 /// The op for `conv` when it is a dense convolution this module runs, else `None`.
 fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<DenseConv2d> {
-    let ps = &conv.pool_spec;
-    if conv.q_params.is_some()
-        || ps.data_format != DataFormat::NCHW
-        || conv.kernel_fmt != KernelFormat::OIHW
-        || conv.group != 1
-        || ps.kernel_shape.len() != 2
-        || node.inputs.len() != 3
-        || ps
-            .dilations
-            .as_ref()
-            .is_some_and(|d| d.iter().any(|&x| x != 1))
-    {
+    if conv.group != 1 {
         return None;
     }
-    let facts: Vec<_> = node
-        .inputs
-        .iter()
-        .map(|i| model.outlet_fact(*i).ok())
-        .collect();
-    let f32_ok = facts
-        .iter()
-        .all(|f| f.is_some_and(|f| f.datum_type == f32::datum_type()));
-    let consts = facts[1..]
-        .iter()
-        .all(|f| f.is_some_and(|f| f.konst.is_some()));
-    let input_rank4 = facts[0].is_some_and(|f| f.rank() == 4);
-    if !(f32_ok && consts && input_rank4) {
-        return None;
-    }
-    let pad = match &ps.padding {
-        PaddingSpec::Valid => [0; 4],
-        PaddingSpec::Explicit(b, a) if b.len() == 2 && a.len() == 2 => [b[0], b[1], a[0], a[1]],
-        _ => return None,
-    };
-    let stride = match &ps.strides {
-        None => [1, 1],
-        Some(s) if s.len() == 2 && s.iter().all(|&x| x >= 1) => [s[0], s[1]],
-        Some(_) => return None,
-    };
     let op = DenseConv2d {
-        geometry: DepthwiseConv2d {
-            kernel: [ps.kernel_shape[0], ps.kernel_shape[1]],
-            stride,
-            pad,
-        },
-        cin: ps.input_channels,
-        cout: ps.output_channels,
+        geometry: plain_conv_geometry(model, node, conv)?,
+        cin: conv.pool_spec.input_channels,
+        cout: conv.pool_spec.output_channels,
     };
     op.has_fixed_kernel().then_some(op)
 }
@@ -192,38 +151,14 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<DenseC
 /// Replaces every supported dense convolution of a decluttered model by [`DenseConv2d`];
 /// returns how many were replaced.
 pub fn replace_dense_convs(model: &mut TypedModel) -> TractResult<usize> {
-    let mut replaced = 0;
-    for id in 0..model.nodes().len() {
-        let op = {
-            let node = model.node(id);
-            let Some(conv) = node.op_as::<Conv>() else {
-                continue;
-            };
-            supported(model, node, conv)
-        };
-        if let Some(op) = op {
-            let before = model.node_output_facts(id)?[0].shape.clone();
-            let facts: TVec<TypedFact> = model.node_input_facts(id)?.into_iter().cloned().collect();
-            let refs: TVec<&TypedFact> = facts.iter().collect();
-            let after = op.output_facts(&refs)?;
-            ensure!(
-                after[0].shape == before,
-                "dense conv {}: shape {:?} where tract has {:?}",
-                model.node(id).name,
-                after[0].shape,
-                before
-            );
-            model.node_mut(id).op = Box::new(op);
-            replaced += 1;
-        }
-    }
-    Ok(replaced)
+    replace_convs(model, "dense conv", supported)
 }
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use crate::pointwise::tests::values;
 
     /// bias, then channel by channel, taps in row-major order (padding taps as zeros)
     fn reference(
@@ -261,18 +196,6 @@ mod tests {
             }
         }
         out
-    }
-
-    fn values(n: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        (0..n)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 17;
-                s ^= s << 5;
-                (s % 2001) as f32 / 1000.0 - 1.0
-            })
-            .collect()
     }
 
     #[test]

@@ -1148,25 +1148,24 @@ impl TypedOp for DepthwiseConv2d {
     }
 }
 
-/// The op for `conv` when it is a depthwise convolution this module runs, else `None`.
-fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<DepthwiseConv2d> {
+/// The kernel size, stride and padding of `conv` when it is a 2D convolution that sccn's ops
+/// can take whatever its channels: f32 throughout, NCHW input of rank 4, OIHW kernel, constant
+/// kernel and bias, no dilation, explicit or no padding; `None` otherwise.
+pub(crate) fn plain_conv_geometry(
+    model: &TypedModel,
+    node: &TypedNode,
+    conv: &Conv,
+) -> Option<DepthwiseConv2d> {
     let ps = &conv.pool_spec;
-    let channels = ps.input_channels;
     if conv.q_params.is_some()
         || ps.data_format != DataFormat::NCHW
         || conv.kernel_fmt != KernelFormat::OIHW
-        || conv.group != channels
-        || ps.output_channels != channels
         || ps.kernel_shape.len() != 2
-        || ps.kernel_shape.iter().product::<usize>() > MAX_TAPS
         || node.inputs.len() != 3
-    {
-        return None;
-    }
-    if ps
-        .dilations
-        .as_ref()
-        .is_some_and(|d| d.iter().any(|&x| x != 1))
+        || ps
+            .dilations
+            .as_ref()
+            .is_some_and(|d| d.iter().any(|&x| x != 1))
     {
         return None;
     }
@@ -1195,11 +1194,24 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
         Some(s) if s.len() == 2 && s.iter().all(|&x| x >= 1) => [s[0], s[1]],
         Some(_) => return None,
     };
-    let op = DepthwiseConv2d {
+    Some(DepthwiseConv2d {
         kernel: [ps.kernel_shape[0], ps.kernel_shape[1]],
         stride,
         pad,
-    };
+    })
+}
+
+/// The op for `conv` when it is a depthwise convolution this module runs, else `None`.
+fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<DepthwiseConv2d> {
+    let ps = &conv.pool_spec;
+    let channels = ps.input_channels;
+    if conv.group != channels
+        || ps.output_channels != channels
+        || ps.kernel_shape.iter().product::<usize>() > MAX_TAPS
+    {
+        return None;
+    }
+    let op = plain_conv_geometry(model, node, conv)?;
     // Where tract's own op measured faster (benches/README.md): stride 1 on wide planes (rows of
     // 256 outputs or more: the first levels of a segmentation net at 320 x 240), which it runs
     // without copying the input. On 160-px rows (the 160 x 120 segmentation net's full-resolution
@@ -1207,10 +1219,13 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
     // against 2.35, five alternating runs), and on the 64-px colour-code net sccn's was faster at
     // every level. Both sum in the same order (the shipped package's pose bits are the same
     // either way), so mixing them changes no bit.
-    let shape = facts[0].map(|f| f.shape.as_concrete().map(|s| s.to_vec()));
-    if let Some(Some(s)) = shape
+    let shape = model
+        .outlet_fact(*node.inputs.first()?)
+        .ok()
+        .and_then(|f| f.shape.as_concrete().map(|s| s.to_vec()));
+    if let Some(s) = shape
         && s.len() == 4
-        && stride == [1, 1]
+        && op.stride == [1, 1]
         && op.output_hw(s[2], s[3]).is_some_and(|[_, wo]| wo >= 256)
     {
         return None;
@@ -1218,9 +1233,14 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
     Some(op)
 }
 
-/// Replaces every supported depthwise convolution of a decluttered model by
-/// [`DepthwiseConv2d`]; returns how many were replaced.
-pub fn replace_depthwise_convs(model: &mut TypedModel) -> TractResult<usize> {
+/// Replaces every `Conv` node of a decluttered model for which `pick` gives an op by that op
+/// (after checking that it gives tract's output shape); returns how many were replaced. `what`
+/// names the op in errors.
+pub(crate) fn replace_convs<O: TypedOp>(
+    model: &mut TypedModel,
+    what: &str,
+    pick: impl Fn(&TypedModel, &TypedNode, &Conv) -> Option<O>,
+) -> TractResult<usize> {
     let mut replaced = 0;
     for id in 0..model.nodes().len() {
         let op = {
@@ -1228,7 +1248,7 @@ pub fn replace_depthwise_convs(model: &mut TypedModel) -> TractResult<usize> {
             let Some(conv) = node.op_as::<Conv>() else {
                 continue;
             };
-            supported(model, node, conv)
+            pick(model, node, conv)
         };
         if let Some(op) = op {
             let before = model.node_output_facts(id)?[0].shape.clone();
@@ -1237,7 +1257,7 @@ pub fn replace_depthwise_convs(model: &mut TypedModel) -> TractResult<usize> {
             let after = op.output_facts(&refs)?;
             ensure!(
                 after[0].shape == before,
-                "depthwise conv {}: shape {:?} where tract has {:?}",
+                "{what} {}: shape {:?} where tract has {:?}",
                 model.node(id).name,
                 after[0].shape,
                 before
@@ -1247,6 +1267,12 @@ pub fn replace_depthwise_convs(model: &mut TypedModel) -> TractResult<usize> {
         }
     }
     Ok(replaced)
+}
+
+/// Replaces every supported depthwise convolution of a decluttered model by
+/// [`DepthwiseConv2d`]; returns how many were replaced.
+pub fn replace_depthwise_convs(model: &mut TypedModel) -> TractResult<usize> {
+    replace_convs(model, "depthwise conv", supported)
 }
 
 #[cfg(test)]
