@@ -175,6 +175,25 @@ fn bad_files_are_typed_errors() {
     );
 }
 
+/// The largest absolute difference of two outputs.
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max)
+}
+
+/// Two nets' logits agree to float rounding (1e-4 of the largest), and are not degenerate.
+fn assert_logits_agree(a: &[f32], b: &[f32]) {
+    let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    let worst = max_abs_diff(a, b);
+    assert!(scale > 1.0, "degenerate output (max |logit| {scale})");
+    assert!(
+        worst < 1e-4 * scale,
+        "max abs diff {worst} (max |logit| {scale})"
+    );
+}
+
 /// sccn's depthwise op in place of tract's, on the mini UNet of the jetson runner's tests (dw 5x5
 /// stride 2, upsampling, concat): the rewrite finds the depthwise conv and the outputs agree.
 #[test]
@@ -200,11 +219,7 @@ fn sccn_depthwise_op_agrees_with_tracts() {
     let (mut a, mut b) = (vec![0.0; 6 * 256], vec![0.0; 6 * 256]);
     tract.run(&input, &mut a).unwrap();
     sccn.run(&input, &mut b).unwrap();
-    let worst = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
+    let worst = max_abs_diff(&a, &b);
     assert!(worst < 1e-5, "max abs diff {worst}");
 }
 
@@ -246,17 +261,7 @@ fn sccn_dense_op_takes_the_stem_and_agrees_with_tracts() {
     let (mut a, mut b) = (vec![0.0; 9 * 120 * 160], vec![0.0; 9 * 120 * 160]);
     tract.run(&input, &mut a).unwrap();
     sccn.run(&input, &mut b).unwrap();
-    let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-    let worst = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
-    assert!(scale > 1.0, "degenerate output (max |logit| {scale})");
-    assert!(
-        worst < 1e-4 * scale,
-        "max abs diff {worst} (max |logit| {scale})"
-    );
+    assert_logits_agree(&a, &b);
 }
 
 /// sccn's 1x1 conv op in place of tract's matrix product, on the shipped segmentation net (its
@@ -289,17 +294,7 @@ fn sccn_pointwise_op_agrees_with_tracts() {
     let (mut a, mut b) = (vec![0.0; 9 * 120 * 160], vec![0.0; 9 * 120 * 160]);
     tract.run(&input, &mut a).unwrap();
     sccn.run(&input, &mut b).unwrap();
-    let scale = a.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-    let worst = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0f32, f32::max);
-    assert!(scale > 1.0, "degenerate output (max |logit| {scale})");
-    assert!(
-        worst < 1e-4 * scale,
-        "max abs diff {worst} (max |logit| {scale})"
-    );
+    assert_logits_agree(&a, &b);
     // the same bits on every run
     let mut c = vec![0.0; 9 * 120 * 160];
     sccn.run(&input, &mut c).unwrap();
