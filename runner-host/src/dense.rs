@@ -158,7 +158,7 @@ pub fn replace_dense_convs(model: &mut TypedModel) -> TractResult<usize> {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::pointwise::tests::values;
+    use crate::test_util::{same_bits, values};
 
     /// bias, then channel by channel, taps in row-major order (padding taps as zeros)
     fn reference(
@@ -225,9 +225,7 @@ mod tests {
                 assert!(g.run_dense(&x, h, w, cin, &k, &b, &mut out, &mut scratch));
                 let want = reference(&g, &x, (cin, h, w), &k, &b);
                 assert!(
-                    out.iter()
-                        .zip(&want)
-                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    same_bits(&out, &want),
                     "cin {cin} {stride:?} {pad:?} {h}x{w}"
                 );
             }

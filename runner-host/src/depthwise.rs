@@ -1278,6 +1278,7 @@ pub fn replace_depthwise_convs(model: &mut TypedModel) -> TractResult<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_util::same_bits;
 
     /// Naive reference: every output element as bias + taps in row-major order, padding as zero.
     fn reference(
@@ -1363,10 +1364,7 @@ mod tests {
                     let mut out = vec![f32::NAN; ho * wo];
                     op.run_plane(&x, h, w, &k, 0.25, &mut out, &mut scratch);
                     let want = reference(&op, &x, h, w, &k, 0.25);
-                    let same = out
-                        .iter()
-                        .zip(&want)
-                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    let same = same_bits(&out, &want);
                     assert!(same, "{op:?} {h}x{w} seed {seed}");
                 }
             }
@@ -1398,12 +1396,7 @@ mod tests {
                 b[ch],
             );
             let got = &out[p * ho * wo..(p + 1) * ho * wo];
-            assert!(
-                got.iter()
-                    .zip(&want)
-                    .all(|(a, b)| a.to_bits() == b.to_bits()),
-                "plane {p}"
-            );
+            assert!(same_bits(got, &want), "plane {p}");
         }
     }
 
@@ -1448,12 +1441,7 @@ mod tests {
                     b[ch],
                 );
                 let got = &out[p * ho * wo..(p + 1) * ho * wo];
-                assert!(
-                    got.iter()
-                        .zip(&want)
-                        .all(|(a, b)| a.to_bits() == b.to_bits()),
-                    "{op:?} plane {p}"
-                );
+                assert!(same_bits(got, &want), "{op:?} plane {p}");
             }
         }
     }

@@ -577,8 +577,9 @@ pub fn replace_pointwise_convs(model: &mut TypedModel) -> TractResult<usize> {
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
+    use crate::test_util::{same_bits, values};
 
     fn naive(
         cin: usize,
@@ -604,19 +605,6 @@ pub(crate) mod tests {
         y
     }
 
-    /// Test data in [-1, 1] (xorshift32), also for the other ops' tests.
-    pub(crate) fn values(len: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(12345);
-        (0..len)
-            .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 17;
-                s ^= s << 5;
-                (s % 20_001) as f32 / 10_000.0 - 1.0
-            })
-            .collect()
-    }
-
     #[test]
     fn same_bits_as_the_naive_sum() {
         // channel counts around the 4-channel blocks, pixel counts around the 16- and 4-pixel
@@ -631,7 +619,7 @@ pub(crate) mod tests {
                     let mut y = vec![f32::NAN; images * cout * hw];
                     assert!(op.run(&x, images, hw, &mut y));
                     let want = naive(cin, cout, &w, &b, &x, images, hw);
-                    let same = y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits());
+                    let same = same_bits(&y, &want);
                     assert!(same, "cin {cin} cout {cout} hw {hw} images {images}");
                 }
             }

@@ -175,6 +175,40 @@ fn bad_files_are_typed_errors() {
     );
 }
 
+/// Test input in [-1, 1] of `n` values.
+fn test_input(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
+        .collect()
+}
+
+/// The shipped segmentation net's input and output shapes.
+fn seg_shapes() -> (TensorShape, TensorShape) {
+    (
+        TensorShape::nchw(1, 4, 120, 160),
+        TensorShape::nchw(1, 9, 120, 160),
+    )
+}
+
+/// A net of the shipped package (`models/lmo`), loaded with `ops`.
+fn shipped(
+    file: &str,
+    (si, so): (TensorShape, TensorShape),
+    ops: sccn_host::OpChoice,
+) -> TractBackend {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo");
+    TractBackend::load_with(&dir.join(file), si, so, 1, ops).unwrap()
+}
+
+/// Both segmentation nets' outputs on one test input.
+fn seg_outputs(a: &mut TractBackend, b: &mut TractBackend) -> (Vec<f32>, Vec<f32>) {
+    let input = test_input(4 * 120 * 160);
+    let (mut oa, mut ob) = (vec![0.0; 9 * 120 * 160], vec![0.0; 9 * 120 * 160]);
+    a.run(&input, &mut oa).unwrap();
+    b.run(&input, &mut ob).unwrap();
+    (oa, ob)
+}
+
 /// The largest absolute difference of two outputs.
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter()
@@ -213,9 +247,7 @@ fn sccn_depthwise_op_agrees_with_tracts() {
     let mut sccn = TractBackend::load_with(&path, si, so, 1, ops(DepthwiseImpl::Sccn)).unwrap();
     assert_eq!(tract.sccn_depthwise_ops(), 0);
     assert!(sccn.sccn_depthwise_ops() >= 1, "no depthwise conv replaced");
-    let input: Vec<f32> = (0..5 * 16 * 16)
-        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
-        .collect();
+    let input = test_input(5 * 16 * 16);
     let (mut a, mut b) = (vec![0.0; 6 * 256], vec![0.0; 6 * 256]);
     tract.run(&input, &mut a).unwrap();
     sccn.run(&input, &mut b).unwrap();
@@ -230,37 +262,25 @@ fn sccn_depthwise_op_agrees_with_tracts() {
 #[test]
 fn sccn_dense_op_takes_the_stem_and_agrees_with_tracts() {
     use sccn_host::{DepthwiseImpl, OpChoice};
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo");
-    let (si, so) = (
-        TensorShape::nchw(1, 4, 120, 160),
-        TensorShape::nchw(1, 9, 120, 160),
-    );
-    let load = |file: &str, depthwise, (si, so)| {
-        let ops = OpChoice {
-            depthwise,
-            ..OpChoice::default()
-        };
-        TractBackend::load_with(&dir.join(file), si, so, 1, ops).unwrap()
+    let ops = |depthwise| OpChoice {
+        depthwise,
+        ..OpChoice::default()
     };
-    let mut tract = load("seg.onnx", DepthwiseImpl::Tract, (si, so));
-    let mut sccn = load("seg.onnx", DepthwiseImpl::Sccn, (si, so));
+    let mut tract = shipped("seg.onnx", seg_shapes(), ops(DepthwiseImpl::Tract));
+    let mut sccn = shipped("seg.onnx", seg_shapes(), ops(DepthwiseImpl::Sccn));
     assert_eq!(tract.sccn_dense_ops(), 0);
     assert_eq!(sccn.sccn_dense_ops(), 1);
     let cc = (
         TensorShape::nchw(1, 13, 64, 64),
         TensorShape::nchw(1, 6, 64, 64),
     );
-    assert_eq!(load("cc.onnx", DepthwiseImpl::Sccn, cc).sccn_dense_ops(), 0);
     assert_eq!(
-        load("seg.int8.onnx", DepthwiseImpl::Sccn, (si, so)).sccn_dense_ops(),
-        1
+        shipped("cc.onnx", cc, ops(DepthwiseImpl::Sccn)).sccn_dense_ops(),
+        0
     );
-    let input: Vec<f32> = (0..4 * 120 * 160)
-        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
-        .collect();
-    let (mut a, mut b) = (vec![0.0; 9 * 120 * 160], vec![0.0; 9 * 120 * 160]);
-    tract.run(&input, &mut a).unwrap();
-    sccn.run(&input, &mut b).unwrap();
+    let int8 = shipped("seg.int8.onnx", seg_shapes(), ops(DepthwiseImpl::Sccn));
+    assert_eq!(int8.sccn_dense_ops(), 1);
+    let (a, b) = seg_outputs(&mut tract, &mut sccn);
     assert_logits_agree(&a, &b);
 }
 
@@ -270,34 +290,23 @@ fn sccn_dense_op_takes_the_stem_and_agrees_with_tracts() {
 #[test]
 fn sccn_pointwise_op_agrees_with_tracts() {
     use sccn_host::{DepthwiseImpl, OpChoice, PointwiseImpl};
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo");
-    let (si, so) = (
-        TensorShape::nchw(1, 4, 120, 160),
-        TensorShape::nchw(1, 9, 120, 160),
-    );
-    let load = |file: &str, pw| {
+    let load = |file: &str, pointwise| {
         let ops = OpChoice {
             depthwise: DepthwiseImpl::Sccn,
-            pointwise: pw,
+            pointwise,
             ..OpChoice::default()
         };
-        TractBackend::load_with(&dir.join(file), si, so, 1, ops).unwrap()
+        shipped(file, seg_shapes(), ops)
     };
     let mut tract = load("seg.onnx", PointwiseImpl::Tract);
     let mut sccn = load("seg.onnx", PointwiseImpl::Sccn);
     assert_eq!(tract.sccn_pointwise_ops(), 0);
     assert_eq!(sccn.sccn_pointwise_ops(), 4);
-    let n = 4 * 120 * 160;
-    let input: Vec<f32> = (0..n)
-        .map(|i| ((i * 37) % 101) as f32 / 50.0 - 1.0)
-        .collect();
-    let (mut a, mut b) = (vec![0.0; 9 * 120 * 160], vec![0.0; 9 * 120 * 160]);
-    tract.run(&input, &mut a).unwrap();
-    sccn.run(&input, &mut b).unwrap();
+    let (a, b) = seg_outputs(&mut tract, &mut sccn);
     assert_logits_agree(&a, &b);
     // the same bits on every run
     let mut c = vec![0.0; 9 * 120 * 160];
-    sccn.run(&input, &mut c).unwrap();
+    sccn.run(&test_input(4 * 120 * 160), &mut c).unwrap();
     assert!(b.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
     let int8 = load("seg.int8.onnx", PointwiseImpl::Sccn);
     assert_eq!(
