@@ -39,8 +39,8 @@ impl DenseConv2d {
     fn has_fixed_kernel(&self) -> bool {
         let g = &self.geometry;
         g.kernel == [3, 3]
-            && (g.stride[1] == 1 && (2..=4).contains(&self.cin)
-                || g.stride[1] == 2 && self.cin == 4)
+            && self.cin >= 2
+            && crate::depthwise::has_fixed_rows([self.cin * 3, 3], g.stride[1])
     }
 }
 

@@ -780,7 +780,15 @@ fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]
     // generic loop kept the weight address and the tap offsets on the stack and recomputed them
     // at every tap (a dozen scalar instructions beside four to eight vector products). Same
     // summation order, so the same bits.
-    let done = match (g.kernel, g.stride[1]) {
+    if !rows_fixed_any(g, phases, k, bias, out) {
+        rows_generic(g, phases, k, bias, out);
+    }
+}
+
+/// The compile-time kernels of [`rows_body`]: false (nothing written) where none fits.
+#[inline(always)]
+fn rows_fixed_any(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]) -> bool {
+    match (g.kernel, g.stride[1]) {
         ([3, 3], 1) => rows_fixed::<9, 3, 1>(g, phases, k, bias, out),
         ([3, 3], 2) => rows_fixed::<9, 3, 2>(g, phases, k, bias, out),
         ([5, 5], 1) => rows_fixed::<25, 5, 1>(g, phases, k, bias, out),
@@ -791,10 +799,17 @@ fn rows_body(g: &Geometry, phases: &[f32], k: &[f32], bias: f32, out: &mut [f32]
         ([12, 3], 1) => rows_fixed::<36, 3, 1>(g, phases, k, bias, out),
         ([12, 3], 2) => rows_fixed::<36, 3, 2>(g, phases, k, bias, out),
         _ => false,
-    };
-    if !done {
-        rows_generic(g, phases, k, bias, out);
     }
+}
+
+/// Whether [`rows_body`] has a compile-time kernel for a (virtual, see `run_dense`) kernel of
+/// this size at this column stride: the arms of `rows_fixed_any` (a test checks that they
+/// agree).
+pub(crate) fn has_fixed_rows(kernel: [usize; 2], sx: usize) -> bool {
+    matches!(
+        (kernel, sx),
+        ([3, 3] | [5, 5] | [12, 3], 1 | 2) | ([6, 3] | [9, 3], 1)
+    )
 }
 
 /// [`rows_body`] for kernels of `T` taps, `KW` wide, at column stride `SX`: returns false
@@ -1442,6 +1457,32 @@ mod tests {
                 );
                 let got = &out[p * ho * wo..(p + 1) * ho * wo];
                 assert!(same_bits(got, &want), "{op:?} plane {p}");
+            }
+        }
+    }
+
+    #[test]
+    fn has_fixed_rows_lists_the_compile_time_kernels() {
+        for kh in 1..=13 {
+            for kw in 1..=6 {
+                for sx in 1..=3 {
+                    if kh * kw > MAX_TAPS {
+                        continue;
+                    }
+                    let g = Geometry {
+                        kernel: [kh, kw],
+                        stride: [1, sx],
+                        pad_top_left: [0, 0],
+                        pwq: 1,
+                        plane: 1,
+                        ho: 1,
+                        wo: 1,
+                        offs: [0; MAX_TAPS],
+                    };
+                    let (phases, k, mut out) = ([0.0f32; 4], [0.0f32; MAX_TAPS], [0.0f32; 1]);
+                    let ran = rows_fixed_any(&g, &phases, &k, 0.0, &mut out);
+                    assert_eq!(ran, has_fixed_rows([kh, kw], sx), "{kh}x{kw} stride {sx}");
+                }
             }
         }
     }
