@@ -28,6 +28,8 @@ Examples:
   sccn contours --image frame.png --threshold 5760 --out contours.png
   # Per-stage latency table over 200 frames
   sccn bench --model models/lmo --image frame.png --frames 200
+  # Eight objects of one frame on 2 cores (the detections split over 2 threads)
+  sccn bench --model models/lmo --image frame.png --frames 200 --instance-threads 2 --threads 1
   # The same as a camera stream on 2 cores: 2 frames in flight, throughput FPS
   sccn bench --model models/lmo --image frame.png --frames 200 --workers 2 --threads 1";
 
@@ -70,6 +72,11 @@ pub struct EstimateArgs {
     /// image's index is added before the extension.
     #[arg(long, value_name = "OUT.png")]
     pub overlay: Option<PathBuf>,
+    /// Threads that run the detections of a frame (colour-code net, sampling, PnP), each with
+    /// its own colour-code net: several objects per frame on several cores, the same poses bit
+    /// for bit. 1 = all on the frame's thread. Use `--threads 1` with it.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub instance_threads: usize,
 }
 
 /// `eval` arguments.
@@ -96,6 +103,11 @@ pub struct EvalArgs {
     /// Stop after this many images (0 = all).
     #[arg(long, default_value_t = 0)]
     pub limit: usize,
+    /// Threads that run the detections of a frame (colour-code net, sampling, PnP), each with
+    /// its own colour-code net: several objects per frame on several cores, the same poses bit
+    /// for bit. 1 = all on the frame's thread. Use `--threads 1` with it.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub instance_threads: usize,
 }
 
 /// `stages` arguments.
@@ -159,6 +171,12 @@ pub struct BenchArgs {
     /// at a time.
     #[arg(long, default_value_t = 1)]
     pub workers: usize,
+    /// Threads that run the detections of a frame (colour-code net, sampling, PnP), each with
+    /// its own colour-code net: several objects per frame on several cores, the same poses bit
+    /// for bit. 1 = all on the frame's thread. Use `--threads 1` with it;
+    /// each worker has its own.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub instance_threads: usize,
     /// Also write every timed frame's times here (CSV: frame, total_ms, cpu_ms, then one column
     /// per stage in ms), to see where and when the slow frames happen.
     #[arg(long, value_name = "FILE")]
@@ -169,7 +187,7 @@ pub struct BenchArgs {
 pub fn run<P>(provider: &P, command: &Command) -> anyhow::Result<()>
 where
     P: BackendProvider,
-    P::Net: Send,
+    P::Net: Send + 'static,
 {
     match command {
         Command::Contours(a) => contours(a),

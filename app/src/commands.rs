@@ -108,9 +108,14 @@ fn print_report(report: &FrameReport) {
 }
 
 /// `estimate`.
-pub fn estimate<P: BackendProvider>(provider: &P, a: &EstimateArgs) -> anyhow::Result<()> {
+pub fn estimate<P>(provider: &P, a: &EstimateArgs) -> anyhow::Result<()>
+where
+    P: BackendProvider,
+    P::Net: Send + 'static,
+{
     let camera = camera_or_default(a.camera.as_deref())?;
     let mut session = Session::open(provider, &a.model)?;
+    session.start_instance_threads(provider, a.instance_threads)?;
     crate::cli::check_objects(session.package(), a.objects.as_deref())?;
     let mut reports = Vec::new();
     for (i, path) in a.image.iter().enumerate() {
@@ -320,7 +325,7 @@ const PREEMPTED_MS: f64 = 1.0;
 pub fn bench<P>(provider: &P, a: &BenchArgs) -> anyhow::Result<()>
 where
     P: BackendProvider,
-    P::Net: Send,
+    P::Net: Send + 'static,
 {
     use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -333,7 +338,9 @@ where
     let camera = camera_or_default(a.camera.as_deref())?;
     let mut sessions = Vec::with_capacity(a.workers);
     for _ in 0..a.workers {
-        sessions.push(Session::open(provider, &a.model)?);
+        let mut session = Session::open(provider, &a.model)?;
+        session.start_instance_threads(provider, a.instance_threads)?;
+        sessions.push(session);
     }
     crate::cli::check_objects(sessions[0].package(), a.objects.as_deref())?;
     let rgb = imageio::load_rgb(&a.image)?;
@@ -354,12 +361,11 @@ where
             .iter_mut()
             .map(|session| {
                 scope.spawn(move || -> anyhow::Result<WorkerFrames> {
-                    let noop = &mut sccn_core::estimator::NoObserver;
                     // A panic is caught here too, so that the barrier is reached on every path
                     // and no thread waits for ever.
                     let warm = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                         for _ in 0..a.warmup {
-                            session.run_core(rgb_ref, camera_ref, objects, noop)?;
+                            session.run_frame(rgb_ref, camera_ref, objects)?;
                         }
                         anyhow::Ok(())
                     }));
@@ -373,7 +379,7 @@ where
                         }
                         let c0 = crate::cputime::thread_cpu_ns();
                         let t0 = Instant::now();
-                        let r = session.run_core(rgb_ref, camera_ref, objects, noop)?;
+                        let r = session.run_frame(rgb_ref, camera_ref, objects)?;
                         let ms = t0.elapsed().as_secs_f64() * 1e3;
                         let cpu = match (c0, crate::cputime::thread_cpu_ns()) {
                             (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e6),
@@ -438,7 +444,8 @@ where
         std::fs::write(path, csv).with_context(|| format!("cannot write {}", path.display()))?;
     }
     say!(
-        "{} frames of {} ({}x{}), {} detections per frame, {} worker{}, PnP passes {}, {}",
+        "{} frames of {} ({}x{}), {} detections per frame, {} worker{}, {} instance thread{} \
+         per worker, PnP passes {}, {}",
         a.frames,
         a.image.display(),
         rgb.width,
@@ -446,6 +453,12 @@ where
         reference.detections.len(),
         a.workers,
         if a.workers == 1 { "" } else { "s" },
+        sessions[0].instance_threads(),
+        if sessions[0].instance_threads() == 1 {
+            ""
+        } else {
+            "s"
+        },
         sccn_core::pnp::cpu::active_passes(),
         sessions[0].backend()
     );
@@ -476,7 +489,12 @@ where
         total.last().copied().unwrap_or(f64::NAN) / p50,
         percentile(&total, 0.99) / p50
     );
-    if wall_cpu.len() == total.len() {
+    if sessions[0].instance_threads() > 1 {
+        say!(
+            "(per-instance stages summed over the instance threads; no off-CPU split: the \
+             frame's thread waits for its helpers)"
+        );
+    } else if wall_cpu.len() == total.len() {
         // Which frames lost their core for a while (other processes, a VM host): only the worker
         // thread's CPU time is counted, so with net threads (`--threads` > 1) every frame looks
         // preempted.
@@ -509,10 +527,15 @@ where
 }
 
 /// `eval`.
-pub fn eval<P: BackendProvider>(provider: &P, a: &EvalArgs) -> anyhow::Result<()> {
+pub fn eval<P>(provider: &P, a: &EvalArgs) -> anyhow::Result<()>
+where
+    P: BackendProvider,
+    P::Net: Send + 'static,
+{
     let ds = BopDataset::new(&a.bop);
     let scene = ds.scene(&a.split, a.scene)?;
     let mut session = Session::open(provider, &a.model)?;
+    session.start_instance_threads(provider, a.instance_threads)?;
     // Targets: image id -> objects.
     let mut targets: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
     match &a.targets {

@@ -3,7 +3,8 @@
 //! Model packages ([`package`]), cameras ([`camera`]), image files ([`imageio`]), BOP datasets
 //! and results ([`bop`]), PLY meshes ([`mesh`], the workspace's one PLY reader, also used by
 //! `sccn-synth`), pictures ([`draw`]), thread CPU time for the bench ([`cputime`]), the backend seam ([`backend`]) and, generic over it, the
-//! one-frame session ([`session`]) and the shared CLI subcommands ([`cli`]).
+//! one-frame session ([`session`]) with its helper threads for the detections of a frame
+//! ([`instances`]) and the shared CLI subcommands ([`cli`]).
 #![deny(missing_docs)]
 
 /// `println!` that ignores write errors (a closed pipe, e.g. `sccn ... | head`, must not panic).
@@ -22,6 +23,7 @@ pub mod commands;
 pub mod cputime;
 pub mod draw;
 pub mod imageio;
+pub mod instances;
 pub mod mesh;
 pub mod metrics;
 pub mod package;

@@ -8,8 +8,9 @@ use anyhow::{Context, bail};
 use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec};
 use sccn_core::contour::ContourParams;
 use sccn_core::estimator::{
-    Clock, Detection, Estimator, EstimatorConfig, FrameResult, MAX_OBJECTS, ObjectConfig,
-    PointBuffers, Stage, StageObserver, Workspace, WorkspaceLayout,
+    Clock, Detection, Estimator, EstimatorConfig, FrameResult, MAX_OBJECTS, NoObserver,
+    ObjectConfig, PointBuffers, Stage, StageObserver, StageTimings, Workspace, WorkspaceLayout,
+    estimate_instance,
 };
 use sccn_core::mask::MaskParams;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
@@ -18,6 +19,7 @@ use serde::Serialize;
 use crate::backend::{BackendProvider, NetRequest, NetRole};
 use crate::camera::Camera;
 use crate::imageio::RgbImage;
+use crate::instances::InstancePool;
 use crate::package::{ColorCodeModeName, ModelPackage, NetFiles};
 
 /// Correspondence capacity of the pipeline (the core's const generic N, the sampler's budget);
@@ -156,9 +158,13 @@ impl Buffers {
 pub struct Session<P: BackendProvider> {
     package: ModelPackage,
     estimator: Estimator<P::Net, P::Net>,
+    /// The estimator's configuration, for the per-instance stages run outside it.
+    config: EstimatorConfig,
     buffers: Buffers,
     backend: String,
     clock: StdClock,
+    /// Helper threads for the detections of a frame ([`Session::start_instance_threads`]).
+    pool: Option<InstancePool>,
 }
 
 fn colorcode_spec(o: &crate::package::PackageObject) -> anyhow::Result<ColorCodeSpec> {
@@ -264,15 +270,52 @@ impl<P: BackendProvider> Session<P> {
             provider.describe_net(&cc)
         );
         let layout = WorkspaceLayout::for_config(&config);
-        let estimator = Estimator::new(seg, cc, config)
+        let estimator = Estimator::new(seg, cc, config.clone())
             .map_err(|e| anyhow::anyhow!("package {}: {e}", package.dir.display()))?;
         Ok(Self {
             package,
             estimator,
+            config,
             buffers: Buffers::new(&layout),
             backend,
             clock: StdClock::default(),
+            pool: None,
         })
+    }
+
+    /// Runs the detections of a frame on `threads` threads in all (the frame's own and
+    /// `threads - 1` helpers, each with its own colour-code net loaded through `provider`):
+    /// [`Session::run_frame`] and [`Session::estimate`] then use them, with the same bits as one
+    /// thread. 1 stops the helpers. Use `--threads 1` nets with it (one core per thread).
+    pub fn start_instance_threads(&mut self, provider: &P, threads: usize) -> anyhow::Result<()>
+    where
+        P::Net: Send + 'static,
+    {
+        if threads == 0 {
+            bail!("instance threads must be at least 1");
+        }
+        // Stop the old helpers first (their nets are freed before new ones load).
+        self.pool = None;
+        if threads == 1 {
+            return Ok(());
+        }
+        let mut nets = Vec::with_capacity(threads - 1);
+        for _ in 1..threads {
+            nets.push(load_net(
+                provider,
+                NetRole::ColorCode,
+                &self.package.colorcode,
+            )?);
+        }
+        let pool =
+            InstancePool::start(nets, &self.config).context("cannot start the instance threads")?;
+        self.pool = Some(pool);
+        Ok(())
+    }
+
+    /// Threads that run a frame's detections (1: the frame's own only).
+    pub fn instance_threads(&self) -> usize {
+        1 + self.pool.as_ref().map_or(0, InstancePool::helpers)
     }
 
     /// The package.
@@ -337,6 +380,122 @@ impl<P: BackendProvider> Session<P> {
             .map_err(|e| anyhow::anyhow!("{e}"))
     }
 
+    /// Runs the core pipeline on one frame, its detections on the instance threads when started
+    /// ([`Session::start_instance_threads`]) and the frame has more than one; the same result
+    /// as [`Session::run_core`], bit for bit. The per-instance stages' timings are summed over
+    /// the detections (over threads too: their sum can exceed the frame's wall time).
+    pub fn run_frame(
+        &mut self,
+        rgb: &RgbImage,
+        camera: &Camera,
+        objects: Option<&[u32]>,
+    ) -> anyhow::Result<FrameResult> {
+        if self.pool.is_none() {
+            return self.run_core(rgb, camera, objects, &mut NoObserver);
+        }
+        self.check_image(rgb)?;
+        crate::cli::check_objects(&self.package, objects)?;
+        let Some(pool) = self.pool.as_mut() else {
+            return self.run_core(rgb, camera, objects, &mut NoObserver);
+        };
+        let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
+        let k = CameraIntrinsics::new(camera.fx, camera.fy, camera.cx, camera.cy);
+        let mut ws = self.buffers.workspace();
+        let found = self
+            .estimator
+            .find_instances(&view, objects, &mut ws, &mut self.clock, &mut NoObserver)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut result = found.result;
+        let (frame, mut own) = ws.split();
+        if found.instances.len() < 2 {
+            // Nothing to share: the serial loop of `Estimator::frame_observed`.
+            for inst in found.instances.iter() {
+                let transform = self
+                    .estimator
+                    .crop_instance(
+                        &view,
+                        &frame,
+                        inst,
+                        &mut own,
+                        &mut self.clock,
+                        &mut result.timings,
+                    )
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let (_, cc) = self.estimator.networks_mut();
+                let det = estimate_instance::<core::convert::Infallible, _, POINT_CAPACITY, _, _>(
+                    cc,
+                    &self.config,
+                    inst,
+                    &transform,
+                    &mut own,
+                    &k,
+                    &mut self.clock,
+                    &mut NoObserver,
+                    &mut result.timings,
+                )
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let _ = result.detections.push(det);
+            }
+            return Ok(result);
+        }
+        let mut submitted = 0usize;
+        let mut crop_error = None;
+        for (slot, inst) in found.instances.iter().enumerate() {
+            let mut job = pool.job();
+            job.slot = slot;
+            job.instance = *inst;
+            job.camera = k;
+            job.timings = StageTimings::default();
+            match self.estimator.crop_instance(
+                &view,
+                &frame,
+                inst,
+                &mut job.buffers.workspace(),
+                &mut self.clock,
+                &mut job.timings,
+            ) {
+                Ok(t) => {
+                    job.transform = t;
+                    pool.submit(job);
+                    submitted += 1;
+                }
+                Err(e) => {
+                    pool.recycle([job]);
+                    crop_error = Some(anyhow::anyhow!("{e}"));
+                    break;
+                }
+            }
+        }
+        // Every submitted job comes back before any error returns (their buffers are reused).
+        let (_, cc) = self.estimator.networks_mut();
+        let jobs = pool
+            .finish(submitted, cc, &self.config, &mut self.clock)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut first_error = crop_error;
+        for job in &jobs {
+            for (a, b) in result.timings.ns.iter_mut().zip(job.timings.ns) {
+                *a = a.saturating_add(b);
+            }
+            match &job.outcome {
+                // Capacity: at most MAX_DETECTIONS instances.
+                Ok(d) => {
+                    let _ = result.detections.push(*d);
+                }
+                Err(e) => {
+                    // The serial pipeline stops at the first failing instance.
+                    if first_error.is_none() {
+                        first_error = Some(anyhow::anyhow!("{e}"));
+                    }
+                }
+            }
+        }
+        pool.recycle(jobs);
+        match first_error {
+            Some(e) => Err(e),
+            None => Ok(result),
+        }
+    }
+
     /// The contour map of the last frame (0/1, image size).
     pub fn last_contours(&self) -> &[u8] {
         &self.buffers.contour
@@ -355,7 +514,7 @@ impl<P: BackendProvider> Session<P> {
         objects: Option<&[u32]>,
     ) -> anyhow::Result<FrameReport> {
         let start = Instant::now();
-        let result = self.run_core(rgb, camera, objects, &mut sccn_core::estimator::NoObserver)?;
+        let result = self.run_frame(rgb, camera, objects)?;
         let total_ms = start.elapsed().as_secs_f64() * 1e3;
         Ok(self.report(&result, objects, total_ms))
     }

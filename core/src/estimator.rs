@@ -395,6 +395,68 @@ impl<const N: usize> Workspace<'_, N> {
     }
 }
 
+impl<'a, const N: usize> Workspace<'a, N> {
+    /// The frame-wide buffers (read by the crops) and the per-instance ones, apart.
+    pub fn split(&mut self) -> (FrameBuffers<'_>, InstanceWorkspace<'_, N>) {
+        (
+            FrameBuffers {
+                contour: self.contour,
+                probabilities: self.probabilities,
+            },
+            InstanceWorkspace {
+                cc_input: self.cc_input,
+                crop_contour: self.crop_contour,
+                cc_output: self.cc_output,
+                points: self.points,
+            },
+        )
+    }
+}
+
+/// The frame-wide results the crops read: the contour map and the softmax probabilities that
+/// [`Estimator::find_instances`] left in the [`Workspace`].
+#[derive(Debug, Clone, Copy)]
+pub struct FrameBuffers<'a> {
+    /// Contour map (0/1), width x height.
+    pub contour: &'a [u8],
+    /// Softmax probabilities, (K+1) x seg w x seg h.
+    pub probabilities: &'a [f32],
+}
+
+/// The buffers of one instance's stages 5-8 (lengths of [`WorkspaceLayout`]'s `cc_input`,
+/// `crop_contour`, `cc_output`): part of a [`Workspace`] ([`Workspace::split`]) or owned by a
+/// thread that runs instances of the frame in parallel.
+pub struct InstanceWorkspace<'a, const N: usize> {
+    /// Colour-code input tensor.
+    pub cc_input: &'a mut [f32],
+    /// Contour crop (0/1).
+    pub crop_contour: &'a mut [u8],
+    /// Colour-code output tensor.
+    pub cc_output: &'a mut [f32],
+    /// Correspondences.
+    pub points: &'a mut PointBuffers<N>,
+}
+
+impl<const N: usize> InstanceWorkspace<'_, N> {
+    fn check(&self, l: &WorkspaceLayout) -> Result<(), WorkspaceError> {
+        let pairs: [(&'static str, usize, usize); 3] = [
+            ("cc_input", self.cc_input.len(), l.cc_input),
+            ("crop_contour", self.crop_contour.len(), l.crop_contour),
+            ("cc_output", self.cc_output.len(), l.cc_output),
+        ];
+        for (buffer, len, needed) in pairs {
+            if len != needed {
+                return Err(WorkspaceError {
+                    buffer,
+                    len,
+                    needed,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A workspace buffer of the wrong length.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -490,6 +552,8 @@ pub enum EstimatorError<SE, CE> {
     },
     /// An object id asked for is not configured.
     UnknownObject(u32),
+    /// A [`FoundInstance`] names an object index the configuration does not have.
+    InstanceObject(usize),
     /// The contour stage failed.
     Contour(ContourError),
     /// The mask stage failed.
@@ -541,6 +605,12 @@ impl<SE: fmt::Display, CE: fmt::Display> fmt::Display for EstimatorError<SE, CE>
                 actual.0, actual.1, expected.0, expected.1
             ),
             Self::UnknownObject(id) => write!(f, "object {id} is not in the model"),
+            Self::InstanceObject(i) => {
+                write!(
+                    f,
+                    "instance of object index {i}, which the model does not have"
+                )
+            }
             Self::Contour(e) => write!(f, "contour stage: {e}"),
             Self::Mask(e) => write!(f, "mask stage: {e}"),
             Self::Crop(e) => write!(f, "crop stage: {e}"),
@@ -662,7 +732,10 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
         self.frame_observed(rgb, camera, objects, ws, clock, &mut NoObserver)
     }
 
-    /// [`Estimator::frame`] with an observer of the intermediate stages. The pipeline, in order.
+    /// [`Estimator::frame`] with an observer of the intermediate stages. The pipeline, in order:
+    /// [`Estimator::find_instances`], then [`Estimator::crop_instance`] and [`estimate_instance`]
+    /// for each instance found (a caller with several cores can run the latter on other threads,
+    /// each with its own colour-code net and [`InstanceWorkspace`]: same bits).
     pub fn frame_observed<const N: usize, C: Clock, O: StageObserver>(
         &mut self,
         rgb: &Rgb8View<'_>,
@@ -672,6 +745,41 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
         clock: &mut C,
         observer: &mut O,
     ) -> Result<FrameResult, EstimatorError<Seg::Error, Cc::Error>> {
+        let found = self.find_instances(rgb, objects, ws, clock, observer)?;
+        let mut result = found.result;
+        let (frame, mut iws) = ws.split();
+        for inst in found.instances.iter() {
+            let transform =
+                self.crop_instance(rgb, &frame, inst, &mut iws, clock, &mut result.timings)?;
+            let det = estimate_instance(
+                &mut self.cc,
+                &self.config,
+                inst,
+                &transform,
+                &mut iws,
+                camera,
+                clock,
+                observer,
+                &mut result.timings,
+            )?;
+            // Capacity: `instances` has at most MAX_DETECTIONS entries.
+            let _ = result.detections.push(det);
+        }
+        Ok(result)
+    }
+
+    /// Stages 1-4 of a frame (SPEC 1-3): contours, segmentation input and net, probabilities,
+    /// then mask and box of every selected object. The returned result has no detections yet
+    /// (its absent objects, dropped instances, contour pixels and timings of these stages are
+    /// final); the workspace keeps the contour map and the probabilities for the crops.
+    pub fn find_instances<const N: usize, C: Clock, O: StageObserver>(
+        &mut self,
+        rgb: &Rgb8View<'_>,
+        objects: Option<&[u32]>,
+        ws: &mut Workspace<'_, N>,
+        clock: &mut C,
+        observer: &mut O,
+    ) -> Result<FrameInstances, EstimatorError<Seg::Error, Cc::Error>> {
         let cfg = &self.config;
         let (w, h) = (cfg.image_width, cfg.image_height);
         if rgb.size() != (w, h) {
@@ -737,8 +845,7 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
         let geometry = CellGeometry::new(w, h, d).map_err(EstimatorError::Mask)?;
         // Boxes of every selected object first (one mask pass each), then the per-detection
         // stages, so the timings of the two phases stay apart.
-        let mut found: heapless::Vec<(usize, usize, ObjectBox), MAX_DETECTIONS> =
-            heapless::Vec::new();
+        let mut found: heapless::Vec<FoundInstance, MAX_DETECTIONS> = heapless::Vec::new();
         for (oi, obj) in cfg.objects.iter().enumerate() {
             if objects.is_some_and(|ids| !ids.contains(&obj.obj_id)) {
                 continue;
@@ -760,90 +867,169 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
             }
             let keep = kept_instances(&mask.instances, cfg.max_instances_per_object);
             for (ii, inst) in mask.instances.iter().enumerate() {
+                let f = FoundInstance {
+                    object: oi,
+                    instance: ii,
+                    bbox: inst.bbox,
+                };
                 // over the per-object limit, or past the frame's capacity: dropped
-                if keep & (1 << ii) == 0 || found.push((oi, ii, inst.bbox)).is_err() {
+                if keep & (1 << ii) == 0 || found.push(f).is_err() {
                     result.dropped_instances += 1;
                 }
             }
         }
         timer.mark(&mut t, Stage::Mask);
-
-        for &(oi, instance, bbox) in found.iter() {
-            let obj = cfg.objects[oi];
-            // 5. Crop RGB, contour and probabilities to S x S (SPEC 4): the cc net's input.
-            let transform = {
-                let sources = CropSources {
-                    rgb: *rgb,
-                    contour: contour.as_view(),
-                    probabilities: probs,
-                    prob_downscale: d,
-                    target: obj.class_index,
-                    objects: if k > 1 { &CLASS_PLANES[1..=k] } else { &[] },
-                };
-                let s = cfg.crop_size;
-                let mut tensor =
-                    PlanarF32ViewMut::packed(ws.cc_input, cfg.cc_input_channels(), s, s)
-                        .map_err(EstimatorError::Image)?;
-                let mut crop_contour =
-                    GrayViewMut::packed(ws.crop_contour, s, s).map_err(EstimatorError::Image)?;
-                crop_for_colorcode(
-                    &sources,
-                    &bbox,
-                    &CropParams { size: s },
-                    &mut tensor,
-                    Some(&mut crop_contour),
-                    None,
-                )
-                .map_err(EstimatorError::Crop)?
-            };
-            timer.mark(&mut t, Stage::Crop);
-
-            // 6. Colour-code net (SPEC 5).
-            self.cc
-                .run(ws.cc_input, ws.cc_output)
-                .map_err(EstimatorError::ColorCodeNet)?;
-            timer.mark(&mut t, Stage::ColorCode);
-
-            // 7. Sparse sampling of contour AND on-object pixels (SPEC 7), to image px.
-            let s = cfg.crop_size;
-            let cc_in = PlanarF32View::packed(ws.cc_input, cfg.cc_input_channels(), s, s)
-                .map_err(EstimatorError::Image)?;
-            let cc_out =
-                PlanarF32View::packed(ws.cc_output, 6, s, s).map_err(EstimatorError::Image)?;
-            let crop_contour = crate::image::GrayView::packed(ws.crop_contour, s, s)
-                .map_err(EstimatorError::Image)?;
-            let n = sample_stage(&cc_out, &crop_contour, &transform, ws.points)
-                .map_err(EstimatorError::Sampling)?;
-            timer.mark(&mut t, Stage::Sampling);
-            observer.crop(&CropObservation {
-                obj_id: obj.obj_id,
-                instance,
-                bbox,
-                cc_input: cc_in,
-                cc_output: cc_out,
-                points_crop_px: &ws.points.crop_px[..n],
-                points_image_px: &ws.points.image_px[..n],
-            });
-
-            // 8. Decode with each sign convention of the symmetric axes (SPEC 6), RANSAC-EPnP
-            // on each (SPEC 8), keep the best.
-            let (pose, sign_flips) = best_pose(&obj.colorcode, ws.points, n, camera, &cfg.ransac);
-            timer.mark(&mut t, Stage::Pose);
-
-            // Capacity: `found` has at most MAX_DETECTIONS entries.
-            let _ = result.detections.push(Detection {
-                obj_id: obj.obj_id,
-                class_index: obj.class_index,
-                instance,
-                bbox,
-                points: n,
-                pose,
-                sign_flips,
-            });
-        }
         result.timings = t;
-        Ok(result)
+        Ok(FrameInstances {
+            instances: found,
+            result,
+        })
     }
+
+    /// Stage 5 of one instance (SPEC 4): crops RGB, contour and probabilities of the frame that
+    /// [`Estimator::find_instances`] left in `frame` to S x S, the colour-code net's input, into
+    /// `iws`. Adds its time to `timings`; returns the crop -> image transform.
+    #[allow(clippy::too_many_arguments)]
+    pub fn crop_instance<const N: usize, C: Clock>(
+        &self,
+        rgb: &Rgb8View<'_>,
+        frame: &FrameBuffers<'_>,
+        instance: &FoundInstance,
+        iws: &mut InstanceWorkspace<'_, N>,
+        clock: &mut C,
+        timings: &mut StageTimings,
+    ) -> Result<CropTransform, EstimatorError<Seg::Error, Cc::Error>> {
+        let cfg = &self.config;
+        let mut timer = Timer::new(clock);
+        iws.check(&self.layout).map_err(EstimatorError::Workspace)?;
+        let obj = cfg
+            .objects
+            .get(instance.object)
+            .ok_or(EstimatorError::InstanceObject(instance.object))?;
+        let (w, h) = (cfg.image_width, cfg.image_height);
+        let (sw, sh) = cfg.seg_size();
+        let k = cfg.num_objects();
+        let contour =
+            crate::image::GrayView::packed(frame.contour, w, h).map_err(EstimatorError::Image)?;
+        let probs = PlanarF32View::packed(frame.probabilities, k + 1, sw, sh)
+            .map_err(EstimatorError::Image)?;
+        let sources = CropSources {
+            rgb: *rgb,
+            contour,
+            probabilities: probs,
+            prob_downscale: cfg.seg_downscale,
+            target: obj.class_index,
+            objects: if k > 1 { &CLASS_PLANES[1..=k] } else { &[] },
+        };
+        let s = cfg.crop_size;
+        let mut tensor = PlanarF32ViewMut::packed(iws.cc_input, cfg.cc_input_channels(), s, s)
+            .map_err(EstimatorError::Image)?;
+        let mut crop_contour =
+            GrayViewMut::packed(iws.crop_contour, s, s).map_err(EstimatorError::Image)?;
+        let transform = crop_for_colorcode(
+            &sources,
+            &instance.bbox,
+            &CropParams { size: s },
+            &mut tensor,
+            Some(&mut crop_contour),
+            None,
+        )
+        .map_err(EstimatorError::Crop)?;
+        timer.mark(timings, Stage::Crop);
+        Ok(transform)
+    }
+}
+
+/// One instance the mask stage found (input of the per-detection stages).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct FoundInstance {
+    /// Index of the object in [`EstimatorConfig::objects`].
+    pub object: usize,
+    /// Instance number within the object, 0-based (raster order of the mask components).
+    pub instance: usize,
+    /// Box of the instance, image px.
+    pub bbox: ObjectBox,
+}
+
+/// What [`Estimator::find_instances`] returns: the instances to estimate, in object (config)
+/// order then instance order, and the frame's result so far (no detections yet).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameInstances {
+    /// The instances, at most [`MAX_DETECTIONS`].
+    pub instances: heapless::Vec<FoundInstance, MAX_DETECTIONS>,
+    /// Absent objects, dropped instances, contour pixels and the timings of stages 1-4.
+    pub result: FrameResult,
+}
+
+/// Stages 6-8 of one instance cropped by [`Estimator::crop_instance`] into `iws`: the
+/// colour-code net (SPEC 5), sparse sampling (SPEC 7), decoding with each sign convention
+/// (SPEC 6) and RANSAC-EPnP (SPEC 8). A free function over its own net so that several
+/// threads, each with a net and an [`InstanceWorkspace`], can run the instances of one frame:
+/// the result depends only on the crop, so it has the same bits on any thread. Adds its times
+/// to `timings`. `SE` is the caller's segmentation error type (unused here).
+#[allow(clippy::too_many_arguments)]
+pub fn estimate_instance<SE, Cc: Network, const N: usize, C: Clock, O: StageObserver>(
+    cc: &mut Cc,
+    config: &EstimatorConfig,
+    instance: &FoundInstance,
+    transform: &CropTransform,
+    iws: &mut InstanceWorkspace<'_, N>,
+    camera: &CameraIntrinsics,
+    clock: &mut C,
+    observer: &mut O,
+    timings: &mut StageTimings,
+) -> Result<Detection, EstimatorError<SE, Cc::Error>> {
+    let mut timer = Timer::new(clock);
+    if config.point_budget != N {
+        return Err(EstimatorError::Config(ConfigError::PointBudget(
+            config.point_budget,
+        )));
+    }
+    iws.check(&WorkspaceLayout::for_config(config))
+        .map_err(EstimatorError::Workspace)?;
+    let obj = config
+        .objects
+        .get(instance.object)
+        .ok_or(EstimatorError::InstanceObject(instance.object))?;
+    // 6. Colour-code net (SPEC 5).
+    cc.run(iws.cc_input, iws.cc_output)
+        .map_err(EstimatorError::ColorCodeNet)?;
+    timer.mark(timings, Stage::ColorCode);
+
+    // 7. Sparse sampling of contour AND on-object pixels (SPEC 7), to image px.
+    let s = config.crop_size;
+    let cc_in = PlanarF32View::packed(iws.cc_input, config.cc_input_channels(), s, s)
+        .map_err(EstimatorError::Image)?;
+    let cc_out = PlanarF32View::packed(iws.cc_output, 6, s, s).map_err(EstimatorError::Image)?;
+    let crop_contour =
+        crate::image::GrayView::packed(iws.crop_contour, s, s).map_err(EstimatorError::Image)?;
+    let n = sample_stage(&cc_out, &crop_contour, transform, iws.points)
+        .map_err(EstimatorError::Sampling)?;
+    timer.mark(timings, Stage::Sampling);
+    observer.crop(&CropObservation {
+        obj_id: obj.obj_id,
+        instance: instance.instance,
+        bbox: instance.bbox,
+        cc_input: cc_in,
+        cc_output: cc_out,
+        points_crop_px: &iws.points.crop_px[..n],
+        points_image_px: &iws.points.image_px[..n],
+    });
+
+    // 8. Decode with each sign convention of the symmetric axes (SPEC 6), RANSAC-EPnP on each
+    // (SPEC 8), keep the best.
+    let (pose, sign_flips) = best_pose(&obj.colorcode, iws.points, n, camera, &config.ransac);
+    timer.mark(timings, Stage::Pose);
+    Ok(Detection {
+        obj_id: obj.obj_id,
+        class_index: obj.class_index,
+        instance: instance.instance,
+        bbox: instance.bbox,
+        points: n,
+        pose,
+        sign_flips,
+    })
 }
 
 /// Bit set of the instances to keep (bit i = instance i): the `max` largest by (high cells,
@@ -1490,6 +1676,166 @@ mod tests {
                 .expect("plane kept");
             assert!(plane.pose.is_ok());
         }
+    }
+
+    /// The split API (what a caller with several threads runs): stages 1-4 once, every crop into
+    /// its own buffers, then the instances in reverse order on a second net: the same
+    /// detections, bit for bit and in the same order, as `frame`.
+    #[test]
+    fn instances_run_apart_and_out_of_order_match_the_frame() {
+        let img = image();
+        let rgb = Rgb8View::packed(&img, W, H).unwrap();
+        let cfg = config(2);
+        let seg = FakeSeg {
+            k: 2,
+            fail: None,
+            calls: 0,
+            blob: true,
+        };
+        let cc = FakeCc {
+            s: 64,
+            channels: cfg.cc_input_channels(),
+        };
+        let mut other_cc = FakeCc {
+            s: 64,
+            channels: cfg.cc_input_channels(),
+        };
+        let mut est = Estimator::new(seg, cc, cfg.clone()).expect("valid");
+        let mut bufs = Bufs::new(&est.layout());
+        let whole = est
+            .frame(&rgb, &CAM, None, &mut bufs.ws(), &mut NullClock)
+            .expect("runs");
+        assert_eq!(whole.detections.len(), 2, "{:?}", whole.detections);
+
+        let mut ws = bufs.ws();
+        let found = est
+            .find_instances(&rgb, None, &mut ws, &mut NullClock, &mut NoObserver)
+            .expect("stages 1-4 run");
+        assert_eq!(found.instances.len(), 2);
+        assert!(found.result.detections.is_empty());
+        assert_eq!(found.result.absent, whole.absent);
+        let l = est.layout();
+        type Owned = (Vec<f32>, Vec<u8>, Vec<f32>, Box<PointBuffers<512>>);
+        let mut own: Vec<Owned> = (0..2)
+            .map(|_| {
+                (
+                    vec![0.0; l.cc_input],
+                    vec![0; l.crop_contour],
+                    vec![0.0; l.cc_output],
+                    Box::new(PointBuffers::new()),
+                )
+            })
+            .collect();
+        let (frame, _) = ws.split();
+        let mut transforms = Vec::new();
+        let mut t = StageTimings::default();
+        for (inst, b) in found.instances.iter().zip(own.iter_mut()) {
+            let mut iws = InstanceWorkspace {
+                cc_input: &mut b.0,
+                crop_contour: &mut b.1,
+                cc_output: &mut b.2,
+                points: &mut b.3,
+            };
+            transforms.push(
+                est.crop_instance(&rgb, &frame, inst, &mut iws, &mut NullClock, &mut t)
+                    .expect("crop"),
+            );
+        }
+        let mut dets = [None, None];
+        for i in [1, 0] {
+            let b = &mut own[i];
+            let mut iws = InstanceWorkspace {
+                cc_input: &mut b.0,
+                crop_contour: &mut b.1,
+                cc_output: &mut b.2,
+                points: &mut b.3,
+            };
+            dets[i] = Some(
+                estimate_instance::<(), _, 512, _, _>(
+                    &mut other_cc,
+                    &cfg,
+                    &found.instances[i],
+                    &transforms[i],
+                    &mut iws,
+                    &CAM,
+                    &mut NullClock,
+                    &mut NoObserver,
+                    &mut t,
+                )
+                .expect("stages 6-8 run"),
+            );
+        }
+        for (a, b) in whole.detections.iter().zip(dets.iter()) {
+            assert_eq!(Some(*a), *b);
+            // (the blob has too few points for a pose; the plane has one)
+            if let (Ok(pa), Some(Ok(pb))) = (a.pose, b.map(|d| d.pose)) {
+                for i in 0..3 {
+                    assert_eq!(
+                        pa.translation_mm[i].to_bits(),
+                        pb.translation_mm[i].to_bits()
+                    );
+                }
+            }
+        }
+        assert_eq!(
+            whole.detections.iter().filter(|d| d.pose.is_ok()).count(),
+            1,
+            "the plane has a pose"
+        );
+
+        // An instance of an object the configuration lacks, or buffers of the wrong size: typed
+        // errors, no panic.
+        let b = &mut own[0];
+        let mut iws = InstanceWorkspace {
+            cc_input: &mut b.0,
+            crop_contour: &mut b.1,
+            cc_output: &mut b.2,
+            points: &mut b.3,
+        };
+        let mut bad = found.instances[0];
+        bad.object = 7;
+        let e = estimate_instance::<(), _, 512, _, _>(
+            &mut other_cc,
+            &cfg,
+            &bad,
+            &transforms[0],
+            &mut iws,
+            &CAM,
+            &mut NullClock,
+            &mut NoObserver,
+            &mut t,
+        );
+        assert!(matches!(e, Err(EstimatorError::InstanceObject(7))), "{e:?}");
+        let e = est.crop_instance(&rgb, &frame, &bad, &mut iws, &mut NullClock, &mut t);
+        assert!(matches!(e, Err(EstimatorError::InstanceObject(7))), "{e:?}");
+        let mut short = vec![0.0f32; l.cc_output - 1];
+        let mut iws = InstanceWorkspace {
+            cc_input: &mut b.0,
+            crop_contour: &mut b.1,
+            cc_output: &mut short,
+            points: &mut b.3,
+        };
+        let e = estimate_instance::<(), _, 512, _, _>(
+            &mut other_cc,
+            &cfg,
+            &found.instances[0],
+            &transforms[0],
+            &mut iws,
+            &CAM,
+            &mut NullClock,
+            &mut NoObserver,
+            &mut t,
+        );
+        assert!(
+            matches!(
+                e,
+                Err(EstimatorError::Workspace(WorkspaceError {
+                    buffer: "cc_output",
+                    ..
+                }))
+            ),
+            "{e:?}"
+        );
     }
 
     #[test]
