@@ -50,6 +50,10 @@ pub struct StreamArgs {
     /// Whole-pipeline warm-up frames before the first real frame.
     #[arg(long, value_name = "N", default_value_t = 2)]
     pub warm_up: usize,
+    /// Threads that run the detections of a frame, each with its own colour-code net (several
+    /// objects per frame at once; the same poses bit for bit). 1 = all on the frame's thread.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub instance_threads: usize,
 }
 
 /// True for the file names stream mode reads.
@@ -118,16 +122,17 @@ pub fn frame_line<P: BackendProvider>(
 
 /// Runs the stream: opens the package, warms up, then writes one line per frame to `out`.
 /// Returns the number of frames (good and bad) written.
-pub fn run<P: BackendProvider, W: Write>(
-    provider: &P,
-    args: &StreamArgs,
-    out: &mut W,
-) -> anyhow::Result<usize> {
+pub fn run<P, W: Write>(provider: &P, args: &StreamArgs, out: &mut W) -> anyhow::Result<usize>
+where
+    P: BackendProvider,
+    P::Net: Send + 'static,
+{
     let camera = match &args.camera {
         Some(p) => Camera::from_file(p)?,
         None => Camera::LMO,
     };
     let mut session = Session::open(provider, &args.model)?;
+    session.start_instance_threads(provider, args.instance_threads)?;
     sccn_app::cli::check_objects(session.package(), args.objects.as_deref())?;
     let start = std::time::Instant::now();
     session.warm_up(args.warm_up).context("warm-up")?;

@@ -165,6 +165,33 @@ fn stream_from_stdin_writes_one_line_per_frame() {
     assert!(lines[1]["error"].as_str().unwrap().contains("missing.png"));
     // Same frame, same bits: the third line's poses equal the first's.
     assert_eq!(lines[0]["objects"], lines[2]["objects"]);
+
+    // The frame's detections (4 of the test package's ape on the sample) on two instance threads,
+    // each with its own ORT session: the same poses as on one.
+    let out = sccn_jetson(
+        &[
+            "--quiet-providers",
+            "stream",
+            "--model",
+            PACKAGE,
+            "--stdin",
+            "--camera",
+            CAMERA,
+            "--warm-up",
+            "0",
+            "--instance-threads",
+            "2",
+        ],
+        Some(&format!("{IMAGE}\n")),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let two: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(two["objects"], lines[0]["objects"]);
 }
 
 #[test]
