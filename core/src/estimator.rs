@@ -6,6 +6,11 @@
 //! sampling (SPEC 7) -> decode with every sign convention of the symmetric axes (SPEC 6) ->
 //! RANSAC-EPnP (SPEC 8).
 //!
+//! The same frame in parts, for a caller with several cores: [`Estimator::find_instances`]
+//! (stages 1-4, once per frame), then per instance [`Estimator::crop_instance`] and
+//! [`estimate_instance`] (a free function over any colour-code net and [`InstanceWorkspace`], so
+//! that other threads can run the instances of one frame; the result has the same bits).
+//!
 //! No allocation: every buffer lives in a caller-owned [`Workspace`] (slices sized by
 //! [`WorkspaceLayout`], plus fixed arrays for the N correspondences), and time comes from a
 //! caller-passed [`Clock`].
