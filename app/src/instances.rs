@@ -295,3 +295,194 @@ impl Drop for InstancePool {
         }
     }
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+mod tests {
+    use super::*;
+    use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec, IDENTITY};
+    use sccn_core::contour::ContourParams;
+    use sccn_core::estimator::ObjectConfig;
+    use sccn_core::mask::MaskParams;
+    use sccn_core::network::{NetworkError, NetworkErrorKind, TensorShape};
+    use sccn_core::pnp::{PnpError, RansacParams};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    const S: usize = 16;
+
+    #[derive(Debug)]
+    struct Failed;
+    impl std::fmt::Display for Failed {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("the test net failed")
+        }
+    }
+    impl NetworkError for Failed {
+        fn kind(&self) -> NetworkErrorKind {
+            NetworkErrorKind::Backend
+        }
+    }
+
+    /// A colour-code net that counts its runs and writes zeros (no point is sampled, so every
+    /// detection ends in `TooFewPoints`); `fail_on` makes the run with the input's first value
+    /// equal to it fail, `panic_on` panic.
+    struct TestCc {
+        runs: Arc<AtomicUsize>,
+        fail_on: Option<f32>,
+        panic_on: Option<f32>,
+    }
+    impl Network for TestCc {
+        type Error = Failed;
+        fn input_shape(&self) -> TensorShape {
+            TensorShape::nchw(1, 5, S, S)
+        }
+        fn output_shape(&self) -> TensorShape {
+            TensorShape::nchw(1, 6, S, S)
+        }
+        fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), Failed> {
+            self.runs.fetch_add(1, Ordering::SeqCst);
+            if self.panic_on == Some(input[0]) {
+                panic!("test net panics");
+            }
+            if self.fail_on == Some(input[0]) {
+                return Err(Failed);
+            }
+            output.fill(0.0);
+            Ok(())
+        }
+    }
+
+    fn config() -> EstimatorConfig {
+        let mut objects = heapless::Vec::new();
+        let spec = ColorCodeSpec {
+            mode: ColorCodeMode::Anisotropic,
+            r_sym: IDENTITY,
+            box_min: [-50.0; 3],
+            box_size: [100.0; 3],
+            sym_axes: [false; 3],
+        };
+        let _ = objects.push(ObjectConfig {
+            obj_id: 7,
+            class_index: 1,
+            colorcode: spec,
+        });
+        EstimatorConfig {
+            image_width: 64,
+            image_height: 48,
+            seg_downscale: 2,
+            crop_size: S,
+            point_budget: POINT_CAPACITY,
+            contour: ContourParams::default(),
+            mask: MaskParams::default(),
+            ransac: RansacParams::default(),
+            max_instances_per_object: 0,
+            objects,
+        }
+    }
+
+    fn net(runs: &Arc<AtomicUsize>, fail_on: Option<f32>, panic_on: Option<f32>) -> TestCc {
+        TestCc {
+            runs: Arc::clone(runs),
+            fail_on,
+            panic_on,
+        }
+    }
+
+    /// `n` jobs, job i's input filled with i (so a test net can tell them apart).
+    fn submit(pool: &mut InstancePool, n: usize) {
+        for slot in 0..n {
+            let mut job = pool.job();
+            job.slot = slot;
+            job.instance.bbox = sccn_core::mask::ObjectBox {
+                x0: slot as u32,
+                y0: 0,
+                x1: slot as u32 + 4,
+                y1: 4,
+            };
+            job.buffers.cc_input.fill(slot as f32);
+            pool.submit(job);
+        }
+    }
+
+    #[test]
+    fn every_job_comes_back_in_slot_order_and_buffers_are_reused() {
+        let cfg = config();
+        let (helper_runs, own_runs) =
+            (Arc::new(AtomicUsize::new(0)), Arc::new(AtomicUsize::new(0)));
+        let mut pool = InstancePool::start(vec![net(&helper_runs, None, None)], &cfg).unwrap();
+        assert_eq!(pool.helpers(), 1);
+        let mut own = net(&own_runs, None, None);
+        let mut clock = StdClock::default();
+        for frame in 0..3 {
+            submit(&mut pool, 6);
+            let jobs = pool.finish(6, &mut own, &cfg, &mut clock).unwrap();
+            let slots: Vec<usize> = jobs.iter().map(|j| j.slot).collect();
+            assert_eq!(slots, [0, 1, 2, 3, 4, 5]);
+            for (i, j) in jobs.iter().enumerate() {
+                let d = j.outcome.as_ref().expect("a detection");
+                // the instance's own box came back with it
+                assert_eq!(d.bbox.x0, i as u32);
+                assert_eq!(d.obj_id, 7);
+                assert!(matches!(d.pose, Err(PnpError::TooFewPoints { .. })));
+            }
+            pool.recycle(jobs);
+            // 6 job buffers made on the first frame, reused after
+            assert_eq!(pool.free.len(), 6, "frame {frame}");
+        }
+        // Every job ran once, on one of the two threads.
+        assert_eq!(
+            helper_runs.load(Ordering::SeqCst) + own_runs.load(Ordering::SeqCst),
+            18
+        );
+    }
+
+    #[test]
+    fn a_failing_or_panicking_net_is_an_outcome_not_a_hang() {
+        let cfg = config();
+        let runs = Arc::new(AtomicUsize::new(0));
+        // Both threads' nets fail on job 1 and panic on job 3, whichever takes them.
+        let mut pool = InstancePool::start(vec![net(&runs, Some(1.0), Some(3.0))], &cfg).unwrap();
+        let mut own = net(&runs, Some(1.0), None);
+        let mut clock = StdClock::default();
+        submit(&mut pool, 5);
+        // Job 3 panics if the helper takes it and succeeds if the frame's thread does.
+        let jobs = pool.finish(5, &mut own, &cfg, &mut clock).unwrap();
+        assert_eq!(jobs.len(), 5);
+        let text = |i: usize| jobs[i].outcome.as_ref().err().cloned();
+        assert_eq!(text(0), None);
+        assert!(
+            text(1)
+                .expect("job 1 fails")
+                .contains("the test net failed")
+        );
+        assert_eq!(text(2), None);
+        assert!(
+            text(3).is_none() || text(3).as_deref() == Some("an instance thread panicked"),
+            "{:?}",
+            text(3)
+        );
+        assert_eq!(text(4), None);
+        pool.recycle(jobs);
+        // The helper lives on after a panic, and the next frame runs.
+        assert!(!pool.helpers[0].is_finished());
+        submit(&mut pool, 3);
+        let jobs = pool.finish(3, &mut own, &cfg, &mut clock).unwrap();
+        assert!(jobs[0].outcome.is_ok() && jobs[2].outcome.is_ok());
+        assert!(jobs[1].outcome.is_err());
+    }
+
+    #[test]
+    fn a_pool_without_helpers_runs_everything_on_the_calling_thread() {
+        let cfg = config();
+        let runs = Arc::new(AtomicUsize::new(0));
+        let mut pool = InstancePool::start(Vec::<TestCc>::new(), &cfg).unwrap();
+        assert_eq!(pool.helpers(), 0);
+        let mut own = net(&runs, None, None);
+        submit(&mut pool, 3);
+        let jobs = pool
+            .finish(3, &mut own, &cfg, &mut StdClock::default())
+            .unwrap();
+        assert_eq!(jobs.len(), 3);
+        assert_eq!(runs.load(Ordering::SeqCst), 3);
+    }
+}
