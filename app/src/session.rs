@@ -10,7 +10,6 @@ use sccn_core::contour::ContourParams;
 use sccn_core::estimator::{
     Clock, Detection, Estimator, EstimatorConfig, FrameResult, MAX_OBJECTS, NoObserver,
     ObjectConfig, PointBuffers, Stage, StageObserver, StageTimings, Workspace, WorkspaceLayout,
-    estimate_instance,
 };
 use sccn_core::mask::MaskParams;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
@@ -406,39 +405,11 @@ impl<P: BackendProvider> Session<P> {
             .find_instances(&view, objects, &mut ws, &mut self.clock, &mut NoObserver)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let mut result = found.result;
-        let (frame, mut own) = ws.split();
-        if found.instances.len() < 2 {
-            // Nothing to share: the serial loop of `Estimator::frame_observed`.
-            for inst in found.instances.iter() {
-                let transform = self
-                    .estimator
-                    .crop_instance(
-                        &view,
-                        &frame,
-                        inst,
-                        &mut own,
-                        &mut self.clock,
-                        &mut result.timings,
-                    )
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-                let (_, cc) = self.estimator.networks_mut();
-                let det = estimate_instance::<core::convert::Infallible, _, POINT_CAPACITY, _, _>(
-                    cc,
-                    &self.config,
-                    inst,
-                    &transform,
-                    &mut own,
-                    &k,
-                    &mut self.clock,
-                    &mut NoObserver,
-                    &mut result.timings,
-                )
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-                let _ = result.detections.push(det);
-            }
-            return Ok(result);
-        }
+        let (frame, _) = ws.split();
+        // One detection has nothing to share: it runs here, without a hand-over.
+        let share = found.instances.len() > 1;
         let mut submitted = 0usize;
+        let mut local = None;
         let mut crop_error = None;
         for (slot, inst) in found.instances.iter().enumerate() {
             let mut job = pool.job();
@@ -456,8 +427,12 @@ impl<P: BackendProvider> Session<P> {
             ) {
                 Ok(t) => {
                     job.transform = t;
-                    pool.submit(job);
-                    submitted += 1;
+                    if share {
+                        pool.submit(job);
+                        submitted += 1;
+                    } else {
+                        local = Some(job);
+                    }
                 }
                 Err(e) => {
                     pool.recycle([job]);
@@ -468,10 +443,16 @@ impl<P: BackendProvider> Session<P> {
         }
         // Every submitted job comes back before any error returns (their buffers are reused).
         let (_, cc) = self.estimator.networks_mut();
-        let jobs = pool
+        let mut jobs = pool
             .finish(submitted, cc, &self.config, &mut self.clock)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let mut first_error = crop_error;
+        if let Some(mut job) = local {
+            job.run(cc, &self.config, &mut self.clock);
+            jobs.push(job);
+        }
+        // The serial pipeline stops at the first failing instance: the first error in slot
+        // order (a crop error comes after every job that was submitted before it).
+        let mut first_error = None;
         for job in &jobs {
             for (a, b) in result.timings.ns.iter_mut().zip(job.timings.ns) {
                 *a = a.saturating_add(b);
@@ -482,7 +463,6 @@ impl<P: BackendProvider> Session<P> {
                     let _ = result.detections.push(*d);
                 }
                 Err(e) => {
-                    // The serial pipeline stops at the first failing instance.
                     if first_error.is_none() {
                         first_error = Some(anyhow::anyhow!("{e}"));
                     }
@@ -490,7 +470,7 @@ impl<P: BackendProvider> Session<P> {
             }
         }
         pool.recycle(jobs);
-        match first_error {
+        match first_error.or(crop_error) {
             Some(e) => Err(e),
             None => Ok(result),
         }
