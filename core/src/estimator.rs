@@ -891,9 +891,10 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
         })
     }
 
-    /// Stage 5 of one instance (SPEC 4): crops RGB, contour and probabilities of the frame that
-    /// [`Estimator::find_instances`] left in `frame` to S x S, the colour-code net's input, into
-    /// `iws`. Adds its time to `timings`; returns the crop -> image transform.
+    /// Stage 5 of one instance (SPEC 4): crops RGB (`rgb`, the image given to
+    /// [`Estimator::find_instances`]), contour and probabilities of the frame that it left in
+    /// `frame` to S x S, the colour-code net's input, into `iws`. Adds its time to `timings`;
+    /// returns the crop -> image transform.
     #[allow(clippy::too_many_arguments)]
     pub fn crop_instance<const N: usize, C: Clock>(
         &self,
