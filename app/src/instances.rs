@@ -233,6 +233,29 @@ impl InstancePool {
         Ok(pool)
     }
 
+    /// Runs one job of zeros through the helpers (one each when they take one at a time): a
+    /// thread's first net run is slower (tract's per-thread scratch buffers, the thread's malloc
+    /// arena), and a warm-up frame with no detection never reaches them. Outcomes are ignored
+    /// (a net that fails does so again on the first real frame, where it is reported).
+    pub fn warm_up(&mut self) -> Result<(), String> {
+        let n = self.helpers.len();
+        for slot in 0..n {
+            let mut job = self.job();
+            job.slot = slot;
+            job.buffers.cc_input.fill(0.0);
+            self.submit(job);
+        }
+        let mut back = Vec::with_capacity(n);
+        while back.len() < n {
+            match self.done.recv() {
+                Ok(job) => back.push(job),
+                Err(_) => return Err(String::from("the instance threads stopped")),
+            }
+        }
+        self.recycle(back);
+        Ok(())
+    }
+
     /// Number of helper threads (the frame's own thread not counted).
     pub fn helpers(&self) -> usize {
         self.helpers.len()
@@ -469,6 +492,16 @@ mod tests {
         let jobs = pool.finish(3, &mut own, &cfg, &mut clock).unwrap();
         assert!(jobs[0].outcome.is_ok() && jobs[2].outcome.is_ok());
         assert!(jobs[1].outcome.is_err());
+    }
+
+    #[test]
+    fn warm_up_runs_a_job_on_the_helper() {
+        let cfg = config();
+        let runs = Arc::new(AtomicUsize::new(0));
+        let mut pool = InstancePool::start(vec![net(&runs, None, None)], &cfg).unwrap();
+        pool.warm_up().unwrap();
+        assert_eq!(runs.load(Ordering::SeqCst), 1);
+        assert_eq!(pool.free.len(), 1);
     }
 
     #[test]

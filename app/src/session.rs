@@ -285,7 +285,8 @@ impl<P: BackendProvider> Session<P> {
     /// Runs the detections of a frame on `threads` threads in all (the frame's own and
     /// `threads - 1` helpers, each with its own colour-code net loaded through `provider`):
     /// [`Session::run_frame`] and [`Session::estimate`] then use them, with the same bits as one
-    /// thread. 1 stops the helpers. Use `--threads 1` nets with it (one core per thread).
+    /// thread. Each helper runs its net once here (warm-up). 1 stops the helpers. Use
+    /// `--threads 1` nets with it (one core per thread).
     pub fn start_instance_threads(&mut self, provider: &P, threads: usize) -> anyhow::Result<()>
     where
         P::Net: Send + 'static,
@@ -306,8 +307,9 @@ impl<P: BackendProvider> Session<P> {
                 &self.package.colorcode,
             )?);
         }
-        let pool =
+        let mut pool =
             InstancePool::start(nets, &self.config).context("cannot start the instance threads")?;
+        pool.warm_up().map_err(|e| anyhow::anyhow!("{e}"))?;
         self.pool = Some(pool);
         Ok(())
     }
