@@ -358,6 +358,22 @@ impl<P: BackendProvider> Session<P> {
         Ok(())
     }
 
+    /// The checked image view and intrinsics of a frame (image size, object ids).
+    fn frame_inputs<'i>(
+        &self,
+        rgb: &'i RgbImage,
+        camera: &Camera,
+        objects: Option<&[u32]>,
+    ) -> anyhow::Result<(sccn_core::image::Rgb8View<'i>, CameraIntrinsics)> {
+        self.check_image(rgb)?;
+        crate::cli::check_objects(&self.package, objects)?;
+        let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
+        Ok((
+            view,
+            CameraIntrinsics::new(camera.fx, camera.fy, camera.cx, camera.cy),
+        ))
+    }
+
     /// Runs the core pipeline on one frame, with an observer of the intermediate stages.
     ///
     /// For a latency-bound loop, run a few frames first on the thread that will run the stream:
@@ -371,10 +387,7 @@ impl<P: BackendProvider> Session<P> {
         objects: Option<&[u32]>,
         observer: &mut O,
     ) -> anyhow::Result<FrameResult> {
-        self.check_image(rgb)?;
-        crate::cli::check_objects(&self.package, objects)?;
-        let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
-        let k = CameraIntrinsics::new(camera.fx, camera.fy, camera.cx, camera.cy);
+        let (view, k) = self.frame_inputs(rgb, camera, objects)?;
         let mut ws = self.buffers.workspace();
         self.estimator
             .frame_observed(&view, &k, objects, &mut ws, &mut self.clock, observer)
@@ -394,13 +407,11 @@ impl<P: BackendProvider> Session<P> {
         if self.pool.is_none() {
             return self.run_core(rgb, camera, objects, &mut NoObserver);
         }
-        self.check_image(rgb)?;
-        crate::cli::check_objects(&self.package, objects)?;
+        let (view, k) = self.frame_inputs(rgb, camera, objects)?;
+        // Always there (checked above); taken only now, as `frame_inputs` borrows `self`.
         let Some(pool) = self.pool.as_mut() else {
             return self.run_core(rgb, camera, objects, &mut NoObserver);
         };
-        let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
-        let k = CameraIntrinsics::new(camera.fx, camera.fy, camera.cx, camera.cy);
         let mut ws = self.buffers.workspace();
         let found = self
             .estimator

@@ -387,16 +387,7 @@ impl<const N: usize> Workspace<'_, N> {
             ("crop_contour", self.crop_contour.len(), l.crop_contour),
             ("cc_output", self.cc_output.len(), l.cc_output),
         ];
-        for (buffer, len, needed) in pairs {
-            if len != needed {
-                return Err(WorkspaceError {
-                    buffer,
-                    len,
-                    needed,
-                });
-            }
-        }
-        Ok(())
+        check_lengths(&pairs)
     }
 }
 
@@ -449,17 +440,22 @@ impl<const N: usize> InstanceWorkspace<'_, N> {
             ("crop_contour", self.crop_contour.len(), l.crop_contour),
             ("cc_output", self.cc_output.len(), l.cc_output),
         ];
-        for (buffer, len, needed) in pairs {
-            if len != needed {
-                return Err(WorkspaceError {
-                    buffer,
-                    len,
-                    needed,
-                });
-            }
-        }
-        Ok(())
+        check_lengths(&pairs)
     }
+}
+
+/// The first (buffer, length, needed length) whose lengths differ, as an error.
+fn check_lengths(pairs: &[(&'static str, usize, usize)]) -> Result<(), WorkspaceError> {
+    for &(buffer, len, needed) in pairs {
+        if len != needed {
+            return Err(WorkspaceError {
+                buffer,
+                len,
+                needed,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// A workspace buffer of the wrong length.
