@@ -28,10 +28,10 @@ use crate::session::{POINT_CAPACITY, StdClock};
 
 /// The owned buffers of one instance's stages.
 pub(crate) struct InstanceBuffers {
-    cc_input: Vec<f32>,
-    crop_contour: Vec<u8>,
-    cc_output: Vec<f32>,
-    points: Box<PointBuffers<POINT_CAPACITY>>,
+    pub(crate) cc_input: Vec<f32>,
+    pub(crate) crop_contour: Vec<u8>,
+    pub(crate) cc_output: Vec<f32>,
+    pub(crate) points: Box<PointBuffers<POINT_CAPACITY>>,
 }
 
 impl InstanceBuffers {

@@ -9,7 +9,7 @@ use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec};
 use sccn_core::contour::ContourParams;
 use sccn_core::estimator::{
     Clock, Detection, Estimator, EstimatorConfig, FrameResult, MAX_OBJECTS, NoObserver,
-    ObjectConfig, PointBuffers, Stage, StageObserver, StageTimings, Workspace, WorkspaceLayout,
+    ObjectConfig, Stage, StageObserver, StageTimings, Workspace, WorkspaceLayout,
 };
 use sccn_core::mask::MaskParams;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
@@ -18,7 +18,7 @@ use serde::Serialize;
 use crate::backend::{BackendProvider, NetRequest, NetRole};
 use crate::camera::Camera;
 use crate::imageio::RgbImage;
-use crate::instances::InstancePool;
+use crate::instances::{InstanceBuffers, InstancePool};
 use crate::package::{ColorCodeModeName, ModelPackage, NetFiles};
 
 /// Correspondence capacity of the pipeline (the core's const generic N, the sampler's budget);
@@ -117,10 +117,8 @@ struct Buffers {
     seg_output: Vec<f32>,
     probabilities: Vec<f32>,
     mask_scratch: Vec<u8>,
-    cc_input: Vec<f32>,
-    crop_contour: Vec<u8>,
-    cc_output: Vec<f32>,
-    points: Box<PointBuffers<POINT_CAPACITY>>,
+    /// The per-instance ones (the same as an instance thread's).
+    instance: InstanceBuffers,
 }
 
 impl Buffers {
@@ -131,24 +129,22 @@ impl Buffers {
             seg_output: vec![0.0; l.seg_output],
             probabilities: vec![0.0; l.probabilities],
             mask_scratch: vec![0; l.mask_scratch],
-            cc_input: vec![0.0; l.cc_input],
-            crop_contour: vec![0; l.crop_contour],
-            cc_output: vec![0.0; l.cc_output],
-            points: Box::new(PointBuffers::new()),
+            instance: InstanceBuffers::new(l),
         }
     }
 
     fn workspace(&mut self) -> Workspace<'_, POINT_CAPACITY> {
+        let i = &mut self.instance;
         Workspace {
             contour: &mut self.contour,
             seg_input: &mut self.seg_input,
             seg_output: &mut self.seg_output,
             probabilities: &mut self.probabilities,
             mask_scratch: &mut self.mask_scratch,
-            cc_input: &mut self.cc_input,
-            crop_contour: &mut self.crop_contour,
-            cc_output: &mut self.cc_output,
-            points: &mut self.points,
+            cc_input: &mut i.cc_input,
+            crop_contour: &mut i.crop_contour,
+            cc_output: &mut i.cc_output,
+            points: &mut i.points,
         }
     }
 }
