@@ -355,51 +355,21 @@ struct Geometry {
     offs: [usize; MAX_TAPS],
 }
 
-/// Dispatch, once per call: the same Rust code (scatter and rows) compiled for AVX2 where the
-/// CPU has it (8-wide f32; no FMA, so every product and sum is rounded as in the baseline build
-/// and the bits do not depend on the path), else for the baseline target.
-// The crate's unsafe calls (these dispatches, `pointwise`'s and `memory`'s) only enter a
-// `target_feature` function, which is sound once the feature is detected at run time.
-#[allow(unsafe_code, clippy::too_many_arguments)]
-fn planes_dispatch(
-    g: &Geometry,
-    input: &[f32],
-    h: usize,
-    w: usize,
-    channels: usize,
-    planes: usize,
-    phases: &mut [f32],
-    k: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { planes_avx2(g, input, h, w, channels, planes, phases, k, bias, out) };
-            return;
-        }
-    }
-    planes_body(g, input, h, w, channels, planes, phases, k, bias, out);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-fn planes_avx2(
-    g: &Geometry,
-    input: &[f32],
-    h: usize,
-    w: usize,
-    channels: usize,
-    planes: usize,
-    phases: &mut [f32],
-    k: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-) {
-    planes_body(g, input, h, w, channels, planes, phases, k, bias, out);
+avx2_dispatch! {
+    /// The plane-at-a-time path (scatter and rows), dispatched once per call: 8-wide f32 under
+    /// AVX2, the same bits as the baseline build.
+    fn planes_dispatch, planes_avx2 => planes_body(
+        g: &Geometry,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        channels: usize,
+        planes: usize,
+        phases: &mut [f32],
+        k: &[f32],
+        bias: &[f32],
+        out: &mut [f32],
+    )
 }
 
 #[inline(always)]
@@ -431,47 +401,19 @@ fn planes_body(
     }
 }
 
-// See `planes_dispatch`.
-#[allow(unsafe_code, clippy::too_many_arguments)]
-fn dense_dispatch(
-    g: &Geometry,
-    input: &[f32],
-    h: usize,
-    w: usize,
-    cin: usize,
-    cstride: usize,
-    phases: &mut [f32],
-    k: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { dense_avx2(g, input, h, w, cin, cstride, phases, k, bias, out) };
-            return;
-        }
-    }
-    dense_body(g, input, h, w, cin, cstride, phases, k, bias, out);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-fn dense_avx2(
-    g: &Geometry,
-    input: &[f32],
-    h: usize,
-    w: usize,
-    cin: usize,
-    cstride: usize,
-    phases: &mut [f32],
-    k: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-) {
-    dense_body(g, input, h, w, cin, cstride, phases, k, bias, out);
+avx2_dispatch! {
+    fn dense_dispatch, dense_avx2 => dense_body(
+        g: &Geometry,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        cin: usize,
+        cstride: usize,
+        phases: &mut [f32],
+        k: &[f32],
+        bias: &[f32],
+        out: &mut [f32],
+    )
 }
 
 /// [`DepthwiseConv2d::run_dense`]: every input channel scattered into its phase planes, then
@@ -518,47 +460,19 @@ struct LaneGeometry {
     wo: usize,
 }
 
-// See `planes_dispatch`.
-#[allow(unsafe_code, clippy::too_many_arguments)]
-fn lanes_dispatch(
-    g: &LaneGeometry,
-    input: &[f32],
-    h: usize,
-    w: usize,
-    channels: usize,
-    planes: usize,
-    buf: &mut [f32],
-    k: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { lanes_avx2(g, input, h, w, channels, planes, buf, k, bias, out) };
-            return;
-        }
-    }
-    lanes_body(g, input, h, w, channels, planes, buf, k, bias, out);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-fn lanes_avx2(
-    g: &LaneGeometry,
-    input: &[f32],
-    h: usize,
-    w: usize,
-    channels: usize,
-    planes: usize,
-    buf: &mut [f32],
-    k: &[f32],
-    bias: &[f32],
-    out: &mut [f32],
-) {
-    lanes_body(g, input, h, w, channels, planes, buf, k, bias, out);
+avx2_dispatch! {
+    fn lanes_dispatch, lanes_avx2 => lanes_body(
+        g: &LaneGeometry,
+        input: &[f32],
+        h: usize,
+        w: usize,
+        channels: usize,
+        planes: usize,
+        buf: &mut [f32],
+        k: &[f32],
+        bias: &[f32],
+        out: &mut [f32],
+    )
 }
 
 /// 8 channels at a time: their planes interleaved into one zero-padded buffer (pixel-major,

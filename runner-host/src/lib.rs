@@ -2,6 +2,36 @@
 //! with tract; the `sccn` binary is the shared CLI of `sccn-app` over it.
 #![deny(missing_docs)]
 
+/// Defines `fn $dispatch(args)`, which runs `$body(args)` compiled for AVX2 (as `fn $avx2`) where
+/// the CPU has it, else for the baseline target. The bodies use no FMA, so every product and sum
+/// is rounded alike and the bits do not depend on the path.
+// The unsafe call enters a `target_feature` function, which is sound once the feature is
+// detected at run time (the crate's other unsafe code is `memory`'s).
+macro_rules! avx2_dispatch {
+    ($(#[$meta:meta])* fn $dispatch:ident, $avx2:ident => $body:ident($($arg:ident: $ty:ty),* $(,)?)) => {
+        $(#[$meta])*
+        #[allow(unsafe_code, clippy::too_many_arguments)]
+        fn $dispatch($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2 (checked just above).
+                    unsafe { $avx2($($arg),*) };
+                    return;
+                }
+            }
+            $body($($arg),*);
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        #[allow(clippy::too_many_arguments)]
+        fn $avx2($($arg: $ty),*) {
+            $body($($arg),*);
+        }
+    };
+}
+
 pub mod dense;
 pub mod depthwise;
 pub mod memory;

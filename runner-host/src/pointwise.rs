@@ -175,39 +175,15 @@ impl PointwiseConv2d {
     }
 }
 
-// As in `depthwise`: the unsafe call enters a `target_feature` function, which is sound once
-// the feature is detected at run time.
-#[allow(unsafe_code)]
-fn dispatch(
-    op: &PointwiseConv2d,
-    inputs: &[&[f32]],
-    bias: &[[f32; CO]],
-    images: usize,
-    hw: usize,
-    out: &mut [f32],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            unsafe { body_avx2(op, inputs, bias, images, hw, out) };
-            return;
-        }
-    }
-    body(op, inputs, bias, images, hw, out);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn body_avx2(
-    op: &PointwiseConv2d,
-    inputs: &[&[f32]],
-    bias: &[[f32; CO]],
-    images: usize,
-    hw: usize,
-    out: &mut [f32],
-) {
-    body(op, inputs, bias, images, hw, out);
+avx2_dispatch! {
+    fn dispatch, body_avx2 => body(
+        op: &PointwiseConv2d,
+        inputs: &[&[f32]],
+        bias: &[[f32; CO]],
+        images: usize,
+        hw: usize,
+        out: &mut [f32],
+    )
 }
 
 /// Most data inputs of one op (a channel concatenation of up to this many tensors).
