@@ -641,6 +641,40 @@ fn pose_bits_hash(v: &serde_json::Value) -> (u64, usize) {
     (h, n)
 }
 
+/// Pose bits of `estimate` with tract's generic kernels (the same bits on any x86_64), fp32, on
+/// the sample frame with `model` and `extra` arguments, at 1 and at 2 instance threads (the
+/// detections split over two threads give the same bits); returns the one-thread hash after
+/// checking the two agree.
+fn golden_pose_bits(tag: &str, model: &str, extra: &[&str]) -> (u64, usize) {
+    let json = tmp(tag).join("p.json");
+    let mut hashes = Vec::new();
+    for threads in ["1", "2"] {
+        let mut args = vec![
+            "--kernels",
+            "generic",
+            "--precision",
+            "fp32",
+            "estimate",
+            "--instance-threads",
+            threads,
+            "--model",
+            model,
+            "--image",
+            FRAME,
+            "--json",
+            json.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = sccn(&args);
+        assert!(o.status.success(), "{threads} threads: {:?}", text(&o));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        hashes.push(pose_bits_hash(&v));
+    }
+    assert_eq!(hashes[0], hashes[1], "1 and 2 instance threads differ");
+    hashes[0]
+}
+
 /// End-to-end golden of the pose bits: the committed sample frame, the test package, tract's
 /// generic kernels (the same bits on any x86_64), fp32. Computed once by this code; checked for
 /// plausibility by hand (4 detections of the "ape", proper rotations, the same boxes and inlier
@@ -651,49 +685,25 @@ fn golden_pose_bits_with_generic_kernels() {
     if !cfg!(target_arch = "x86_64") {
         return;
     }
-    let d = tmp("golden");
-    let json = d.join("p.json");
-    // The same bits with the detections split over two instance threads.
-    for threads in ["1", "2"] {
-        let o = sccn(&[
-            "--kernels",
-            "generic",
-            "--precision",
-            "fp32",
-            "estimate",
-            "--instance-threads",
-            threads,
-            "--model",
-            PACKAGE,
-            "--image",
-            FRAME,
-            "--json",
-            json.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{threads} threads: {:?}", text(&o));
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        // Re-blessed 2026-12-17: EPnP eigen solver (QL) and the banded RANSAC stop changed the last bits.
-        // Re-blessed 2026-12-17 (session 7): the LM's one-pass cost + normal equations and LO on the
-        // best root of each sample only; poses within 1e-12 of the previous bits, same inliers.
-        // Re-blessed 2026-12-18: PnP LM on gathered subsets (80 points) + one Gauss-Newton step on
-        // all points, LO only when a sample beats the best pose (PoseLib's rule), 3 LO / 5 final LM
-        // steps: the random test nets' correspondences give the same 4 detections, inliers within
-        // 2 (161/284/267/6 -> 160/284/269/6), the three well-supported poses within 0.85 mm.
-        // Re-blessed 2026-12-18 (later): the normal equations summed in two lanes (SSE2): poses
-        // within 6e-13 of the bits above, same inliers.
-        // Re-blessed in session 11: the LM subsets collected by the scoring passes (a power-of-two
-        // stride beyond 256 points), the final one from within twice the cutoff: same 4 detections,
-        // inliers 160/284/267/6 (was 160/284/269/6), poses within 0.014 in R and 0.33 mm in t.
-        // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 detections, poses
-        // 1 and 3 bit-identical, pose 2 inliers 284 -> 269 (0.52 in R, 4.8 mm), pose 4 (6 inliers)
-        // 1.5 in R, 29 mm: the random test nets' correspondences have several basins.
-        assert_eq!(
-            pose_bits_hash(&v),
-            (0x6f41_0dac_2b69_2c1c, 48),
-            "{threads} instance threads"
-        );
-    }
+    // Re-blessed 2026-12-17: EPnP eigen solver (QL) and the banded RANSAC stop changed the last bits.
+    // Re-blessed 2026-12-17 (session 7): the LM's one-pass cost + normal equations and LO on the
+    // best root of each sample only; poses within 1e-12 of the previous bits, same inliers.
+    // Re-blessed 2026-12-18: PnP LM on gathered subsets (80 points) + one Gauss-Newton step on
+    // all points, LO only when a sample beats the best pose (PoseLib's rule), 3 LO / 5 final LM
+    // steps: the random test nets' correspondences give the same 4 detections, inliers within
+    // 2 (161/284/267/6 -> 160/284/269/6), the three well-supported poses within 0.85 mm.
+    // Re-blessed 2026-12-18 (later): the normal equations summed in two lanes (SSE2): poses
+    // within 6e-13 of the bits above, same inliers.
+    // Re-blessed in session 11: the LM subsets collected by the scoring passes (a power-of-two
+    // stride beyond 256 points), the final one from within twice the cutoff: same 4 detections,
+    // inliers 160/284/267/6 (was 160/284/269/6), poses within 0.014 in R and 0.33 mm in t.
+    // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 detections, poses
+    // 1 and 3 bit-identical, pose 2 inliers 284 -> 269 (0.52 in R, 4.8 mm), pose 4 (6 inliers)
+    // 1.5 in R, 29 mm: the random test nets' correspondences have several basins.
+    assert_eq!(
+        golden_pose_bits("golden", PACKAGE, &[]),
+        (0x6f41_0dac_2b69_2c1c, 48)
+    );
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
@@ -706,50 +716,28 @@ fn golden_pose_bits_of_the_shipped_package() {
     if !cfg!(target_arch = "x86_64") {
         return;
     }
-    let d = tmp("golden-lmo");
-    let json = d.join("p.json");
-    // The same bits with the detections split over two instance threads.
-    for threads in ["1", "2"] {
-        let o = sccn(&[
-            "--kernels",
-            "generic",
-            "--precision",
-            "fp32",
-            "estimate",
-            "--instance-threads",
-            threads,
-            "--model",
+    // Re-blessed 2026-12-18 00:30 UTC: models/lmo's colour-code net trained on to epoch 319 (model
+    // card; seg net unchanged): 4 poses on the sample frame, the same boxes, point and inlier
+    // counts with generic and native kernels, every pose field within 0.00017 of the native run.
+    // Re-blessed 2026-12-18: the PnP changes above (same 4 objects; this package's
+    // correspondences are poor, so RANSAC picks other hypotheses: inliers 131/165/113/126 ->
+    // 117/166/119/125).
+    // Re-blessed 2026-12-18 (later): two-lane (SSE2) normal equations, poses within 1.3e-12 of
+    // the bits above, same inliers; generic vs native kernels still the same inliers, poses
+    // within 0.0003.
+    // Re-blessed in session 11 with the PnP change above: same 4 objects, inliers
+    // 117/166/119/125 -> 118/167/118/127 (poor correspondences: other hypotheses win).
+    // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 objects, three
+    // poses bit-identical, obj 5 inliers 167 -> 190 (another hypothesis: 439 mm away).
+    // Re-blessed in session 15: the segmentation net's stem runs on sccn's dense op (bias first,
+    // then the taps channel by channel; tract's generic im2col product adds the bias last): same
+    // 4 objects, points and inliers, poses within 6e-7 in R and 0.0002 mm in t.
+    assert_eq!(
+        golden_pose_bits(
+            "golden-lmo",
             "models/lmo",
-            "--image",
-            FRAME,
-            "--camera",
-            "fixtures/lmo-sample/camera.json",
-            "--json",
-            json.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{threads} threads: {:?}", text(&o));
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-        // Re-blessed 2026-12-18 00:30 UTC: models/lmo's colour-code net trained on to epoch 319 (model
-        // card; seg net unchanged): 4 poses on the sample frame, the same boxes, point and inlier
-        // counts with generic and native kernels, every pose field within 0.00017 of the native run.
-        // Re-blessed 2026-12-18: the PnP changes above (same 4 objects; this package's
-        // correspondences are poor, so RANSAC picks other hypotheses: inliers 131/165/113/126 ->
-        // 117/166/119/125).
-        // Re-blessed 2026-12-18 (later): two-lane (SSE2) normal equations, poses within 1.3e-12 of
-        // the bits above, same inliers; generic vs native kernels still the same inliers, poses
-        // within 0.0003.
-        // Re-blessed in session 11 with the PnP change above: same 4 objects, inliers
-        // 117/166/119/125 -> 118/167/118/127 (poor correspondences: other hypotheses win).
-        // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 objects, three
-        // poses bit-identical, obj 5 inliers 167 -> 190 (another hypothesis: 439 mm away).
-        // Re-blessed in session 15: the segmentation net's stem runs on sccn's dense op (bias first,
-        // then the taps channel by channel; tract's generic im2col product adds the bias last): same
-        // 4 objects, points and inliers, poses within 6e-7 in R and 0.0002 mm in t.
-        assert_eq!(
-            pose_bits_hash(&v),
-            (0x6124_5150_7cd6_7854, 48),
-            "{threads} instance threads"
-        );
-    }
+            &["--camera", "fixtures/lmo-sample/camera.json"]
+        ),
+        (0x6124_5150_7cd6_7854, 48)
+    );
 }
