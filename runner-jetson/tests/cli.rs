@@ -131,26 +131,28 @@ fn missing_library_is_a_clear_error() {
     );
 }
 
+/// `stream --stdin` on PACKAGE with the sample camera, `extra` arguments and `input` on stdin.
+fn stream_stdin(extra: &[&str], input: &str) -> Output {
+    let mut args = vec![
+        "--quiet-providers",
+        "stream",
+        "--model",
+        PACKAGE,
+        "--stdin",
+        "--camera",
+        CAMERA,
+    ];
+    args.extend_from_slice(extra);
+    sccn_jetson(&args, Some(input))
+}
+
 #[test]
 fn stream_from_stdin_writes_one_line_per_frame() {
     if !have_ort("stream_from_stdin_writes_one_line_per_frame") {
         return;
     }
     let input = format!("{IMAGE}\nfixtures/lmo-sample/missing.png\n{IMAGE}\n");
-    let out = sccn_jetson(
-        &[
-            "--quiet-providers",
-            "stream",
-            "--model",
-            PACKAGE,
-            "--stdin",
-            "--camera",
-            CAMERA,
-            "--warm-up",
-            "1",
-        ],
-        Some(&input),
-    );
+    let out = stream_stdin(&["--warm-up", "1"], &input);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("ready"), "{stderr}");
@@ -168,21 +170,9 @@ fn stream_from_stdin_writes_one_line_per_frame() {
 
     // The frame's detections (4 of the test package's ape on the sample) on two instance threads,
     // each with its own ORT session: the same poses as on one.
-    let out = sccn_jetson(
-        &[
-            "--quiet-providers",
-            "stream",
-            "--model",
-            PACKAGE,
-            "--stdin",
-            "--camera",
-            CAMERA,
-            "--warm-up",
-            "0",
-            "--instance-threads",
-            "2",
-        ],
-        Some(&format!("{IMAGE}\n")),
+    let out = stream_stdin(
+        &["--warm-up", "0", "--instance-threads", "2"],
+        &format!("{IMAGE}\n"),
     );
     assert!(
         out.status.success(),
