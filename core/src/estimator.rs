@@ -377,17 +377,22 @@ pub struct Workspace<'a, const N: usize> {
 
 impl<const N: usize> Workspace<'_, N> {
     fn check(&self, l: &WorkspaceLayout) -> Result<(), WorkspaceError> {
-        let pairs: [(&'static str, usize, usize); 8] = [
+        let pairs: [(&'static str, usize, usize); 5] = [
             ("contour", self.contour.len(), l.contour),
             ("seg_input", self.seg_input.len(), l.seg_input),
             ("seg_output", self.seg_output.len(), l.seg_output),
             ("probabilities", self.probabilities.len(), l.probabilities),
             ("mask_scratch", self.mask_scratch.len(), l.mask_scratch),
-            ("cc_input", self.cc_input.len(), l.cc_input),
-            ("crop_contour", self.crop_contour.len(), l.crop_contour),
-            ("cc_output", self.cc_output.len(), l.cc_output),
         ];
-        check_lengths(&pairs)
+        check_lengths(&pairs)?;
+        check_instance_lengths(
+            [
+                self.cc_input.len(),
+                self.crop_contour.len(),
+                self.cc_output.len(),
+            ],
+            l,
+        )
     }
 }
 
@@ -435,13 +440,24 @@ pub struct InstanceWorkspace<'a, const N: usize> {
 
 impl<const N: usize> InstanceWorkspace<'_, N> {
     fn check(&self, l: &WorkspaceLayout) -> Result<(), WorkspaceError> {
-        let pairs: [(&'static str, usize, usize); 3] = [
-            ("cc_input", self.cc_input.len(), l.cc_input),
-            ("crop_contour", self.crop_contour.len(), l.crop_contour),
-            ("cc_output", self.cc_output.len(), l.cc_output),
-        ];
-        check_lengths(&pairs)
+        check_instance_lengths(
+            [
+                self.cc_input.len(),
+                self.crop_contour.len(),
+                self.cc_output.len(),
+            ],
+            l,
+        )
     }
+}
+
+/// The per-instance buffers' lengths (`cc_input`, `crop_contour`, `cc_output`) against `l`.
+fn check_instance_lengths(lens: [usize; 3], l: &WorkspaceLayout) -> Result<(), WorkspaceError> {
+    check_lengths(&[
+        ("cc_input", lens[0], l.cc_input),
+        ("crop_contour", lens[1], l.crop_contour),
+        ("cc_output", lens[2], l.cc_output),
+    ])
 }
 
 /// The first (buffer, length, needed length) whose lengths differ, as an error.
