@@ -77,6 +77,10 @@ pub struct EstimateArgs {
     /// for bit. 1 = all on the frame's thread. Use `--threads 1` with it.
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub instance_threads: usize,
+    /// Thread placement for latency-bounded runs: CPU pinning, real-time priority, locked
+    /// memory (`--pin-cpus`, `--fifo-priority`, `--lock-memory`).
+    #[command(flatten)]
+    pub placement: crate::realtime::ThreadPlacement,
 }
 
 /// `eval` arguments.
@@ -108,6 +112,10 @@ pub struct EvalArgs {
     /// for bit. 1 = all on the frame's thread. Use `--threads 1` with it.
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub instance_threads: usize,
+    /// Thread placement for latency-bounded runs: CPU pinning, real-time priority, locked
+    /// memory (`--pin-cpus`, `--fifo-priority`, `--lock-memory`).
+    #[command(flatten)]
+    pub placement: crate::realtime::ThreadPlacement,
 }
 
 /// `stages` arguments.
@@ -160,6 +168,12 @@ pub struct BenchArgs {
     /// thread's first frames are slower: tract's scratch buffers, the thread's malloc arena).
     #[arg(long, default_value_t = 10)]
     pub warmup: usize,
+    /// Release frames at this rate (Hz), as a camera does, instead of back to back: frame i is
+    /// released i / RATE s after the start and waits for it; a frame that starts after its
+    /// release (the one before it overran) is counted, and its latency from the release is
+    /// reported. Latencies in the table stay from a frame's start to its result.
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
     /// Camera (default: LM-O's).
     #[arg(long, value_name = "FILE")]
     pub camera: Option<PathBuf>,
@@ -177,10 +191,17 @@ pub struct BenchArgs {
     /// each worker has its own.
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub instance_threads: usize,
-    /// Also write every timed frame's times here (CSV: frame, total_ms, cpu_ms, then one column
-    /// per stage in ms), to see where and when the slow frames happen.
+    /// Also write every timed frame's times here (CSV: frame, total_ms, cpu_ms (the worker
+    /// thread's CPU time), late_ms (with --rate: how long after its release the frame started;
+    /// else empty), system_ms (its part in the kernel), minor_faults, major_faults,
+    /// involuntary_switches, then one column per stage in ms), to see where and when the slow
+    /// frames happen and whether they did more work.
     #[arg(long, value_name = "FILE")]
     pub frames_csv: Option<PathBuf>,
+    /// Thread placement for latency-bounded runs: CPU pinning, real-time priority, locked
+    /// memory (`--pin-cpus`, `--fifo-priority`, `--lock-memory`).
+    #[command(flatten)]
+    pub placement: crate::realtime::ThreadPlacement,
 }
 
 /// Runs one shared subcommand with `provider`'s backend.

@@ -115,7 +115,7 @@ where
 {
     let camera = camera_or_default(a.camera.as_deref())?;
     let mut session = Session::open(provider, &a.model)?;
-    session.start_instance_threads(provider, a.instance_threads)?;
+    session.start_placed(provider, a.instance_threads, &a.placement)?;
     crate::cli::check_objects(session.package(), a.objects.as_deref())?;
     let mut reports = Vec::new();
     for (i, path) in a.image.iter().enumerate() {
@@ -313,10 +313,29 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// One bench worker's timed frames: total latency (ms), the worker thread's CPU time over the
 /// frame (ms, where the platform has a thread CPU clock) and the per-stage times of each.
-type WorkerFrames = Vec<(usize, f64, Option<f64>, sccn_core::estimator::StageTimings)>;
+/// A timed frame as the bench records it.
+#[derive(Clone, Copy, Debug)]
+struct FrameRow {
+    /// Frame index (release order).
+    index: usize,
+    /// Wall time from the frame's start to its result, ms.
+    ms: f64,
+    /// The worker thread's CPU time over the frame, ms.
+    cpu_ms: Option<f64>,
+    /// With `--rate`: how long after its release the frame started, ms.
+    late_ms: Option<f64>,
+    /// The kernel's accounting of the worker thread over the frame.
+    usage: Option<crate::cputime::ThreadUsage>,
+    /// Per-stage times.
+    timings: sccn_core::estimator::StageTimings,
+}
+type WorkerFrames = Vec<FrameRow>;
 
 /// Off-CPU time (wall - thread CPU, ms) from which a bench frame counts as preempted.
 const PREEMPTED_MS: f64 = 1.0;
+/// A paced frame that starts this long after its release (ms) is counted as late: the frame
+/// before it overran (sleep wake-up jitter is well under it).
+const LATE_MS: f64 = 1.0;
 
 /// `bench`: per-stage latency over `--frames` frames; with `--workers N`, N sessions (each its
 /// own nets and workspace) take frames from one queue, and the stream throughput is reported
@@ -335,11 +354,23 @@ where
     if a.workers == 0 {
         bail!("--workers must be at least 1");
     }
+    if let Some(hz) = a.rate
+        && !(hz.is_finite() && hz > 0.0)
+    {
+        bail!("--rate must be a positive number of frames per second (got {hz})");
+    }
     let camera = camera_or_default(a.camera.as_deref())?;
+    a.placement.prepare_process()?;
     let mut sessions = Vec::with_capacity(a.workers);
-    for _ in 0..a.workers {
+    for w in 0..a.workers {
         let mut session = Session::open(provider, &a.model)?;
-        session.start_instance_threads(provider, a.instance_threads)?;
+        // Worker w's frame thread is placed as thread w * T, its helpers after it.
+        session.start_instance_threads_placed(
+            provider,
+            a.instance_threads,
+            &a.placement,
+            w * a.instance_threads + 1,
+        )?;
         sessions.push(session);
     }
     crate::cli::check_objects(sessions[0].package(), a.objects.as_deref())?;
@@ -348,6 +379,9 @@ where
     let noop = &mut sccn_core::estimator::NoObserver;
     let reference = sessions[0].run_core(&rgb, &camera, objects, noop)?;
     let next = AtomicUsize::new(0);
+    // The instant frame 0 is released (the first worker past the barrier sets it).
+    let released = std::sync::OnceLock::<Instant>::new();
+    let released_ref = &released;
     // Each worker warms up on its own thread: a frame's first runs on a new thread are slow
     // (tract's per-thread scratch buffers and the thread's malloc arena are made then; warming
     // up on the main thread left the first timed frame at 1.6x the median, the run's maximum).
@@ -359,11 +393,14 @@ where
     let outcomes: Vec<anyhow::Result<WorkerFrames>> = std::thread::scope(|scope| {
         let handles: Vec<_> = sessions
             .iter_mut()
-            .map(|session| {
+            .enumerate()
+            .map(|(w, session)| {
                 scope.spawn(move || -> anyhow::Result<WorkerFrames> {
                     // A panic is caught here too, so that the barrier is reached on every path
                     // and no thread waits for ever.
                     let warm = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                        a.placement
+                            .apply_to_current_thread(w * a.instance_threads)?;
                         for _ in 0..a.warmup {
                             session.run_frame(rgb_ref, camera_ref, objects)?;
                         }
@@ -372,11 +409,22 @@ where
                     ready_ref.wait();
                     warm.unwrap_or_else(|_| Err(anyhow::anyhow!("a bench worker panicked")))?;
                     let mut out = Vec::new();
+                    let start = *released_ref.get_or_init(Instant::now);
                     loop {
                         let i = next_ref.fetch_add(1, Ordering::Relaxed);
                         if i >= a.frames {
                             return Ok(out);
                         }
+                        let release = a
+                            .rate
+                            .map(|hz| start + std::time::Duration::from_secs_f64(i as f64 / hz));
+                        if let Some(r) = release {
+                            let now = Instant::now();
+                            if r > now {
+                                std::thread::sleep(r - now);
+                            }
+                        }
+                        let u0 = crate::cputime::thread_usage();
                         let c0 = crate::cputime::thread_cpu_ns();
                         let t0 = Instant::now();
                         let r = session.run_frame(rgb_ref, camera_ref, objects)?;
@@ -385,10 +433,23 @@ where
                             (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e6),
                             _ => None,
                         };
+                        let usage = match (u0, crate::cputime::thread_usage()) {
+                            (Some(a), Some(b)) => Some(b.since(&a)),
+                            _ => None,
+                        };
                         if r.detections != reference_ref.detections {
                             bail!("frame {i}: the detections differ from the warm-up frame's");
                         }
-                        out.push((i, ms, cpu, r.timings));
+                        let late_ms =
+                            release.map(|r| t0.saturating_duration_since(r).as_secs_f64() * 1e3);
+                        out.push(FrameRow {
+                            index: i,
+                            ms,
+                            cpu_ms: cpu,
+                            late_ms,
+                            usage,
+                            timings: r.timings,
+                        });
                     }
                 })
             })
@@ -411,33 +472,50 @@ where
     let mut wall_cpu = Vec::with_capacity(a.frames);
     let mut rows: WorkerFrames = Vec::with_capacity(a.frames);
     for outcome in outcomes {
-        for (i, ms, cpu, timings) in outcome? {
-            rows.push((i, ms, cpu, timings));
-            total.push(ms);
-            if let Some(c) = cpu {
-                wall_cpu.push((ms, c));
+        for row in outcome? {
+            rows.push(row);
+            total.push(row.ms);
+            if let Some(c) = row.cpu_ms {
+                wall_cpu.push((row.ms, c));
             }
             for s in Stage::ALL {
-                per_stage[s as usize].push(timings.get(s) as f64 / 1e6);
+                per_stage[s as usize].push(row.timings.get(s) as f64 / 1e6);
             }
         }
     }
     if let Some(path) = &a.frames_csv {
-        rows.sort_by_key(|r| r.0);
-        let mut csv = String::from("frame,total_ms,cpu_ms");
+        rows.sort_by_key(|r| r.index);
+        let mut csv = String::from(
+            "frame,total_ms,cpu_ms,late_ms,system_ms,minor_faults,major_faults,\
+             involuntary_switches",
+        );
         for s in Stage::ALL {
             csv.push(',');
             csv.push_str(s.name());
             csv.push_str("_ms");
         }
         csv.push('\n');
-        for (i, ms, cpu, timings) in &rows {
-            csv.push_str(&format!("{i},{ms:.4},"));
-            if let Some(c) = cpu {
+        for row in &rows {
+            csv.push_str(&format!("{},{:.4},", row.index, row.ms));
+            if let Some(c) = row.cpu_ms {
                 csv.push_str(&format!("{c:.4}"));
             }
+            csv.push(',');
+            if let Some(l) = row.late_ms {
+                csv.push_str(&format!("{l:.4}"));
+            }
+            match row.usage {
+                Some(u) => csv.push_str(&format!(
+                    ",{:.3},{},{},{}",
+                    u.system_ns as f64 / 1e6,
+                    u.minor_faults,
+                    u.major_faults,
+                    u.involuntary_switches
+                )),
+                None => csv.push_str(",,,,"),
+            }
             for s in Stage::ALL {
-                csv.push_str(&format!(",{:.4}", timings.get(s) as f64 / 1e6));
+                csv.push_str(&format!(",{:.4}", row.timings.get(s) as f64 / 1e6));
             }
             csv.push('\n');
         }
@@ -462,6 +540,17 @@ where
         sccn_core::pnp::cpu::active_passes(),
         sessions[0].backend()
     );
+    if let Some(placed) = a.placement.describe() {
+        say!("{placed}");
+    }
+    if let Some((runtime, period)) = a.placement.rt_throttling() {
+        say!(
+            "note: the kernel may pause real-time threads that run more than {runtime} of \
+             every {period} us (/proc/sys/kernel/sched_rt_runtime_us) for other threads: \
+             back-to-back frames at SCHED_FIFO can meet such pauses, a camera loop that waits \
+             for frames does not"
+        );
+    }
     say!(
         "{:<12} {:>9} {:>9} {:>9}",
         "stage",
@@ -514,6 +603,47 @@ where
             kept.last().copied().unwrap_or(f64::NAN) / percentile(kept, 0.5)
         );
     }
+    if let Some(hz) = a.rate {
+        // Latency as a camera sees it: from the frame's release to its result.
+        let mut from_release: Vec<f64> = rows
+            .iter()
+            .map(|r| r.ms + r.late_ms.unwrap_or(0.0))
+            .collect();
+        from_release.sort_by(f64::total_cmp);
+        let late: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| r.late_ms)
+            .filter(|&l| l >= LATE_MS)
+            .collect();
+        let p50r = percentile(&from_release, 0.5);
+        say!(
+            "released at {hz} Hz: {} of {} frames started {LATE_MS} ms or more after their \
+             release (longest {:.3} ms); latency from release p50 {:.3} ms, p99 {:.3} ms, max \
+             {:.3} ms, max / p50 {:.2}",
+            late.len(),
+            rows.len(),
+            late.iter().copied().fold(0.0, f64::max),
+            p50r,
+            percentile(&from_release, 0.99),
+            from_release.last().copied().unwrap_or(f64::NAN),
+            from_release.last().copied().unwrap_or(f64::NAN) / p50r
+        );
+    }
+    let usages: Vec<crate::cputime::ThreadUsage> = rows.iter().filter_map(|r| r.usage).collect();
+    if usages.len() == rows.len() {
+        // A frame that faults or enters the kernel does more work than its neighbours: these
+        // counts tell such frames from frames whose core simply ran slower.
+        let sum = |f: fn(&crate::cputime::ThreadUsage) -> u64| usages.iter().map(f).sum::<u64>();
+        say!(
+            "kernel accounting of the timed frames (worker threads): {} minor and {} major page \
+             faults, {} involuntary context switches, {:.1} ms system time (sampled at the \
+             scheduler tick)",
+            sum(|u| u.minor_faults),
+            sum(|u| u.major_faults),
+            sum(|u| u.involuntary_switches),
+            sum(|u| u.system_ns) as f64 / 1e6
+        );
+    }
     say!("FPS (1000 / p50 total): {:.1}", 1000.0 / p50);
     say!(
         "throughput ({} frames / {:.2} s wall, {} worker{}): {:.1} FPS",
@@ -535,7 +665,7 @@ where
     let ds = BopDataset::new(&a.bop);
     let scene = ds.scene(&a.split, a.scene)?;
     let mut session = Session::open(provider, &a.model)?;
-    session.start_instance_threads(provider, a.instance_threads)?;
+    session.start_placed(provider, a.instance_threads, &a.placement)?;
     // Targets: image id -> objects.
     let mut targets: BTreeMap<u32, Vec<u32>> = BTreeMap::new();
     match &a.targets {

@@ -34,6 +34,71 @@ fn linux_thread_cpu_ns() -> Option<u64> {
     Some(s.saturating_mul(1_000_000_000).saturating_add(ns))
 }
 
+/// What the calling thread's kernel accounting says of it so far (`getrusage(RUSAGE_THREAD)`):
+/// the part of a frame spent in the kernel and the page faults it took, to tell a slow frame
+/// that did more work (faults, system calls) from one whose core simply ran slower.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ThreadUsage {
+    /// CPU time in the kernel, ns (the clock's granularity: 1 µs).
+    pub system_ns: u64,
+    /// Page faults served without I/O.
+    pub minor_faults: u64,
+    /// Page faults that needed I/O.
+    pub major_faults: u64,
+    /// Times the thread was switched out while it could still run.
+    pub involuntary_switches: u64,
+}
+
+impl ThreadUsage {
+    /// What happened between `earlier` and `self` (counters saturate at zero).
+    pub fn since(&self, earlier: &ThreadUsage) -> ThreadUsage {
+        ThreadUsage {
+            system_ns: self.system_ns.saturating_sub(earlier.system_ns),
+            minor_faults: self.minor_faults.saturating_sub(earlier.minor_faults),
+            major_faults: self.major_faults.saturating_sub(earlier.major_faults),
+            involuntary_switches: self
+                .involuntary_switches
+                .saturating_sub(earlier.involuntary_switches),
+        }
+    }
+}
+
+/// The calling thread's [`ThreadUsage`] so far; `None` where the platform has no per-thread
+/// resource usage (non-Linux) or the call fails.
+pub fn thread_usage() -> Option<ThreadUsage> {
+    #[cfg(target_os = "linux")]
+    {
+        linux_thread_usage()
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
+}
+
+#[cfg(target_os = "linux")]
+// An FFI call into the C library that only writes the rusage it is given.
+#[allow(unsafe_code)]
+fn linux_thread_usage() -> Option<ThreadUsage> {
+    // SAFETY: rusage is plain data (integers and timevals); all zeros is a valid value.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `ru` is a valid, writable rusage that outlives the call; getrusage writes only it.
+    let r = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut ru) };
+    if r != 0 {
+        return None;
+    }
+    let s = u64::try_from(ru.ru_stime.tv_sec).ok()?;
+    let us = u64::try_from(ru.ru_stime.tv_usec).ok()?;
+    Some(ThreadUsage {
+        system_ns: s
+            .saturating_mul(1_000_000_000)
+            .saturating_add(us.saturating_mul(1000)),
+        minor_faults: u64::try_from(ru.ru_minflt).ok()?,
+        major_faults: u64::try_from(ru.ru_majflt).ok()?,
+        involuntary_switches: u64::try_from(ru.ru_nivcsw).ok()?,
+    })
+}
+
 /// Latency of the frames that kept their core: the frames whose wall time exceeds their thread
 /// CPU time by less than `off_cpu_ms`, and how many did not.
 #[derive(Clone, Debug, PartialEq)]
@@ -101,6 +166,33 @@ mod tests {
         );
         assert!(busy_ms > 5.0, "busy {busy_ms} ms");
         assert!(sleep_ms < 5.0, "asleep {sleep_ms} ms");
+    }
+
+    #[test]
+    fn thread_usage_counts_the_faults_of_fresh_pages() {
+        let u0 = thread_usage();
+        if !cfg!(target_os = "linux") {
+            assert_eq!(u0, None);
+            return;
+        }
+        let Some(u0) = u0 else {
+            panic!("Linux has RUSAGE_THREAD");
+        };
+        // 64 MiB: above glibc's largest mmap threshold (32 MiB), so a fresh mapping whatever
+        // was freed before; touching one byte per 4 KiB page faults each page in once.
+        let mut v: Vec<u8> = Vec::with_capacity(64 << 20);
+        let p = v.spare_capacity_mut();
+        for i in (0..p.len()).step_by(4096) {
+            p[i].write(1);
+        }
+        std::hint::black_box(&v);
+        let Some(u1) = thread_usage() else {
+            panic!("the second getrusage failed");
+        };
+        let d = u1.since(&u0);
+        // Transparent huge pages could serve it in 32 faults of 2 MiB; base pages in 16384.
+        assert!(d.minor_faults >= 32, "{d:?}");
+        assert_eq!(u0.since(&u1).minor_faults, 0, "saturates");
     }
 
     #[test]

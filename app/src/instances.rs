@@ -24,6 +24,7 @@ use sccn_core::estimator::{
 use sccn_core::network::Network;
 use sccn_core::pnp::CameraIntrinsics;
 
+use crate::realtime::ThreadPlacement;
 use crate::session::{POINT_CAPACITY, StdClock};
 
 /// The owned buffers of one instance's stages.
@@ -189,6 +190,23 @@ impl InstancePool {
         Cc: Network + Send + 'static,
         Cc::Error: std::fmt::Display,
     {
+        Self::start_placed(nets, config, &ThreadPlacement::default(), 0)
+    }
+
+    /// [`InstancePool::start`], with helper `i` placed as frame thread `first_index + i` of
+    /// `placement` (pinned, real-time priority) on its own thread before it takes a job. A
+    /// helper that cannot be placed stops the start: the error is returned and the helpers
+    /// started so far are joined.
+    pub fn start_placed<Cc>(
+        nets: Vec<Cc>,
+        config: &EstimatorConfig,
+        placement: &ThreadPlacement,
+        first_index: usize,
+    ) -> std::io::Result<Self>
+    where
+        Cc: Network + Send + 'static,
+        Cc::Error: std::fmt::Display,
+    {
         let shared = Arc::new(Shared {
             queue: Mutex::new(Queue {
                 jobs: VecDeque::new(),
@@ -208,9 +226,18 @@ impl InstancePool {
             let shared = Arc::clone(&shared);
             let tx = tx.clone();
             let config = config.clone();
+            let placement = placement.clone();
+            let (placed_tx, placed) = mpsc::sync_channel::<Result<(), String>>(1);
             let handle = std::thread::Builder::new()
                 .name(format!("sccn-instances-{i}"))
                 .spawn(move || {
+                    let outcome = placement
+                        .apply_to_current_thread(first_index + i)
+                        .map_err(|e| e.to_string());
+                    let failed = outcome.is_err();
+                    if placed_tx.send(outcome).is_err() || failed {
+                        return;
+                    }
                     let mut clock = StdClock::default();
                     while let Some(mut job) = shared.take(true) {
                         let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -228,6 +255,15 @@ impl InstancePool {
                 Ok(h) => pool.helpers.push(h),
                 // Dropping `pool` closes the queue and joins the helpers started so far.
                 Err(e) => return Err(e),
+            }
+            match placed.recv() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => return Err(std::io::Error::other(e)),
+                Err(_) => {
+                    return Err(std::io::Error::other(
+                        "an instance thread stopped before it was placed",
+                    ));
+                }
             }
         }
         Ok(pool)
@@ -517,5 +553,64 @@ mod tests {
             .unwrap();
         assert_eq!(jobs.len(), 3);
         assert_eq!(runs.load(Ordering::SeqCst), 3);
+    }
+
+    /// A [`TestCc`] that records the CPUs its thread may run on when it runs.
+    struct PlacedCc {
+        inner: TestCc,
+        seen: Arc<Mutex<Vec<Vec<usize>>>>,
+    }
+    impl Network for PlacedCc {
+        type Error = Failed;
+        fn input_shape(&self) -> TensorShape {
+            self.inner.input_shape()
+        }
+        fn output_shape(&self) -> TensorShape {
+            self.inner.output_shape()
+        }
+        fn run(&mut self, input: &[f32], output: &mut [f32]) -> Result<(), Failed> {
+            if let Ok((cpus, _)) = crate::realtime::current_thread_schedule() {
+                self.seen.lock().unwrap().push(cpus);
+            }
+            self.inner.run(input, output)
+        }
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn helpers_are_placed_before_their_first_job() {
+        let cfg = config();
+        let runs = Arc::new(AtomicUsize::new(0));
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let (allowed, _) = crate::realtime::current_thread_schedule().unwrap();
+        let cpu = *allowed.last().unwrap();
+        // Frame thread 0 would take the first CPU; the one helper is thread 1.
+        let placement = ThreadPlacement {
+            pin_cpus: Some(vec![allowed[0], cpu]),
+            ..Default::default()
+        };
+        let nets = vec![PlacedCc {
+            inner: net(&runs, None, None),
+            seen: Arc::clone(&seen),
+        }];
+        let mut pool = InstancePool::start_placed(nets, &cfg, &placement, 1).unwrap();
+        pool.warm_up().unwrap();
+        assert_eq!(*seen.lock().unwrap(), vec![vec![cpu]]);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_helper_that_cannot_be_placed_stops_the_start() {
+        let cfg = config();
+        let runs = Arc::new(AtomicUsize::new(0));
+        // CPU 100000 is past any cpu_set_t: the kernel call is refused on the helper's thread.
+        let placement = ThreadPlacement {
+            pin_cpus: Some(vec![100_000]),
+            ..Default::default()
+        };
+        let nets = vec![net(&runs, None, None), net(&runs, None, None)];
+        let e = InstancePool::start_placed(nets, &cfg, &placement, 1).unwrap_err();
+        assert!(e.to_string().contains("CPU 100000"), "{e}");
+        assert_eq!(runs.load(Ordering::SeqCst), 0);
     }
 }

@@ -27,4 +27,5 @@ pub mod instances;
 pub mod mesh;
 pub mod metrics;
 pub mod package;
+pub mod realtime;
 pub mod session;

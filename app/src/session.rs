@@ -20,6 +20,7 @@ use crate::camera::Camera;
 use crate::imageio::RgbImage;
 use crate::instances::{InstanceBuffers, InstancePool};
 use crate::package::{ColorCodeModeName, ModelPackage, NetFiles};
+use crate::realtime::ThreadPlacement;
 
 /// Correspondence capacity of the pipeline (the core's const generic N, the sampler's budget);
 /// a package's `point_budget` must equal it.
@@ -287,6 +288,42 @@ impl<P: BackendProvider> Session<P> {
     where
         P::Net: Send + 'static,
     {
+        self.start_instance_threads_placed(provider, threads, &ThreadPlacement::default(), 1)
+    }
+
+    /// What a runner does before its first frame when it runs frames on the calling thread:
+    /// prepares the process for `placement` (checks its CPUs, locks memory if asked), starts
+    /// `threads - 1` instance threads placed after the calling thread, and places the calling
+    /// thread as frame thread 0 ([`crate::realtime`]). The default placement is
+    /// [`Session::start_instance_threads`].
+    pub fn start_placed(
+        &mut self,
+        provider: &P,
+        threads: usize,
+        placement: &ThreadPlacement,
+    ) -> anyhow::Result<()>
+    where
+        P::Net: Send + 'static,
+    {
+        placement.prepare_process()?;
+        self.start_instance_threads_placed(provider, threads, placement, 1)?;
+        placement.apply_to_current_thread(0)?;
+        Ok(())
+    }
+
+    /// [`Session::start_instance_threads`], each helper placed on its own thread before its
+    /// first job as frame thread `first_index`, `first_index + 1`, ... of `placement` (CPU
+    /// pinning, real-time priority: [`crate::realtime`]); the frame's thread places itself.
+    pub fn start_instance_threads_placed(
+        &mut self,
+        provider: &P,
+        threads: usize,
+        placement: &ThreadPlacement,
+        first_index: usize,
+    ) -> anyhow::Result<()>
+    where
+        P::Net: Send + 'static,
+    {
         if threads == 0 {
             bail!("instance threads must be at least 1");
         }
@@ -303,8 +340,8 @@ impl<P: BackendProvider> Session<P> {
                 &self.package.colorcode,
             )?);
         }
-        let mut pool =
-            InstancePool::start(nets, &self.config).context("cannot start the instance threads")?;
+        let mut pool = InstancePool::start_placed(nets, &self.config, placement, first_index)
+            .context("cannot start the instance threads")?;
         pool.warm_up().map_err(|e| anyhow::anyhow!("{e}"))?;
         self.pool = Some(pool);
         Ok(())

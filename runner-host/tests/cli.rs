@@ -231,23 +231,60 @@ fn bench_writes_every_frame_to_the_frames_csv() {
     ]);
     let (out, err) = text(&o);
     assert!(o.status.success(), "{out}\n{err}");
+    if cfg!(target_os = "linux") {
+        assert!(
+            out.contains("kernel accounting of the timed frames (worker threads): "),
+            "{out}"
+        );
+    }
     let body = std::fs::read_to_string(&csv).unwrap();
     let mut lines = body.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(&header[..3], &["frame", "total_ms", "cpu_ms"]);
+    assert_eq!(
+        &header[..8],
+        &[
+            "frame",
+            "total_ms",
+            "cpu_ms",
+            "late_ms",
+            "system_ms",
+            "minor_faults",
+            "major_faults",
+            "involuntary_switches"
+        ]
+    );
     assert!(
         header.contains(&"seg_net_ms") && header.contains(&"pose_ms"),
         "{header:?}"
     );
+    // Without --rate the late_ms column is empty (NaN here).
     let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .map(|l| {
+            l.split(',')
+                .map(|v| {
+                    if v.is_empty() {
+                        f64::NAN
+                    } else {
+                        v.parse::<f64>().unwrap()
+                    }
+                })
+                .collect()
+        })
         .collect();
     assert_eq!(rows.len(), 5);
     for (i, r) in rows.iter().enumerate() {
         assert_eq!(r.len(), header.len());
         assert_eq!(r[0], i as f64);
-        let stages: f64 = r[3..].iter().sum();
+        assert!(r[3].is_nan(), "{r:?}");
+        let stages: f64 = r[8..].iter().sum();
         assert!(r[1] > 0.0 && stages <= r[1] * 1.001 + 0.01, "{r:?}");
+        // Kernel time is part of the thread's CPU time (sampled at the tick, so a frame may hold
+        // up to a tick more than it ran); counts are whole.
+        assert!(r[4] >= 0.0 && r[4] <= r[2] + 10.0, "{r:?}");
+        assert!(
+            r[5..8].iter().all(|c| *c >= 0.0 && c.fract() == 0.0),
+            "{r:?}"
+        );
     }
     // An unwritable path is an error, after the run, naming the file.
     let o = sccn(&[
@@ -740,4 +777,137 @@ fn golden_pose_bits_of_the_shipped_package() {
         ),
         (0x6124_5150_7cd6_7854, 48)
     );
+}
+
+/// The first CPU this process may run on (Linux: `Cpus_allowed_list` of /proc/self/status).
+fn first_allowed_cpu() -> String {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let list = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap()
+        .trim();
+    list.chars().take_while(char::is_ascii_digit).collect()
+}
+
+/// Pinned, real-time frame threads change nothing in the results: the golden pose bits of the
+/// test package with the frame thread and its instance thread pinned; with SCHED_FIFO and locked
+/// memory too where the process may use them, else a refusal that says what is missing.
+#[test]
+fn placed_frame_threads_give_the_golden_pose_bits() {
+    if !cfg!(target_os = "linux") || !cfg!(target_arch = "x86_64") {
+        return;
+    }
+    let golden = (0x6f41_0dac_2b69_2c1c, 48);
+    let cpu = first_allowed_cpu();
+    assert_eq!(
+        golden_pose_bits("placed", PACKAGE, &["--pin-cpus", &cpu]),
+        golden
+    );
+    let rt = ["--fifo-priority", "10", "--lock-memory"];
+    let mut probe = vec!["estimate", "--model", PACKAGE, "--image", FRAME];
+    probe.extend_from_slice(&rt);
+    let o = sccn(&probe);
+    if o.status.success() {
+        let mut extra = vec!["--pin-cpus", &cpu];
+        extra.extend_from_slice(&rt);
+        assert_eq!(golden_pose_bits("placed-rt", PACKAGE, &extra), golden);
+    } else {
+        let (_, err) = text(&o);
+        assert!(
+            err.contains("CAP_SYS_NICE") || err.contains("CAP_IPC_LOCK"),
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn a_placement_the_system_cannot_give_is_refused_before_the_first_frame() {
+    if !cfg!(target_os = "linux") {
+        return;
+    }
+    let json = tmp("placed-bad").join("p.json");
+    for (flags, says) in [
+        (
+            &["--pin-cpus", "100000"][..],
+            "--pin-cpus: CPU 100000 is not one this process may run on",
+        ),
+        (&["--fifo-priority", "100"][..], "100 is not in 1..=99"),
+    ] {
+        for cmd in ["estimate", "bench"] {
+            let mut args = vec![cmd, "--model", PACKAGE, "--image", FRAME];
+            if cmd == "estimate" {
+                args.extend_from_slice(&["--json", json.to_str().unwrap()]);
+            }
+            args.extend_from_slice(flags);
+            let o = sccn(&args);
+            let (out, err) = text(&o);
+            assert!(!o.status.success(), "{cmd} {flags:?}: {out}");
+            assert!(err.contains(says), "{cmd} {flags:?}: {err}");
+            assert!(!err.contains("panicked"), "{err}");
+        }
+    }
+    assert!(!json.exists(), "no result written");
+}
+
+/// `bench --rate`: frames released at a camera's rate wait for their release, so the run takes
+/// at least (frames - 1) / rate; the report counts late frames and gives the latency from
+/// release; a bad rate is refused.
+#[test]
+fn bench_at_a_rate_releases_frames_like_a_camera() {
+    let csv = tmp("rate").join("frames.csv");
+    let o = sccn(&[
+        "--threads",
+        "1",
+        "bench",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--frames",
+        "6",
+        "--warmup",
+        "1",
+        "--rate",
+        "20",
+        "--frames-csv",
+        csv.to_str().unwrap(),
+    ]);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{out}\n{err}");
+    assert!(
+        out.contains("released at 20 Hz: ") && out.contains("latency from release p50"),
+        "{out}"
+    );
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("throughput (6 frames /"))
+        .unwrap_or_else(|| panic!("no throughput line: {out}"));
+    let wall_s: f64 = line
+        .split(" / ")
+        .nth(1)
+        .and_then(|w| w.split(" s wall").next())
+        .and_then(|w| w.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    // Frame 5 is released 0.25 s after frame 0.
+    assert!(wall_s >= 0.25, "{line}");
+    let body = std::fs::read_to_string(&csv).unwrap();
+    let late: Vec<f64> = body
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(late.len(), 6);
+    assert!(late.iter().all(|l| *l >= 0.0), "{late:?}");
+    for bad in ["--rate=0", "--rate=-5", "--rate=inf"] {
+        let o = sccn(&[
+            "bench", "--model", PACKAGE, "--image", FRAME, "--frames", "1", bad,
+        ]);
+        let (_, err) = text(&o);
+        assert!(!o.status.success());
+        assert!(
+            err.contains("--rate must be a positive number"),
+            "{bad}: {err}"
+        );
+    }
 }

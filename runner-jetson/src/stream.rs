@@ -54,6 +54,10 @@ pub struct StreamArgs {
     /// objects per frame at once; the same poses bit for bit). 1 = all on the frame's thread.
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub instance_threads: usize,
+    /// Thread placement for latency-bounded streams: CPU pinning, real-time priority, locked
+    /// memory (`--pin-cpus`, `--fifo-priority`, `--lock-memory`).
+    #[command(flatten)]
+    pub placement: sccn_app::realtime::ThreadPlacement,
 }
 
 /// True for the file names stream mode reads.
@@ -132,7 +136,7 @@ where
         None => Camera::LMO,
     };
     let mut session = Session::open(provider, &args.model)?;
-    session.start_instance_threads(provider, args.instance_threads)?;
+    session.start_placed(provider, args.instance_threads, &args.placement)?;
     sccn_app::cli::check_objects(session.package(), args.objects.as_deref())?;
     let start = std::time::Instant::now();
     session.warm_up(args.warm_up).context("warm-up")?;

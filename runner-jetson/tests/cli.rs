@@ -182,6 +182,38 @@ fn stream_from_stdin_writes_one_line_per_frame() {
     let two: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
     assert_eq!(two["objects"], lines[0]["objects"]);
+
+    // The frame thread and its instance thread pinned to one CPU (Linux): the same poses.
+    if cfg!(target_os = "linux") {
+        let status = std::fs::read_to_string("/proc/self/status").unwrap();
+        let cpu: String = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .unwrap()
+            .trim()
+            .chars()
+            .take_while(char::is_ascii_digit)
+            .collect();
+        let out = stream_stdin(
+            &[
+                "--warm-up",
+                "0",
+                "--instance-threads",
+                "2",
+                "--pin-cpus",
+                &cpu,
+            ],
+            &format!("{IMAGE}\n"),
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let pinned: serde_json::Value =
+            serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+        assert_eq!(pinned["objects"], lines[0]["objects"]);
+    }
 }
 
 #[test]
