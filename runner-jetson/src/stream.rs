@@ -8,8 +8,9 @@
 //! - `--stdin`: one image path per line; an empty line or end of input ends the stream.
 //!
 //! Each line is the shared [`FrameReport`](sccn_app::session::FrameReport) (its `backend` field
-//! says which execution provider ran each net), or `{"image": ..., "error": ...}` for a frame
-//! that could not be run; a bad frame never ends the stream.
+//! says which execution provider ran each net), `{"image": ..., "error": ...}` for a frame
+//! that could not be run (a bad frame never ends the stream), or, with `--latest`,
+//! `{"image": ..., "skipped": ...}` for a frame passed over because a newer one was waiting.
 
 use std::collections::BTreeSet;
 use std::io::{BufRead, Write};
@@ -35,6 +36,12 @@ pub struct StreamArgs {
     /// With --dir: keep polling the directory for new images (until killed).
     #[arg(long, requires = "dir")]
     pub follow: bool,
+    /// With --dir: run only the newest of the images found at each look at the directory and
+    /// report the older ones as skipped (`{"image": ..., "skipped": ...}`), so that a stream
+    /// slower than its camera always works on the freshest frame and its latency stays bounded
+    /// instead of growing with a queue.
+    #[arg(long, requires = "dir")]
+    pub latest: bool,
     /// Poll interval of --follow, ms.
     #[arg(long, value_name = "MS", default_value_t = 20)]
     pub poll_ms: u64,
@@ -124,13 +131,26 @@ pub fn frame_line<P: BackendProvider>(
     }
 }
 
+/// The line of a frame passed over for a newer one (`--latest`).
+pub fn skipped_line(image: &Path) -> String {
+    serde_json::json!({
+        "image": image.display().to_string(),
+        "skipped": "a newer image was waiting",
+    })
+    .to_string()
+}
+
 /// Runs the stream: opens the package, warms up, then writes one line per frame to `out`.
-/// Returns the number of frames (good and bad) written.
+/// Returns the number of frames (good, bad and skipped) written.
 pub fn run<P, W: Write>(provider: &P, args: &StreamArgs, out: &mut W) -> anyhow::Result<usize>
 where
     P: BackendProvider,
     P::Net: Send + 'static,
 {
+    // clap's `requires` does not hold these flags to --dir (they default to false), so here.
+    if args.dir.is_none() && (args.follow || args.latest) {
+        anyhow::bail!("--follow and --latest watch a directory: use them with --dir");
+    }
     let camera = match &args.camera {
         Some(p) => Camera::from_file(p)?,
         None => Camera::LMO,
@@ -148,21 +168,33 @@ where
     );
     let objects = args.objects.as_deref();
     let mut frames = 0usize;
-    let mut emit = |session: &mut Session<P>, image: &Path, out: &mut W| -> anyhow::Result<()> {
+    let emit = |session: &mut Session<P>, image: &Path, out: &mut W| -> anyhow::Result<()> {
         let line = frame_line(session, image, &camera, objects);
         writeln!(out, "{line}").context("writing to stdout")?;
         out.flush().context("writing to stdout")?;
-        frames += 1;
         Ok(())
     };
     if let Some(dir) = &args.dir {
         let mut seen = BTreeSet::new();
         loop {
             let batch = new_images(dir, &seen)?;
-            for image in &batch {
-                emit(&mut session, image, out)?;
+            // With --latest only the newest runs; the directory is looked at again right after
+            // it, so the next frame run is again the newest there.
+            let first_run = if args.latest {
+                batch.len().saturating_sub(1)
+            } else {
+                0
+            };
+            for (k, image) in batch.iter().enumerate() {
+                if k < first_run {
+                    writeln!(out, "{}", skipped_line(image)).context("writing to stdout")?;
+                } else {
+                    emit(&mut session, image, out)?;
+                }
+                frames += 1;
                 seen.insert(image.clone());
             }
+            out.flush().context("writing to stdout")?;
             if !args.follow {
                 break;
             }
@@ -179,6 +211,7 @@ where
                 break;
             }
             emit(&mut session, Path::new(path), out)?;
+            frames += 1;
         }
     }
     Ok(frames)

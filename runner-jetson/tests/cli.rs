@@ -254,3 +254,51 @@ fn stream_from_a_directory_reads_images_in_name_order() {
     assert_eq!(images.len(), 2);
     assert!(images[0].ends_with("a.png") && images[1].ends_with("b.png"));
 }
+
+#[test]
+fn stream_latest_runs_the_newest_image_and_reports_the_older_ones_skipped() {
+    if !have_ort("stream_latest_runs_the_newest_image_and_reports_the_older_ones_skipped") {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("sccn-jetson-latest-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in ["c.png", "a.png", "b.png"] {
+        std::fs::copy(root().join(IMAGE), dir.join(name)).unwrap();
+    }
+    let out = sccn_jetson(
+        &[
+            "--quiet-providers",
+            "stream",
+            "--model",
+            PACKAGE,
+            "--dir",
+            dir.to_str().unwrap(),
+            "--latest",
+            "--warm-up",
+            "0",
+        ],
+        None,
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    for (line, name) in lines[..2].iter().zip(["a.png", "b.png"]) {
+        assert!(line["image"].as_str().unwrap().ends_with(name), "{line}");
+        assert_eq!(line["skipped"], "a newer image was waiting");
+        assert!(line.get("objects").is_none(), "{line}");
+    }
+    assert!(lines[2]["image"].as_str().unwrap().ends_with("c.png"));
+    assert!(!lines[2]["objects"].as_array().unwrap().is_empty());
+    // --latest and --follow are for a directory: with --stdin they are refused.
+    for flag in ["--latest", "--follow"] {
+        let out = sccn_jetson(&["stream", "--model", PACKAGE, "--stdin", flag], Some(""));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{flag}");
+        assert!(stderr.contains("use them with --dir"), "{flag}: {stderr}");
+    }
+}
