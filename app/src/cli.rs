@@ -31,7 +31,13 @@ Examples:
   # Eight objects of one frame on 2 cores (the detections split over 2 threads)
   sccn bench --model models/lmo --image frame.png --frames 200 --instance-threads 2 --threads 1
   # The same as a camera stream on 2 cores: 2 frames in flight, throughput FPS
-  sccn bench --model models/lmo --image frame.png --frames 200 --workers 2 --threads 1";
+  sccn bench --model models/lmo --image frame.png --frames 200 --workers 2 --threads 1
+  # Latency as a 30 Hz camera sees it, the frame thread pinned to CPU 1 at real-time priority
+  sccn bench --model models/lmo --image frame.png --frames 1000 --rate 30 --pin-cpus 1 --fifo-priority 50
+  # Stream: one JSON line per image path read from stdin
+  ls frames/*.png | sccn stream --model models/lmo --stdin
+  # Stream: the newest image of a directory as images arrive (older waiting ones skipped)
+  sccn stream --model models/lmo --dir /run/frames --follow --latest";
 
 /// The shared subcommands.
 #[derive(clap::Subcommand, Debug, Clone)]
@@ -48,6 +54,9 @@ pub enum Command {
     Contours(ContoursArgs),
     /// Per-stage latency (p50, p99, max) over repeated runs of one image.
     Bench(BenchArgs),
+    /// Frames from a directory or stdin, one JSON line per frame on stdout (warm-up first): the
+    /// way a robot process runs sccn.
+    Stream(crate::stream::StreamArgs),
 }
 
 /// `estimate` arguments.
@@ -216,6 +225,12 @@ where
         Command::Eval(a) => crate::commands::eval(provider, a),
         Command::Stages(a) => crate::commands::stages(provider, a),
         Command::Bench(a) => crate::commands::bench(provider, a),
+        Command::Stream(a) => {
+            let stdout = std::io::stdout();
+            let frames = crate::stream::run(provider, a, &mut stdout.lock())?;
+            eprintln!("stream: {frames} frames");
+            Ok(())
+        }
     }
 }
 

@@ -4,7 +4,8 @@
 //! and results ([`bop`]), PLY meshes ([`mesh`], the workspace's one PLY reader, also used by
 //! `sccn-synth`), pictures ([`draw`]), thread CPU time for the bench ([`cputime`]), the backend seam ([`backend`]) and, generic over it, the
 //! one-frame session ([`session`]) with its helper threads for the detections of a frame
-//! ([`instances`]) and the shared CLI subcommands ([`cli`]).
+//! ([`instances`]), the placement of the threads that run frames ([`realtime`]), stream mode
+//! ([`stream`]) and the shared CLI subcommands ([`cli`]).
 #![deny(missing_docs)]
 
 /// `println!` that ignores write errors (a closed pipe, e.g. `sccn ... | head`, must not panic).
@@ -29,3 +30,4 @@ pub mod metrics;
 pub mod package;
 pub mod realtime;
 pub mod session;
+pub mod stream;

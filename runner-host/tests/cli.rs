@@ -911,3 +911,132 @@ fn bench_at_a_rate_releases_frames_like_a_camera() {
         );
     }
 }
+
+/// `sccn` with `input` on its stdin.
+fn sccn_with_stdin(args: &[&str], input: &str) -> Output {
+    use std::io::Write as _;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sccn"))
+        .args(args)
+        .current_dir(root())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("runs");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(input.as_bytes())
+        .expect("writes stdin");
+    child.wait_with_output().expect("runs")
+}
+
+fn json_lines(o: &Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect()
+}
+
+/// `sccn stream` (the shared stream mode, on tract): one JSON line per path read from stdin, a
+/// missing image an error line that does not end the stream, the same frame the same bits as
+/// `estimate`, and the same poses on two pinned instance threads.
+#[test]
+fn stream_from_stdin_gives_estimates_poses_line_by_line() {
+    let json = tmp("stream").join("p.json");
+    let o = sccn(&[
+        "--threads",
+        "1",
+        "estimate",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let estimated: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let input = format!("{FRAME}\nfixtures/lmo-sample/missing.png\n{FRAME}\n");
+    let args = [
+        "--threads",
+        "1",
+        "stream",
+        "--model",
+        PACKAGE,
+        "--stdin",
+        "--warm-up",
+        "1",
+    ];
+    let o = sccn_with_stdin(&args, &input);
+    let (_, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("stream: ready") && err.contains("stream: 3 frames"),
+        "{err}"
+    );
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 3);
+    assert_eq!(lines[0]["image"], FRAME);
+    assert_eq!(lines[0]["objects"], estimated[0]["objects"]);
+    assert_eq!(lines[2]["objects"], estimated[0]["objects"]);
+    assert!(lines[1]["error"].as_str().unwrap().contains("missing.png"));
+    let mut placed = args.to_vec();
+    placed.extend_from_slice(&["--instance-threads", "2"]);
+    let cpu = if cfg!(target_os = "linux") {
+        first_allowed_cpu()
+    } else {
+        String::new()
+    };
+    if cfg!(target_os = "linux") {
+        placed.extend_from_slice(&["--pin-cpus", &cpu]);
+    }
+    let o = sccn_with_stdin(&placed, &format!("{FRAME}\n"));
+    assert!(o.status.success(), "{:?}", text(&o));
+    assert_eq!(json_lines(&o)[0]["objects"], estimated[0]["objects"]);
+}
+
+/// `sccn stream --dir --latest`: of the images waiting, only the newest runs; the older ones are
+/// written as skipped. `--follow` / `--latest` need `--dir`.
+#[test]
+fn stream_latest_runs_only_the_newest_waiting_image() {
+    let dir = tmp("stream-latest").join("frames");
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in ["b.png", "c.png", "a.png"] {
+        std::fs::copy(root().join(FRAME), dir.join(name)).unwrap();
+    }
+    std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
+    let d = dir.to_str().unwrap();
+    let base = ["stream", "--model", PACKAGE, "--warm-up", "0", "--dir", d];
+    let o = sccn(&base);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let all = json_lines(&o);
+    let names: Vec<&str> = all.iter().map(|l| l["image"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 3);
+    assert!(
+        names[0].ends_with("a.png") && names[2].ends_with("c.png"),
+        "{names:?}"
+    );
+    let mut latest = base.to_vec();
+    latest.push("--latest");
+    let o = sccn(&latest);
+    assert!(o.status.success(), "{:?}", text(&o));
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 3);
+    for (line, name) in lines[..2].iter().zip(["a.png", "b.png"]) {
+        assert!(line["image"].as_str().unwrap().ends_with(name), "{line}");
+        assert_eq!(line["skipped"], "a newer image was waiting");
+        assert!(line.get("objects").is_none());
+    }
+    assert!(lines[2]["image"].as_str().unwrap().ends_with("c.png"));
+    assert_eq!(lines[2]["objects"], all[2]["objects"]);
+    for flag in ["--latest", "--follow"] {
+        let o = sccn_with_stdin(&["stream", "--model", PACKAGE, "--stdin", flag], "");
+        let (_, err) = text(&o);
+        assert!(!o.status.success(), "{flag}");
+        assert!(err.contains("use them with --dir"), "{flag}: {err}");
+    }
+}

@@ -10,7 +10,6 @@ pub mod backend;
 pub mod cli;
 pub mod profile;
 pub mod provider;
-pub mod stream;
 
 pub use backend::{
     EngineCache, ORT_DYLIB_PATH_ENV, OrtBackend, OrtBackendError, OrtParams, OrtRuntime,

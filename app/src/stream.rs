@@ -7,7 +7,7 @@
 //!   no half-written file is read).
 //! - `--stdin`: one image path per line; an empty line or end of input ends the stream.
 //!
-//! Each line is the shared [`FrameReport`](sccn_app::session::FrameReport) (its `backend` field
+//! Each line is the shared [`FrameReport`](crate::session::FrameReport) (its `backend` field
 //! says which execution provider ran each net), `{"image": ..., "error": ...}` for a frame
 //! that could not be run (a bad frame never ends the stream), or, with `--latest`,
 //! `{"image": ..., "skipped": ...}` for a frame passed over because a newer one was waiting.
@@ -17,11 +17,11 @@ use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::backend::BackendProvider;
+use crate::camera::Camera;
+use crate::imageio;
+use crate::session::Session;
 use anyhow::Context;
-use sccn_app::backend::BackendProvider;
-use sccn_app::camera::Camera;
-use sccn_app::imageio;
-use sccn_app::session::Session;
 
 /// `stream` arguments.
 #[derive(clap::Args, Debug, Clone)]
@@ -64,7 +64,7 @@ pub struct StreamArgs {
     /// Thread placement for latency-bounded streams: CPU pinning, real-time priority, locked
     /// memory (`--pin-cpus`, `--fifo-priority`, `--lock-memory`).
     #[command(flatten)]
-    pub placement: sccn_app::realtime::ThreadPlacement,
+    pub placement: crate::realtime::ThreadPlacement,
 }
 
 /// True for the file names stream mode reads.
@@ -157,11 +157,11 @@ where
     };
     let mut session = Session::open(provider, &args.model)?;
     session.start_placed(provider, args.instance_threads, &args.placement)?;
-    sccn_app::cli::check_objects(session.package(), args.objects.as_deref())?;
+    crate::cli::check_objects(session.package(), args.objects.as_deref())?;
     let start = std::time::Instant::now();
     session.warm_up(args.warm_up).context("warm-up")?;
     eprintln!(
-        "sccn-jetson stream: ready ({} warm-up frames in {:.1} ms); backend {}",
+        "stream: ready ({} warm-up frames in {:.1} ms); backend {}",
         args.warm_up,
         start.elapsed().as_secs_f64() * 1e3,
         session.backend()
