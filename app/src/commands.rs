@@ -119,11 +119,14 @@ where
     crate::cli::check_objects(session.package(), a.objects.as_deref())?;
     let mut reports = Vec::new();
     for (i, path) in a.image.iter().enumerate() {
+        let t0 = Instant::now();
         let rgb = imageio::load_rgb(path)?;
+        let load_ms = t0.elapsed().as_secs_f64() * 1e3;
         let mut report = session
             .estimate(&rgb, &camera, a.objects.as_deref())
             .with_context(|| format!("{}", path.display()))?;
         report.image = Some(path.display().to_string());
+        report.load_ms = Some(load_ms);
         print_report(&report);
         if let Some(out) = &a.overlay {
             let out = indexed_path(out, i, a.image.len());

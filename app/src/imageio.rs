@@ -1,4 +1,5 @@
-//! Image files through the `image` crate: PNG and JPEG in as packed RGB8, PNG out.
+//! Image files through the `image` crate: PNG, JPEG and binary PPM / PGM (P6 / P5: a camera's raw
+//! frame, decoded with a copy) in as packed RGB8, PNG out.
 
 use std::path::{Path, PathBuf};
 
@@ -13,7 +14,7 @@ pub enum ImageIoError {
         /// OS error.
         source: std::io::Error,
     },
-    /// The file is not a decodable PNG/JPEG (unknown format, truncated, corrupt).
+    /// The file is not a decodable PNG / JPEG / PPM (unknown format, truncated, corrupt).
     #[error("cannot decode image {path}: {source}")]
     Decode {
         /// File.
@@ -116,7 +117,8 @@ pub fn load_rgb(path: &Path) -> Result<RgbImage, ImageIoError> {
     decode_rgb(path, &bytes)
 }
 
-/// Decodes image bytes (PNG or JPEG); `path` names the source in errors.
+/// Decodes image bytes (PNG, JPEG or PPM / PGM, told apart by their first bytes); `path` names
+/// the source in errors.
 pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageIoError> {
     let decode = |source| ImageIoError::Decode {
         path: path.to_path_buf(),
@@ -127,7 +129,8 @@ pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageIoError> {
         .map_err(|e| decode(image::ImageError::IoError(e)))?
         .decode()
         .map_err(decode)?;
-    let rgb = img.to_rgb8();
+    // An RGB8 image (PNG, JPEG, PPM) is moved out, not copied.
+    let rgb = img.into_rgb8();
     let (w, h) = rgb.dimensions();
     if w == 0 || h == 0 {
         return Err(ImageIoError::Empty {
@@ -226,6 +229,34 @@ mod tests {
             (p[0] as i32 - 200).abs() < 8 && (p[2] as i32 - 50).abs() < 8,
             "{p:?}"
         );
+    }
+
+    /// A binary PPM (P6) as a camera writes it: header, then the RGB bytes.
+    fn ppm_bytes(w: usize, h: usize) -> Vec<u8> {
+        let mut out = format!("P6\n{w} {h}\n255\n").into_bytes();
+        for y in 0..h {
+            for x in 0..w {
+                out.extend_from_slice(&[x as u8, y as u8, 9]);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn ppm_and_pgm_decode_exactly_and_a_cut_one_is_an_error() {
+        let bytes = ppm_bytes(6, 5);
+        let img = decode_rgb(Path::new("a.ppm"), &bytes).expect("decodes");
+        assert_eq!((img.width, img.height), (6, 5));
+        assert_eq!(img.get(4, 3), Some([4, 3, 9]));
+        assert_eq!(&img.data[..], &bytes[bytes.len() - 6 * 5 * 3..]);
+        // Grey (P5) becomes R = G = B.
+        let mut pgm = b"P5\n2 1\n255\n".to_vec();
+        pgm.extend_from_slice(&[17, 200]);
+        let g = decode_rgb(Path::new("a.pgm"), &pgm).expect("decodes");
+        assert_eq!(g.get(1, 0), Some([200, 200, 200]));
+        let e = decode_rgb(Path::new("cut.ppm"), &bytes[..bytes.len() - 7]).expect_err("cut");
+        assert!(matches!(e, ImageIoError::Decode { .. }), "{e}");
+        assert!(e.to_string().contains("cut.ppm"));
     }
 
     #[test]

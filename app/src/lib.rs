@@ -5,7 +5,7 @@
 //! `sccn-synth`), pictures ([`draw`]), thread CPU time for the bench ([`cputime`]), the backend seam ([`backend`]) and, generic over it, the
 //! one-frame session ([`session`]) with its helper threads for the detections of a frame
 //! ([`instances`]), the placement of the threads that run frames ([`realtime`]), stream mode
-//! ([`stream`]) and the shared CLI subcommands ([`cli`]).
+//! ([`stream`], [`dirwatch`]) and the shared CLI subcommands ([`cli`]).
 #![deny(missing_docs)]
 
 /// `println!` that ignores write errors (a closed pipe, e.g. `sccn ... | head`, must not panic).
@@ -22,6 +22,7 @@ pub mod camera;
 pub mod cli;
 pub mod commands;
 pub mod cputime;
+pub mod dirwatch;
 pub mod draw;
 pub mod imageio;
 pub mod instances;

@@ -105,6 +105,10 @@ pub struct FrameReport {
     pub timings_ms: Vec<(String, f64)>,
     /// Wall time of the frame, ms.
     pub total_ms: f64,
+    /// Reading and decoding the image file, ms (not part of `total_ms`); set by `estimate`
+    /// and `stream`, absent where the frame came from memory.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub load_ms: Option<f64>,
 }
 
 fn box_xywh(b: &sccn_core::mask::ObjectBox) -> [u32; 4] {
@@ -610,6 +614,7 @@ impl<P: BackendProvider> Session<P> {
                 .map(|s| (s.name().to_string(), result.timings.get(*s) as f64 / 1e6))
                 .collect(),
             total_ms,
+            load_ms: None,
         }
     }
 }

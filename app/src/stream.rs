@@ -2,9 +2,10 @@
 //! robot process to consume.
 //!
 //! Sources:
-//! - `--dir DIR`: every `.png`/`.jpg`/`.jpeg` in DIR in name order; with `--follow` the directory
-//!   is then polled for new files (writers should write elsewhere and rename into DIR, so that
-//!   no half-written file is read).
+//! - `--dir DIR`: every `.png`/`.jpg`/`.jpeg`/`.ppm`/`.pgm` in DIR in name order (binary PPM is
+//!   the cheapest to read: no decoding); with `--follow` the directory is then watched for new
+//!   files ([`crate::dirwatch`]: inotify on Linux, else polling; writers should write elsewhere
+//!   and rename into DIR, so that no half-written file is read).
 //! - `--stdin`: one image path per line; an empty line or end of input ends the stream.
 //!
 //! Each line is the shared [`FrameReport`](crate::session::FrameReport) (its `backend` field
@@ -19,6 +20,7 @@ use std::time::Duration;
 
 use crate::backend::BackendProvider;
 use crate::camera::Camera;
+use crate::dirwatch::{DirWatch, WatchMode};
 use crate::imageio;
 use crate::session::Session;
 use anyhow::Context;
@@ -33,7 +35,7 @@ pub struct StreamArgs {
     /// Read the images of this directory, in name order.
     #[arg(long, value_name = "DIR")]
     pub dir: Option<PathBuf>,
-    /// With --dir: keep polling the directory for new images (until killed).
+    /// With --dir: keep watching the directory for new images (until killed).
     #[arg(long, requires = "dir")]
     pub follow: bool,
     /// With --dir: run only the newest of the images found at each look at the directory and
@@ -42,7 +44,11 @@ pub struct StreamArgs {
     /// instead of growing with a queue.
     #[arg(long, requires = "dir")]
     pub latest: bool,
-    /// Poll interval of --follow, ms.
+    /// How --follow waits for new images: notify (Linux inotify: as soon as an image is renamed
+    /// into the directory; the default) or poll (look every --poll-ms).
+    #[arg(long, value_enum, default_value_t = WatchMode::Notify)]
+    pub watch: WatchMode,
+    /// Poll interval of --follow, ms (with --watch notify: the longest wait between looks).
     #[arg(long, value_name = "MS", default_value_t = 20)]
     pub poll_ms: u64,
     /// Read image paths from stdin, one per line.
@@ -72,7 +78,7 @@ pub fn is_image_file(path: &Path) -> bool {
     path.extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase())
-        .is_some_and(|e| e == "png" || e == "jpg" || e == "jpeg")
+        .is_some_and(|e| matches!(e.as_str(), "png" | "jpg" | "jpeg" | "ppm" | "pgm"))
 }
 
 /// Image files of `dir` not in `seen`, in name order.
@@ -115,12 +121,19 @@ pub fn frame_line<P: BackendProvider>(
     objects: Option<&[u32]>,
 ) -> String {
     let name = image.display().to_string();
+    let t0 = std::time::Instant::now();
     let result = imageio::load_rgb(image)
         .map_err(anyhow::Error::from)
-        .and_then(|rgb| session.estimate(&rgb, camera, objects));
+        .and_then(|rgb| {
+            let load_ms = t0.elapsed().as_secs_f64() * 1e3;
+            session
+                .estimate(&rgb, camera, objects)
+                .map(|r| (r, load_ms))
+        });
     let line = match result {
-        Ok(mut report) => {
+        Ok((mut report, load_ms)) => {
             report.image = Some(name.clone());
+            report.load_ms = Some(load_ms);
             serde_json::to_string(&report).map_err(anyhow::Error::from)
         }
         Err(e) => Err(e),
@@ -175,6 +188,14 @@ where
         Ok(())
     };
     if let Some(dir) = &args.dir {
+        // Set up before the first look, so that no image renamed in after it is missed.
+        let mut watch = args.follow.then(|| DirWatch::new(dir, args.watch));
+        if let Some(w) = &watch
+            && args.watch == WatchMode::Notify
+            && !w.is_notified()
+        {
+            eprintln!("stream: no inotify watch on {}: polling", dir.display());
+        }
         let mut seen = BTreeSet::new();
         loop {
             let batch = new_images(dir, &seen)?;
@@ -198,8 +219,10 @@ where
             if !args.follow {
                 break;
             }
-            if batch.is_empty() {
-                std::thread::sleep(Duration::from_millis(args.poll_ms.max(1)));
+            if batch.is_empty()
+                && let Some(w) = watch.as_mut()
+            {
+                w.wait(Duration::from_millis(args.poll_ms.max(1)));
             }
         }
     } else {
@@ -236,6 +259,7 @@ mod tests {
         assert!(is_image_file(Path::new("a/000038.png")));
         assert!(is_image_file(Path::new("b.JPG")));
         assert!(is_image_file(Path::new("c.jpeg")));
+        assert!(is_image_file(Path::new("e.ppm")) && is_image_file(Path::new("f.PGM")));
         assert!(!is_image_file(Path::new("d.json")));
         assert!(!is_image_file(Path::new("png")));
     }

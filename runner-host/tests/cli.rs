@@ -997,6 +997,21 @@ fn stream_from_stdin_gives_estimates_poses_line_by_line() {
     let o = sccn_with_stdin(&placed, &format!("{FRAME}\n"));
     assert!(o.status.success(), "{:?}", text(&o));
     assert_eq!(json_lines(&o)[0]["objects"], estimated[0]["objects"]);
+
+    // The same pixels as a binary PPM (a camera's raw frame): the same poses, and a load time.
+    let rgb = image::open(root().join(FRAME)).unwrap().into_rgb8();
+    let ppm = tmp("stream").join("frame.ppm");
+    let mut bytes = format!("P6\n{} {}\n255\n", rgb.width(), rgb.height()).into_bytes();
+    bytes.extend_from_slice(rgb.as_raw());
+    std::fs::write(&ppm, bytes).unwrap();
+    let o = sccn_with_stdin(&args, &format!("{}\n", ppm.display()));
+    assert!(o.status.success(), "{:?}", text(&o));
+    let line = &json_lines(&o)[0];
+    assert_eq!(line["objects"], estimated[0]["objects"]);
+    assert!(
+        line["load_ms"].as_f64().is_some_and(|ms| ms >= 0.0),
+        "{line}"
+    );
 }
 
 /// `sccn stream --dir --latest`: of the images waiting, only the newest runs; the older ones are
@@ -1038,5 +1053,79 @@ fn stream_latest_runs_only_the_newest_waiting_image() {
         let (_, err) = text(&o);
         assert!(!o.status.success(), "{flag}");
         assert!(err.contains("use them with --dir"), "{flag}: {err}");
+    }
+}
+
+/// `sccn stream --dir --follow`: an image renamed into the directory after the stream is ready
+/// gets its line (with either way of waiting: inotify, and polling).
+#[test]
+fn stream_follow_runs_images_renamed_in_later() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    for watch in ["notify", "poll"] {
+        let base = tmp(&format!("follow-{watch}"));
+        let dir = base.join("frames");
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sccn"))
+            .args([
+                "stream",
+                "--model",
+                PACKAGE,
+                "--warm-up",
+                "0",
+                "--dir",
+                dir.to_str().unwrap(),
+                "--follow",
+                "--watch",
+                watch,
+            ])
+            .current_dir(root())
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("runs");
+        let stderr = child.stderr.take().expect("stderr");
+        let stdout = child.stdout.take().expect("stdout");
+        let (tx, rx) = std::sync::mpsc::channel::<(bool, String)>();
+        let tx_err = tx.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx_err.send((false, line));
+            }
+        });
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                let _ = tx.send((true, line));
+            }
+        });
+        let wait = std::time::Duration::from_secs(120);
+        let mut got = None;
+        let mut log = Vec::new();
+        // Ready first, then the image arrives.
+        while let Ok((is_out, line)) = rx.recv_timeout(wait) {
+            log.push(line.clone());
+            if !is_out && line.contains("stream: ready") {
+                let staged = base.join("a.png");
+                std::fs::copy(root().join(FRAME), &staged).unwrap();
+                std::fs::rename(&staged, dir.join("a.png")).unwrap();
+            }
+            if is_out {
+                got = Some(line);
+                break;
+            }
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        let line = got.unwrap_or_else(|| panic!("{watch}: no line: {log:?}"));
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert!(
+            v["image"].as_str().unwrap().ends_with("a.png"),
+            "{watch}: {line}"
+        );
+        assert!(
+            !v["objects"].as_array().unwrap().is_empty(),
+            "{watch}: {line}"
+        );
     }
 }
