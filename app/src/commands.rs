@@ -314,8 +314,6 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
-/// One bench worker's timed frames: total latency (ms), the worker thread's CPU time over the
-/// frame (ms, where the platform has a thread CPU clock) and the per-stage times of each.
 /// A timed frame as the bench records it.
 #[derive(Clone, Copy, Debug)]
 struct FrameRow {
@@ -332,6 +330,7 @@ struct FrameRow {
     /// Per-stage times.
     timings: sccn_core::estimator::StageTimings,
 }
+/// One bench worker's timed frames.
 type WorkerFrames = Vec<FrameRow>;
 
 /// Off-CPU time (wall - thread CPU, ms) from which a bench frame counts as preempted.
