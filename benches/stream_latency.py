@@ -3,9 +3,11 @@
 
 A writer thread plays a camera: every 1/RATE s it writes the image into a staging directory and
 renames it into the watched directory (what stream mode tells writers to do). A reader thread
-timestamps each JSON line the stream prints. Latency = line time - rename time: the stream's
-wait for the directory (inotify or polling), the frame's load and pipeline, and the write of the
-line. Prints one table row per run; run it with `--watch notify` and `--watch poll` to compare.
+timestamps each JSON line the stream prints. Latency = line time - the time the writer began to
+hand the frame on: the file's write and rename, the stream's wait for the directory (inotify or
+polling), the frame's load and pipeline, and the write of the line. Prints one table row per run; run it with `--watch notify` and `--watch poll` to compare.
+With `--pipe` (a .ppm image) the frames go to the stream's stdin instead (`--ppm-stdin`, no
+files): the frame's trip through the pipe replaces the file's write, rename and wait.
 
     python3 benches/stream_latency.py --sccn target/release/sccn --model models/lmo \
         --image fixtures/lmo-sample/rgb/000038.png --camera fixtures/lmo-sample/camera.json \
@@ -45,6 +47,8 @@ def main():
     p.add_argument("--watch", choices=["notify", "poll"], default="notify")
     p.add_argument("--poll-ms", type=int, default=20)
     p.add_argument("--ready-timeout", type=float, default=120.0, help="s to wait for `ready`")
+    p.add_argument("--pipe", action="store_true",
+                   help="write the frames to the stream's stdin (--ppm-stdin; a .ppm --image)")
     p.add_argument("extra", nargs="*", help="more `sccn stream` arguments (after --)")
     a = p.parse_args()
     if a.frames < 1 or not a.rate > 0:
@@ -58,13 +62,19 @@ def main():
     staging = os.path.join(root, "staging")
     os.makedirs(watched)
     os.makedirs(staging)
-    cmd = [a.sccn, "--threads", "1", "stream", "--model", a.model, "--dir", watched, "--follow",
-           "--watch", a.watch, "--poll-ms", str(a.poll_ms), "--warm-up", "5"]
+    if a.pipe and ext.lower() != ".ppm":
+        sys.exit("--pipe writes PPM frames: give a .ppm --image")
+    if a.pipe:
+        cmd = [a.sccn, "--threads", "1", "stream", "--model", a.model, "--ppm-stdin",
+               "--warm-up", "5"]
+    else:
+        cmd = [a.sccn, "--threads", "1", "stream", "--model", a.model, "--dir", watched,
+               "--follow", "--watch", a.watch, "--poll-ms", str(a.poll_ms), "--warm-up", "5"]
     if a.camera:
         cmd += ["--camera", a.camera]
     cmd += a.extra
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            bufsize=1)
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE if a.pipe else subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
     ready = threading.Event()
     errors = []
 
@@ -101,12 +111,19 @@ def main():
             now = time.monotonic()
             if release > now:
                 time.sleep(release - now)
+            # The frame is in the camera's memory now: the clock starts before it is handed on.
+            t_in = time.monotonic()
+            if a.pipe:
+                proc.stdin.buffer.write(data)
+                proc.stdin.buffer.flush()
+                renamed[f"stdin:{i}"] = t_in
+                continue
             name = f"{i:06d}{ext}"
             tmp = os.path.join(staging, name)
             with open(tmp, "wb") as f:
                 f.write(data)
             os.rename(tmp, os.path.join(watched, name))
-            renamed[name] = time.monotonic()
+            renamed[name] = t_in
         done.wait(10.0)
     finally:
         proc.terminate()
@@ -139,7 +156,7 @@ def main():
     print("|---|---|---|---|---|---|---|---|")
     p50 = percentile(lat, 0.5)
     s50 = statistics.median(service) if service else float("nan")
-    print(f"| {ext.lstrip('.')} | {a.watch} | {extra} | {len(lat)} / {skipped} / {failed} / {missing} | "
+    print(f"| {ext.lstrip('.')} | {'stdin pipe' if a.pipe else a.watch} | {extra} | {len(lat)} / {skipped} / {failed} / {missing} | "
           f"{p50:.2f} / {percentile(lat, 0.99):.2f} / {lat[-1] if lat else float('nan'):.2f} | "
           f"{(lat[-1] / p50) if lat else float('nan'):.2f} | {s50:.2f} | {p50 - s50:.2f} |")
     if missing or failed:

@@ -107,8 +107,8 @@ impl RgbImage {
     }
 }
 
-/// Reads a PNG or JPEG (format from the content) as packed RGB8; grey, alpha and 16-bit images
-/// are converted.
+/// Reads a PNG, JPEG or PPM / PGM (format from the content) as packed RGB8; grey, alpha and
+/// 16-bit images are converted.
 pub fn load_rgb(path: &Path) -> Result<RgbImage, ImageIoError> {
     let bytes = std::fs::read(path).map_err(|source| ImageIoError::Io {
         path: path.to_path_buf(),
@@ -144,6 +144,134 @@ pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageIoError> {
         height: h as usize,
         data: rgb.into_raw(),
     })
+}
+
+/// Largest side of a frame in a PNM stream, px (a bad header must not ask for gigabytes).
+pub const PNM_STREAM_MAX_SIDE: usize = 16384;
+
+/// Why a frame of a PNM stream ([`read_pnm_frame`]) could not be read. The stream cannot be
+/// resynchronised after any of these (the next frame's start is unknown).
+#[derive(Debug, thiserror::Error)]
+pub enum PnmStreamError {
+    /// Reading the stream failed.
+    #[error("cannot read the frame stream: {0}")]
+    Io(#[from] std::io::Error),
+    /// The header is not a binary PPM / PGM one that sccn reads.
+    #[error("bad PNM frame header: {0}")]
+    Header(String),
+    /// The stream ended inside a frame.
+    #[error("the frame stream ended inside a frame ({got} of {expected} bytes)")]
+    Truncated {
+        /// Bytes of pixel data the header announced.
+        expected: usize,
+        /// Bytes there were.
+        got: usize,
+    },
+}
+
+/// Reads the next frame of a stream of binary PNM images written one after another (P6 RGB or
+/// P5 grey, maxval 255, as `ffmpeg -f image2pipe -vcodec ppm -` writes them) as packed RGB8.
+/// `Ok(None)` at the end of the stream before a frame starts (whitespace before it is skipped).
+pub fn read_pnm_frame<R: std::io::BufRead>(r: &mut R) -> Result<Option<RgbImage>, PnmStreamError> {
+    // Skip whitespace between frames; end of input here is the stream's end.
+    let first = loop {
+        let buf = r.fill_buf()?;
+        let Some(&b) = buf.first() else {
+            return Ok(None);
+        };
+        r.consume(1);
+        if !b.is_ascii_whitespace() {
+            break b;
+        }
+    };
+    let mut second = [0u8; 1];
+    r.read_exact(&mut second).map_err(|_| {
+        PnmStreamError::Header(String::from("the stream ended in the magic number"))
+    })?;
+    let channels = match &[first, second[0]] {
+        b"P6" => 3,
+        b"P5" => 1,
+        m => {
+            return Err(PnmStreamError::Header(format!(
+                "magic {:?} (binary PPM P6 or PGM P5 expected)",
+                String::from_utf8_lossy(m)
+            )));
+        }
+    };
+    let width = pnm_header_number(r, "width")?;
+    let height = pnm_header_number(r, "height")?;
+    let maxval = pnm_header_number(r, "maxval")?;
+    if maxval != 255 {
+        return Err(PnmStreamError::Header(format!(
+            "maxval {maxval} (only 255, 8-bit)"
+        )));
+    }
+    if width == 0 || height == 0 || width > PNM_STREAM_MAX_SIDE || height > PNM_STREAM_MAX_SIDE {
+        return Err(PnmStreamError::Header(format!(
+            "size {width}x{height} (1 to {PNM_STREAM_MAX_SIDE} px a side)"
+        )));
+    }
+    let expected = width * height * channels;
+    let mut pixels = vec![0u8; expected];
+    let mut got = 0;
+    while got < expected {
+        match r.read(&mut pixels[got..]) {
+            Ok(0) => return Err(PnmStreamError::Truncated { expected, got }),
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(PnmStreamError::Io(e)),
+        }
+    }
+    let data = if channels == 3 {
+        pixels
+    } else {
+        pixels.iter().flat_map(|&g| [g, g, g]).collect()
+    };
+    Ok(Some(RgbImage {
+        width,
+        height,
+        data,
+    }))
+}
+
+/// One decimal header field of a PNM header: whitespace and `#` comments before it, one
+/// whitespace byte after it (after maxval that byte is the last of the header).
+fn pnm_header_number<R: std::io::BufRead>(r: &mut R, what: &str) -> Result<usize, PnmStreamError> {
+    let ended = || PnmStreamError::Header(format!("the stream ended before the {what}"));
+    let mut byte = [0u8; 1];
+    let mut next = |r: &mut R| -> Result<u8, PnmStreamError> {
+        r.read_exact(&mut byte).map_err(|_| ended())?;
+        Ok(byte[0])
+    };
+    let mut b = next(r)?;
+    loop {
+        if b == b'#' {
+            while b != b'\n' {
+                b = next(r)?;
+            }
+        } else if !b.is_ascii_whitespace() {
+            break;
+        }
+        b = next(r)?;
+    }
+    let mut value: usize = 0;
+    let mut digits = 0;
+    while b.is_ascii_digit() {
+        value = value
+            .checked_mul(10)
+            .and_then(|v| v.checked_add(usize::from(b - b'0')))
+            .filter(|&v| v <= 1 << 20)
+            .ok_or_else(|| PnmStreamError::Header(format!("{what} too large")))?;
+        digits += 1;
+        b = next(r)?;
+    }
+    if digits == 0 || !b.is_ascii_whitespace() {
+        return Err(PnmStreamError::Header(format!(
+            "{what}: byte {:?} where a number was expected",
+            char::from(b)
+        )));
+    }
+    Ok(value)
 }
 
 /// Writes a packed 8-bit PNG with 1 (grey) or 3 (RGB) channels.
@@ -257,6 +385,51 @@ mod tests {
         let e = decode_rgb(Path::new("cut.ppm"), &bytes[..bytes.len() - 7]).expect_err("cut");
         assert!(matches!(e, ImageIoError::Decode { .. }), "{e}");
         assert!(e.to_string().contains("cut.ppm"));
+    }
+
+    #[test]
+    fn a_pnm_stream_gives_its_frames_then_ends() {
+        let mut bytes = ppm_bytes(3, 2);
+        // A second frame: grey, with a comment, after a newline.
+        bytes.extend_from_slice(b"\nP5 # the camera's comment\n2\n1 255\n");
+        bytes.extend_from_slice(&[10, 250]);
+        let mut r = std::io::Cursor::new(bytes);
+        let a = read_pnm_frame(&mut r).expect("reads").expect("frame 1");
+        assert_eq!((a.width, a.height), (3, 2));
+        assert_eq!(a.get(2, 1), Some([2, 1, 9]));
+        let b = read_pnm_frame(&mut r).expect("reads").expect("frame 2");
+        assert_eq!(b.data, vec![10, 10, 10, 250, 250, 250]);
+        assert!(read_pnm_frame(&mut r).expect("clean end").is_none());
+        assert!(
+            read_pnm_frame(&mut std::io::Cursor::new(b" \n"))
+                .expect("clean end")
+                .is_none()
+        );
+    }
+
+    #[test]
+    fn a_bad_or_cut_pnm_stream_is_a_typed_error() {
+        let full = ppm_bytes(4, 4);
+        let cut = &full[..full.len() - 5];
+        match read_pnm_frame(&mut std::io::Cursor::new(cut)) {
+            Err(PnmStreamError::Truncated { expected, got }) => {
+                assert_eq!((expected, got), (48, 43));
+            }
+            other => panic!("{other:?}"),
+        }
+        for (bytes, says) in [
+            (&b"P3\n1 1\n255\n"[..], "magic"),
+            (&b"P6\n1 1\n65535\n"[..], "maxval 65535"),
+            (&b"P6\n0 4\n255\n"[..], "size 0x4"),
+            (&b"P6\n99999 99999\n255\n"[..], "size 99999x99999"),
+            (&b"P6\n12x 4\n255\n"[..], "width: byte 'x'"),
+            (&b"P6\n12 "[..], "ended before the height"),
+            (&b"P"[..], "magic number"),
+        ] {
+            let e = read_pnm_frame(&mut std::io::Cursor::new(bytes)).expect_err("bad");
+            assert!(matches!(e, PnmStreamError::Header(_)), "{e}");
+            assert!(e.to_string().contains(says), "{says}: {e}");
+        }
     }
 
     #[test]

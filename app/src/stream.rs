@@ -7,6 +7,8 @@
 //!   files ([`crate::dirwatch`]: inotify on Linux, else polling; writers should write elsewhere
 //!   and rename into DIR, so that no half-written file is read).
 //! - `--stdin`: one image path per line; an empty line or end of input ends the stream.
+//! - `--ppm-stdin`: the frames themselves on stdin, binary PPM / PGM one after another
+//!   ([`imageio::read_pnm_frame`]), e.g. from `ffmpeg -f image2pipe -vcodec ppm -`.
 //!
 //! Each line is the shared [`FrameReport`](crate::session::FrameReport) (its `backend` field
 //! says which execution provider ran each net), `{"image": ..., "error": ...}` for a frame
@@ -27,7 +29,11 @@ use anyhow::Context;
 
 /// `stream` arguments.
 #[derive(clap::Args, Debug, Clone)]
-#[command(group(clap::ArgGroup::new("source").required(true).args(["dir", "stdin"])))]
+#[command(group(
+    clap::ArgGroup::new("source")
+        .required(true)
+        .args(["dir", "stdin", "ppm_stdin"])
+))]
 pub struct StreamArgs {
     /// Model package directory (holds manifest.json).
     #[arg(long, value_name = "DIR")]
@@ -54,6 +60,13 @@ pub struct StreamArgs {
     /// Read image paths from stdin, one per line.
     #[arg(long)]
     pub stdin: bool,
+    /// Read the frames themselves from stdin: binary PPM / PGM images (P6 / P5, 8-bit) one
+    /// after another, as `ffmpeg -f image2pipe -vcodec ppm -` or a camera process writes them
+    /// (no files, no decoding). Lines name the frames `stdin:0`, `stdin:1`, ...; the end of
+    /// input ends the stream; a bad or cut frame is an error line, then the end (the next
+    /// frame's start is unknown).
+    #[arg(long)]
+    pub ppm_stdin: bool,
     /// Camera: BOP camera.json or a file with cam_K (default: LM-O's Kinect intrinsics).
     #[arg(long, value_name = "FILE")]
     pub camera: Option<PathBuf>,
@@ -120,16 +133,32 @@ pub fn frame_line<P: BackendProvider>(
     camera: &Camera,
     objects: Option<&[u32]>,
 ) -> String {
-    let name = image.display().to_string();
     let t0 = std::time::Instant::now();
-    let result = imageio::load_rgb(image)
-        .map_err(anyhow::Error::from)
-        .and_then(|rgb| {
-            let load_ms = t0.elapsed().as_secs_f64() * 1e3;
-            session
-                .estimate(&rgb, camera, objects)
-                .map(|r| (r, load_ms))
-        });
+    let loaded = imageio::load_rgb(image)
+        .map(|rgb| (rgb, t0.elapsed().as_secs_f64() * 1e3))
+        .map_err(anyhow::Error::from);
+    line_for(
+        session,
+        image.display().to_string(),
+        loaded,
+        camera,
+        objects,
+    )
+}
+
+/// One JSON line for a frame named `name` that was read (with its load time, ms) or not.
+fn line_for<P: BackendProvider>(
+    session: &mut Session<P>,
+    name: String,
+    loaded: anyhow::Result<(imageio::RgbImage, f64)>,
+    camera: &Camera,
+    objects: Option<&[u32]>,
+) -> String {
+    let result = loaded.and_then(|(rgb, load_ms)| {
+        session
+            .estimate(&rgb, camera, objects)
+            .map(|r| (r, load_ms))
+    });
     let line = match result {
         Ok((mut report, load_ms)) => {
             report.image = Some(name.clone());
@@ -223,6 +252,30 @@ where
                 && let Some(w) = watch.as_mut()
             {
                 w.wait(Duration::from_millis(args.poll_ms.max(1)));
+            }
+        }
+    } else if args.ppm_stdin {
+        let stdin = std::io::stdin();
+        let mut input = stdin.lock();
+        loop {
+            // The clock starts when the frame's first bytes are there, not while waiting for
+            // the camera (an error here is met again, and reported, by the read).
+            let _ = input.fill_buf();
+            let t0 = std::time::Instant::now();
+            let name = format!("stdin:{frames}");
+            let loaded = match imageio::read_pnm_frame(&mut input) {
+                Ok(None) => break,
+                Ok(Some(rgb)) => Ok((rgb, t0.elapsed().as_secs_f64() * 1e3)),
+                Err(e) => Err(e),
+            };
+            let stop = loaded.is_err();
+            let loaded = loaded.map_err(anyhow::Error::from);
+            let line = line_for(&mut session, name, loaded, &camera, objects);
+            writeln!(out, "{line}").context("writing to stdout")?;
+            out.flush().context("writing to stdout")?;
+            frames += 1;
+            if stop {
+                break;
             }
         }
     } else {

@@ -914,6 +914,12 @@ fn bench_at_a_rate_releases_frames_like_a_camera() {
 
 /// `sccn` with `input` on its stdin.
 fn sccn_with_stdin(args: &[&str], input: &str) -> Output {
+    sccn_with_stdin_bytes(args, input.as_bytes())
+}
+
+/// `sccn` with `input` on its stdin (written from another thread, so that a child that writes
+/// a lot before reading all of it cannot deadlock the test).
+fn sccn_with_stdin_bytes(args: &[&str], input: &[u8]) -> Output {
     use std::io::Write as _;
     use std::process::Stdio;
     let mut child = Command::new(env!("CARGO_BIN_EXE_sccn"))
@@ -924,13 +930,15 @@ fn sccn_with_stdin(args: &[&str], input: &str) -> Output {
         .stderr(Stdio::piped())
         .spawn()
         .expect("runs");
-    child
-        .stdin
-        .take()
-        .expect("stdin")
-        .write_all(input.as_bytes())
-        .expect("writes stdin");
-    child.wait_with_output().expect("runs")
+    let mut stdin = child.stdin.take().expect("stdin");
+    let input = input.to_vec();
+    // A child that stops reading early (an error) closes the pipe: the write error is expected.
+    let writer = std::thread::spawn(move || {
+        let _ = stdin.write_all(&input);
+    });
+    let out = child.wait_with_output().expect("runs");
+    let _ = writer.join();
+    out
 }
 
 fn json_lines(o: &Output) -> Vec<serde_json::Value> {
@@ -1011,6 +1019,49 @@ fn stream_from_stdin_gives_estimates_poses_line_by_line() {
     assert!(
         line["load_ms"].as_f64().is_some_and(|ms| ms >= 0.0),
         "{line}"
+    );
+
+    // The frames themselves on stdin (--ppm-stdin): two whole frames, then a cut one.
+    let frame = std::fs::read(&ppm).unwrap();
+    let mut piped = frame.clone();
+    piped.extend_from_slice(&frame);
+    piped.extend_from_slice(&frame[..frame.len() / 2]);
+    let o = sccn_with_stdin_bytes(
+        &[
+            "--threads",
+            "1",
+            "stream",
+            "--model",
+            PACKAGE,
+            "--ppm-stdin",
+        ],
+        &piped,
+    );
+    let (_, err) = text(&o);
+    assert!(o.status.success(), "{err}");
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    for (i, line) in lines[..2].iter().enumerate() {
+        assert_eq!(line["image"], format!("stdin:{i}"));
+        assert_eq!(line["objects"], estimated[0]["objects"]);
+    }
+    assert_eq!(lines[2]["image"], "stdin:2");
+    assert!(
+        lines[2]["error"]
+            .as_str()
+            .unwrap()
+            .contains("ended inside a frame"),
+        "{}",
+        lines[2]
+    );
+    // Not a PNM stream at all: one error line, then the end.
+    let o = sccn_with_stdin(&["stream", "--model", PACKAGE, "--ppm-stdin"], "hello\n");
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 1);
+    assert!(
+        lines[0]["error"].as_str().unwrap().contains("magic"),
+        "{}",
+        lines[0]
     );
 }
 
