@@ -44,11 +44,12 @@ pub struct StreamArgs {
     /// With --dir: keep watching the directory for new images (until killed).
     #[arg(long, requires = "dir")]
     pub follow: bool,
-    /// With --dir: run only the newest of the images found at each look at the directory and
+    /// With --dir or --ppm-stdin: run only the newest of the frames waiting (the images found
+    /// at each look at the directory; the frames read from the pipe while the last one ran) and
     /// report the older ones as skipped (`{"image": ..., "skipped": ...}`), so that a stream
     /// slower than its camera always works on the freshest frame and its latency stays bounded
     /// instead of growing with a queue.
-    #[arg(long, requires = "dir")]
+    #[arg(long)]
     pub latest: bool,
     /// How --follow waits for new images: notify (Linux inotify: as soon as an image is renamed
     /// into the directory; the default) or poll (look every --poll-ms).
@@ -174,12 +175,93 @@ fn line_for<P: BackendProvider>(
 }
 
 /// The line of a frame passed over for a newer one (`--latest`).
-pub fn skipped_line(image: &Path) -> String {
+pub fn skipped_line(image: &str) -> String {
     serde_json::json!({
-        "image": image.display().to_string(),
+        "image": image,
         "skipped": "a newer image was waiting",
     })
     .to_string()
+}
+
+/// A frame read by a [`PnmMailbox`]'s reader: its index in the stream and the frame with its
+/// read time (ms), or why it could not be read (the stream's end then).
+type MailedFrame = (
+    usize,
+    Result<(imageio::RgbImage, f64), imageio::PnmStreamError>,
+);
+
+#[derive(Default)]
+struct MailState {
+    newest: Option<MailedFrame>,
+    /// Indices of frames replaced by newer ones before they were taken.
+    skipped: Vec<usize>,
+    ended: bool,
+}
+
+/// The newest frame of a PNM stream, read by a thread of its own (`stream --ppm-stdin
+/// --latest`): a frame that arrives while the last one runs replaces the one waiting.
+pub struct PnmMailbox {
+    state: std::sync::Mutex<MailState>,
+    changed: std::sync::Condvar,
+}
+
+impl PnmMailbox {
+    /// Starts the reader thread on `input`; it stops at the end of the input or at the first
+    /// bad frame (which is mailed as an error).
+    pub fn spawn<R: BufRead + Send + 'static>(mut input: R) -> std::sync::Arc<Self> {
+        let mailbox = std::sync::Arc::new(Self {
+            state: std::sync::Mutex::new(MailState::default()),
+            changed: std::sync::Condvar::new(),
+        });
+        let mb = std::sync::Arc::clone(&mailbox);
+        std::thread::spawn(move || {
+            let mut index = 0;
+            loop {
+                // The read time starts with the frame's first bytes, not the wait for them.
+                let _ = input.fill_buf();
+                let t0 = std::time::Instant::now();
+                let read = imageio::read_pnm_frame(&mut input);
+                let mut st = mb.state.lock().unwrap_or_else(|p| p.into_inner());
+                let stop = match read {
+                    Ok(None) => true,
+                    Ok(Some(rgb)) => {
+                        let frame = (index, Ok((rgb, t0.elapsed().as_secs_f64() * 1e3)));
+                        if let Some((old, _)) = st.newest.replace(frame) {
+                            st.skipped.push(old);
+                        }
+                        false
+                    }
+                    Err(e) => {
+                        if let Some((old, _)) = st.newest.replace((index, Err(e))) {
+                            st.skipped.push(old);
+                        }
+                        true
+                    }
+                };
+                st.ended = stop;
+                drop(st);
+                mb.changed.notify_all();
+                if stop {
+                    return;
+                }
+                index += 1;
+            }
+        });
+        mailbox
+    }
+
+    /// Waits for news: the frames skipped since the last take (in stream order) and the newest
+    /// frame, if one is waiting; `None` once the stream has ended and everything was taken.
+    pub fn take(&self) -> Option<(Vec<usize>, Option<MailedFrame>)> {
+        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        while st.newest.is_none() && st.skipped.is_empty() && !st.ended {
+            st = self.changed.wait(st).unwrap_or_else(|p| p.into_inner());
+        }
+        if st.newest.is_none() && st.skipped.is_empty() {
+            return None;
+        }
+        Some((std::mem::take(&mut st.skipped), st.newest.take()))
+    }
 }
 
 /// Runs the stream: opens the package, warms up, then writes one line per frame to `out`.
@@ -190,8 +272,11 @@ where
     P::Net: Send + 'static,
 {
     // clap's `requires` does not hold these flags to --dir (they default to false), so here.
-    if args.dir.is_none() && (args.follow || args.latest) {
-        anyhow::bail!("--follow and --latest watch a directory: use them with --dir");
+    if args.dir.is_none() && args.follow {
+        anyhow::bail!("--follow watches a directory: use it with --dir");
+    }
+    if args.dir.is_none() && !args.ppm_stdin && args.latest {
+        anyhow::bail!("--latest picks the newest waiting frame: use it with --dir or --ppm-stdin");
     }
     let camera = match &args.camera {
         Some(p) => Camera::from_file(p)?,
@@ -237,7 +322,8 @@ where
             };
             for (k, image) in batch.iter().enumerate() {
                 if k < first_run {
-                    writeln!(out, "{}", skipped_line(image)).context("writing to stdout")?;
+                    writeln!(out, "{}", skipped_line(&image.display().to_string()))
+                        .context("writing to stdout")?;
                 } else {
                     emit(&mut session, image, out)?;
                 }
@@ -253,6 +339,30 @@ where
             {
                 w.wait(Duration::from_millis(args.poll_ms.max(1)));
             }
+        }
+    } else if args.ppm_stdin && args.latest {
+        // A reader thread keeps only the newest frame; this thread runs whatever is newest
+        // when it is free. The reader is left running if this loop ends early (stdin cannot be
+        // interrupted); it ends with the input.
+        let input = std::io::BufReader::with_capacity(1 << 20, std::io::stdin());
+        let mailbox = PnmMailbox::spawn(input);
+        while let Some((skipped, newest)) = mailbox.take() {
+            for i in skipped {
+                writeln!(out, "{}", skipped_line(&format!("stdin:{i}")))
+                    .context("writing to stdout")?;
+                frames += 1;
+            }
+            if let Some((i, loaded)) = newest {
+                let stop = loaded.is_err();
+                let loaded = loaded.map_err(anyhow::Error::from);
+                let line = line_for(&mut session, format!("stdin:{i}"), loaded, &camera, objects);
+                writeln!(out, "{line}").context("writing to stdout")?;
+                frames += 1;
+                if stop {
+                    break;
+                }
+            }
+            out.flush().context("writing to stdout")?;
         }
     } else if args.ppm_stdin {
         let stdin = std::io::stdin();
@@ -305,6 +415,52 @@ mod tests {
         assert_eq!(error_text(&e), "cannot read a.png: no such file");
         let e = anyhow::anyhow!("inner").context("outer");
         assert_eq!(error_text(&e), "outer: inner");
+    }
+
+    fn ppm(v: u8) -> Vec<u8> {
+        let mut b = b"P6\n2 1\n255\n".to_vec();
+        b.extend_from_slice(&[v; 6]);
+        b
+    }
+
+    #[test]
+    fn the_mailbox_keeps_the_newest_frame_and_counts_the_ones_it_replaced() {
+        let mut bytes = Vec::new();
+        for v in 0..4 {
+            bytes.extend_from_slice(&ppm(v));
+        }
+        let mailbox = PnmMailbox::spawn(std::io::Cursor::new(bytes));
+        // Wait until the reader has read everything (the stream ends after frame 3).
+        let ended = std::time::Instant::now();
+        while !mailbox.state.lock().unwrap().ended {
+            assert!(ended.elapsed().as_secs() < 60, "the reader never ended");
+            std::thread::yield_now();
+        }
+        let (skipped, newest) = mailbox.take().expect("news");
+        assert_eq!(skipped, vec![0, 1, 2]);
+        let (i, frame) = newest.expect("the newest frame");
+        assert_eq!(i, 3);
+        assert_eq!(frame.expect("read").0.data, vec![3; 6]);
+        assert!(mailbox.take().is_none(), "the end");
+    }
+
+    #[test]
+    fn the_mailbox_mails_a_cut_frame_as_an_error_and_ends() {
+        let mut bytes = ppm(7);
+        bytes.extend_from_slice(&ppm(8)[..10]);
+        let mailbox = PnmMailbox::spawn(std::io::Cursor::new(bytes));
+        let mut seen = Vec::new();
+        while let Some((skipped, newest)) = mailbox.take() {
+            seen.extend(skipped.into_iter().map(|i| (i, "skipped")));
+            if let Some((i, f)) = newest {
+                seen.push((i, if f.is_ok() { "frame" } else { "error" }));
+            }
+        }
+        // Frame 0 is run or skipped (the reader may be faster than this thread); frame 1, the
+        // cut one, is always reported, as an error, last.
+        assert_eq!(seen.len(), 2, "{seen:?}");
+        assert_eq!(seen[0].0, 0);
+        assert_eq!(seen[1], (1, "error"));
     }
 
     #[test]

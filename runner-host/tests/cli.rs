@@ -1054,6 +1054,36 @@ fn stream_from_stdin_gives_estimates_poses_line_by_line() {
         "{}",
         lines[2]
     );
+    // --latest on the pipe: frames 0..5 in stream order, each run or skipped, the newest (5)
+    // always run; which of the others are skipped depends on how fast the frames come.
+    let mut six = Vec::new();
+    for _ in 0..6 {
+        six.extend_from_slice(&frame);
+    }
+    let o = sccn_with_stdin_bytes(
+        &[
+            "--threads",
+            "1",
+            "stream",
+            "--model",
+            PACKAGE,
+            "--ppm-stdin",
+            "--latest",
+        ],
+        &six,
+    );
+    assert!(o.status.success(), "{:?}", text(&o));
+    let lines = json_lines(&o);
+    assert_eq!(lines.len(), 6, "{lines:?}");
+    for (i, line) in lines.iter().enumerate() {
+        assert_eq!(line["image"], format!("stdin:{i}"));
+        if line.get("skipped").is_some() {
+            assert!(i < 5, "the newest frame is never skipped");
+            assert!(line.get("objects").is_none());
+        } else {
+            assert_eq!(line["objects"], estimated[0]["objects"], "{line}");
+        }
+    }
     // Not a PNM stream at all: one error line, then the end.
     let o = sccn_with_stdin(&["stream", "--model", PACKAGE, "--ppm-stdin"], "hello\n");
     let lines = json_lines(&o);
@@ -1103,7 +1133,7 @@ fn stream_latest_runs_only_the_newest_waiting_image() {
         let o = sccn_with_stdin(&["stream", "--model", PACKAGE, "--stdin", flag], "");
         let (_, err) = text(&o);
         assert!(!o.status.success(), "{flag}");
-        assert!(err.contains("use them with --dir"), "{flag}: {err}");
+        assert!(err.contains("with --dir"), "{flag}: {err}");
     }
 }
 

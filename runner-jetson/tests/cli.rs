@@ -299,6 +299,6 @@ fn stream_latest_runs_the_newest_image_and_reports_the_older_ones_skipped() {
         let out = sccn_jetson(&["stream", "--model", PACKAGE, "--stdin", flag], Some(""));
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{flag}");
-        assert!(stderr.contains("use them with --dir"), "{flag}: {stderr}");
+        assert!(stderr.contains("with --dir"), "{flag}: {stderr}");
     }
 }
