@@ -169,21 +169,17 @@ fn stream_from_stdin_writes_one_line_per_frame() {
     assert_eq!(lines[0]["objects"], lines[2]["objects"]);
 
     // The frame's detections (4 of the test package's ape on the sample) on two instance threads,
-    // each with its own ORT session: the same poses as on one.
-    let out = stream_stdin(
-        &["--warm-up", "0", "--instance-threads", "2"],
-        &format!("{IMAGE}\n"),
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let two: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
-    assert_eq!(two["objects"], lines[0]["objects"]);
-
-    // The frame thread and its instance thread pinned to one CPU (Linux): the same poses.
+    // each with its own ORT session, and then with both threads pinned to one CPU (Linux): the
+    // same poses as on one.
+    let one_frame = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec!["--warm-up", "0", "--instance-threads", "2"];
+        args.extend_from_slice(extra);
+        let out = stream_stdin(&args, &format!("{IMAGE}\n"));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{extra:?}: {stderr}");
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap()
+    };
+    assert_eq!(one_frame(&[])["objects"], lines[0]["objects"]);
     if cfg!(target_os = "linux") {
         let status = std::fs::read_to_string("/proc/self/status").unwrap();
         let cpu: String = status
@@ -194,25 +190,10 @@ fn stream_from_stdin_writes_one_line_per_frame() {
             .chars()
             .take_while(char::is_ascii_digit)
             .collect();
-        let out = stream_stdin(
-            &[
-                "--warm-up",
-                "0",
-                "--instance-threads",
-                "2",
-                "--pin-cpus",
-                &cpu,
-            ],
-            &format!("{IMAGE}\n"),
+        assert_eq!(
+            one_frame(&["--pin-cpus", &cpu])["objects"],
+            lines[0]["objects"]
         );
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let pinned: serde_json::Value =
-            serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
-        assert_eq!(pinned["objects"], lines[0]["objects"]);
     }
 }
 
