@@ -21,6 +21,8 @@ pub struct ThreadPlacement {
     /// Pin the threads that run frames to these CPUs (comma-separated CPU numbers, as in
     /// `taskset -c`), in the order the threads start: a worker's frame thread, then its
     /// instance threads, then the next worker's; the list repeats when there are more threads.
+    /// A backend's own worker threads (tract's `--threads` > 1, ONNX Runtime's `--threads`) are
+    /// started with the nets, before placement, and are not placed: use one net thread with it.
     #[arg(long, value_name = "CPUS", value_delimiter = ',', num_args = 1..)]
     pub pin_cpus: Option<Vec<usize>>,
     /// Run those threads under `SCHED_FIFO` at this priority (1-99): no ordinary thread takes
