@@ -212,15 +212,16 @@ pub fn read_pnm_frame<R: std::io::BufRead>(r: &mut R) -> Result<Option<RgbImage>
         )));
     }
     let expected = width * height * channels;
-    let mut pixels = vec![0u8; expected];
-    let mut got = 0;
-    while got < expected {
-        match r.read(&mut pixels[got..]) {
-            Ok(0) => return Err(PnmStreamError::Truncated { expected, got }),
-            Ok(n) => got += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(PnmStreamError::Io(e)),
-        }
+    // Grown as the bytes come (up to a 640 x 480 RGB frame reserved at once), so that a
+    // corrupt header announcing a huge frame costs no more memory than the bytes really sent.
+    let mut pixels = Vec::with_capacity(expected.min(640 * 480 * 3));
+    let mut limited = std::io::Read::take(&mut *r, expected as u64);
+    std::io::Read::read_to_end(&mut limited, &mut pixels)?;
+    if pixels.len() < expected {
+        return Err(PnmStreamError::Truncated {
+            expected,
+            got: pixels.len(),
+        });
     }
     let data = if channels == 3 {
         pixels
@@ -429,6 +430,40 @@ mod tests {
             let e = read_pnm_frame(&mut std::io::Cursor::new(bytes)).expect_err("bad");
             assert!(matches!(e, PnmStreamError::Header(_)), "{e}");
             assert!(e.to_string().contains(says), "{says}: {e}");
+        }
+    }
+
+    #[test]
+    fn no_byte_string_makes_the_pnm_stream_reader_panic() {
+        // Every cut of a valid stream, and 2000 random mutations of it: each read ends in a
+        // frame, the stream's end or a typed error (a panic fails the test).
+        let mut base = ppm_bytes(5, 3);
+        base.extend_from_slice(b"P5\n# c\n4 2\n255\n");
+        base.extend_from_slice(&[1; 8]);
+        let drain = |bytes: &[u8]| {
+            let mut r = std::io::Cursor::new(bytes);
+            for _ in 0..bytes.len() + 1 {
+                match read_pnm_frame(&mut r) {
+                    Ok(Some(img)) => assert_eq!(img.data.len(), img.width * img.height * 3),
+                    Ok(None) | Err(_) => return,
+                }
+            }
+            panic!("the reader did not advance");
+        };
+        for cut in 0..=base.len() {
+            drain(&base[..cut]);
+        }
+        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+        for _ in 0..2000 {
+            let mut bytes = base.clone();
+            for _ in 0..3 {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                let at = (x % bytes.len() as u64) as usize;
+                bytes[at] = (x >> 32) as u8;
+            }
+            drain(&bytes);
         }
     }
 
