@@ -15,7 +15,7 @@
 use std::fmt;
 
 /// Where and how the threads that run frames are scheduled (CLI flags of `estimate`, `eval`,
-/// `bench` and `sccn-jetson stream`). The default changes nothing.
+/// `bench` and `stream`, in both runners). The default changes nothing.
 #[derive(clap::Args, Debug, Clone, Default, PartialEq, Eq)]
 pub struct ThreadPlacement {
     /// Pin the threads that run frames to these CPUs (comma-separated CPU numbers, as in
