@@ -166,6 +166,25 @@ fn stages_writes_one_picture_per_stage() {
     }
 }
 
+/// `sccn --threads 1 bench` on the test package and the sample frame with `extra` arguments;
+/// asserts it succeeds and returns its stdout.
+fn bench_ok(extra: &[&str]) -> String {
+    let mut args = vec![
+        "--threads",
+        "1",
+        "bench",
+        "--model",
+        PACKAGE,
+        "--image",
+        FRAME,
+    ];
+    args.extend_from_slice(extra);
+    let o = sccn(&args);
+    let (out, err) = text(&o);
+    assert!(o.status.success(), "{extra:?}: {out}\n{err}");
+    out
+}
+
 #[test]
 fn bench_prints_a_percentile_table() {
     let o = sccn(&[
@@ -212,14 +231,7 @@ fn bench_writes_every_frame_to_the_frames_csv() {
     // frame's total.
     let d = tmp("bench-csv");
     let csv = d.join("frames.csv");
-    let o = sccn(&[
-        "--threads",
-        "1",
-        "bench",
-        "--model",
-        PACKAGE,
-        "--image",
-        FRAME,
+    let out = bench_ok(&[
         "--frames",
         "5",
         "--warmup",
@@ -229,8 +241,6 @@ fn bench_writes_every_frame_to_the_frames_csv() {
         "--frames-csv",
         csv.to_str().unwrap(),
     ]);
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{out}\n{err}");
     if cfg!(target_os = "linux") {
         assert!(
             out.contains("kernel accounting of the timed frames (worker threads): "),
@@ -307,23 +317,7 @@ fn bench_writes_every_frame_to_the_frames_csv() {
 fn bench_with_two_workers_reports_the_stream_throughput() {
     // Two sessions run frames from one queue; each frame is checked against the warm-up
     // frame's detections inside the bench (a mismatch fails the run).
-    let o = sccn(&[
-        "--threads",
-        "1",
-        "bench",
-        "--model",
-        PACKAGE,
-        "--image",
-        FRAME,
-        "--frames",
-        "6",
-        "--warmup",
-        "1",
-        "--workers",
-        "2",
-    ]);
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{out}\n{err}");
+    let out = bench_ok(&["--frames", "6", "--warmup", "1", "--workers", "2"]);
     assert!(
         out.contains("6 frames of") && out.contains("2 workers"),
         "{out}"
@@ -490,23 +484,7 @@ fn nan_in_the_colour_code_net_fails_cleanly_on_instance_threads() {
 /// threads ran them.
 #[test]
 fn bench_on_instance_threads_checks_every_frame_against_one_thread() {
-    let o = sccn(&[
-        "--threads",
-        "1",
-        "bench",
-        "--model",
-        PACKAGE,
-        "--image",
-        FRAME,
-        "--frames",
-        "6",
-        "--warmup",
-        "1",
-        "--instance-threads",
-        "2",
-    ]);
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{out}\n{err}");
+    let out = bench_ok(&["--frames", "6", "--warmup", "1", "--instance-threads", "2"]);
     assert!(
         out.contains("4 detections per frame, 1 worker, 2 instance threads per worker"),
         "{out}"
@@ -856,14 +834,7 @@ fn a_placement_the_system_cannot_give_is_refused_before_the_first_frame() {
 #[test]
 fn bench_at_a_rate_releases_frames_like_a_camera() {
     let csv = tmp("rate").join("frames.csv");
-    let o = sccn(&[
-        "--threads",
-        "1",
-        "bench",
-        "--model",
-        PACKAGE,
-        "--image",
-        FRAME,
+    let out = bench_ok(&[
         "--frames",
         "6",
         "--warmup",
@@ -873,8 +844,6 @@ fn bench_at_a_rate_releases_frames_like_a_camera() {
         "--frames-csv",
         csv.to_str().unwrap(),
     ]);
-    let (out, err) = text(&o);
-    assert!(o.status.success(), "{out}\n{err}");
     assert!(
         out.contains("released at 20 Hz: ") && out.contains("latency from release p50"),
         "{out}"

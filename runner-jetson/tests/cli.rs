@@ -197,38 +197,46 @@ fn stream_from_stdin_writes_one_line_per_frame() {
     }
 }
 
+/// `sccn-jetson stream --dir` over copies of the sample named `names` (plus a non-image file)
+/// with `extra` arguments; asserts success and returns the JSON lines.
+fn stream_dir(tag: &str, names: &[&str], extra: &[&str]) -> Vec<serde_json::Value> {
+    let dir = std::env::temp_dir().join(format!("sccn-jetson-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for name in names {
+        std::fs::copy(root().join(IMAGE), dir.join(name)).unwrap();
+    }
+    std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
+    let mut args = vec![
+        "--quiet-providers",
+        "stream",
+        "--model",
+        PACKAGE,
+        "--dir",
+        dir.to_str().unwrap(),
+        "--warm-up",
+        "0",
+    ];
+    args.extend_from_slice(extra);
+    let out = sccn_jetson(&args, None);
+    std::fs::remove_dir_all(&dir).unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 #[test]
 fn stream_from_a_directory_reads_images_in_name_order() {
     if !have_ort("stream_from_a_directory_reads_images_in_name_order") {
         return;
     }
-    let dir = std::env::temp_dir().join(format!("sccn-jetson-stream-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    for name in ["b.png", "a.png"] {
-        std::fs::copy(root().join(IMAGE), dir.join(name)).unwrap();
-    }
-    std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
-    let out = sccn_jetson(
-        &[
-            "--quiet-providers",
-            "stream",
-            "--model",
-            PACKAGE,
-            "--dir",
-            dir.to_str().unwrap(),
-            "--warm-up",
-            "0",
-        ],
-        None,
-    );
-    std::fs::remove_dir_all(&dir).unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let images: Vec<String> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| {
-            let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            assert!(v.get("error").is_none(), "{l}");
+    let lines = stream_dir("stream", &["b.png", "a.png"], &[]);
+    let images: Vec<String> = lines
+        .iter()
+        .map(|v| {
+            assert!(v.get("error").is_none(), "{v}");
             v["image"].as_str().unwrap().to_string()
         })
         .collect();
@@ -241,32 +249,7 @@ fn stream_latest_runs_the_newest_image_and_reports_the_older_ones_skipped() {
     if !have_ort("stream_latest_runs_the_newest_image_and_reports_the_older_ones_skipped") {
         return;
     }
-    let dir = std::env::temp_dir().join(format!("sccn-jetson-latest-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    for name in ["c.png", "a.png", "b.png"] {
-        std::fs::copy(root().join(IMAGE), dir.join(name)).unwrap();
-    }
-    let out = sccn_jetson(
-        &[
-            "--quiet-providers",
-            "stream",
-            "--model",
-            PACKAGE,
-            "--dir",
-            dir.to_str().unwrap(),
-            "--latest",
-            "--warm-up",
-            "0",
-        ],
-        None,
-    );
-    std::fs::remove_dir_all(&dir).unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = stream_dir("latest", &["c.png", "a.png", "b.png"], &["--latest"]);
     assert_eq!(lines.len(), 3, "{lines:?}");
     for (line, name) in lines[..2].iter().zip(["a.png", "b.png"]) {
         assert!(line["image"].as_str().unwrap().ends_with(name), "{line}");
