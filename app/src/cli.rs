@@ -207,6 +207,13 @@ pub struct BenchArgs {
     /// frames happen and whether they did more work.
     #[arg(long, value_name = "FILE")]
     pub frames_csv: Option<PathBuf>,
+    /// Time fixed machine probes after every frame, outside its time (a dependent multiply
+    /// chain, vector multiply-adds, pointer chases through L2-, L3- and memory-sized buffers:
+    /// about 1 ms and 74 MiB per worker) and report how they ran next to the slow frames: tells
+    /// a machine that ran slower (a VM host, a hyper-thread sibling, clock changes) from frames
+    /// that did more work. Adds `probe_*_us` columns to `--frames-csv`.
+    #[arg(long)]
+    pub probe: bool,
     /// Thread placement for latency-bounded runs: CPU pinning, real-time priority, locked
     /// memory (`--pin-cpus`, `--fifo-priority`, `--lock-memory`).
     #[command(flatten)]

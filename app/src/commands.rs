@@ -329,6 +329,8 @@ struct FrameRow {
     usage: Option<crate::cputime::ThreadUsage>,
     /// Per-stage times.
     timings: sccn_core::estimator::StageTimings,
+    /// With `--probe`: the machine probes run right after the frame.
+    probe: Option<crate::probe::ProbeTimes>,
 }
 /// One bench worker's timed frames.
 type WorkerFrames = Vec<FrameRow>;
@@ -392,6 +394,7 @@ where
     let (rgb_ref, camera_ref, reference_ref, next_ref) = (&rgb, &camera, &reference, &next);
     let ready_ref = &ready;
     let mut t_all = Instant::now();
+    let mut steal0 = None;
     let outcomes: Vec<anyhow::Result<WorkerFrames>> = std::thread::scope(|scope| {
         let handles: Vec<_> = sessions
             .iter_mut()
@@ -403,13 +406,19 @@ where
                     let warm = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                         a.placement
                             .apply_to_current_thread(w * a.instance_threads)?;
+                        // Built on the worker's thread: its pages are first touched there.
+                        let probe = a.probe.then(crate::probe::MachineProbe::new);
                         for _ in 0..a.warmup {
                             session.run_frame(rgb_ref, camera_ref, objects)?;
+                            if let Some(p) = &probe {
+                                p.run();
+                            }
                         }
-                        anyhow::Ok(())
+                        anyhow::Ok(probe)
                     }));
                     ready_ref.wait();
-                    warm.unwrap_or_else(|_| Err(anyhow::anyhow!("a bench worker panicked")))?;
+                    let probe =
+                        warm.unwrap_or_else(|_| Err(anyhow::anyhow!("a bench worker panicked")))?;
                     let mut out = Vec::new();
                     let start = *released_ref.get_or_init(Instant::now);
                     loop {
@@ -451,6 +460,7 @@ where
                             late_ms,
                             usage,
                             timings: r.timings,
+                            probe: probe.as_ref().map(|p| p.run()),
                         });
                     }
                 })
@@ -458,6 +468,7 @@ where
             .collect();
         ready_ref.wait();
         t_all = Instant::now();
+        steal0 = crate::cputime::steal_ticks();
         handles
             .into_iter()
             .map(|h| {
@@ -467,6 +478,14 @@ where
             .collect()
     });
     let wall_s = t_all.elapsed().as_secs_f64();
+    let steal_ms = match (
+        steal0,
+        crate::cputime::steal_ticks(),
+        crate::cputime::ms_per_tick(),
+    ) {
+        (Some(a), Some(b), Some(ms)) => Some(b.saturating_sub(a) as f64 * ms),
+        _ => None,
+    };
     let mut per_stage: Vec<Vec<f64>> = (0..Stage::COUNT)
         .map(|_| Vec::with_capacity(a.frames))
         .collect();
@@ -496,6 +515,11 @@ where
             csv.push_str(s.name());
             csv.push_str("_ms");
         }
+        if a.probe {
+            for name in crate::probe::PROBE_NAMES {
+                csv.push_str(&format!(",probe_{name}_us"));
+            }
+        }
         csv.push('\n');
         for row in &rows {
             csv.push_str(&format!("{},{:.4},", row.index, row.ms));
@@ -518,6 +542,11 @@ where
             }
             for s in Stage::ALL {
                 csv.push_str(&format!(",{:.4}", row.timings.get(s) as f64 / 1e6));
+            }
+            if let Some(p) = row.probe {
+                for us in p.us {
+                    csv.push_str(&format!(",{us:.2}"));
+                }
             }
             csv.push('\n');
         }
@@ -646,6 +675,15 @@ where
             sum(|u| u.system_ns) as f64 / 1e6
         );
     }
+    if let Some(ms) = steal_ms {
+        // Time a VM's host gave the vCPUs to something else (all vCPUs, counted at the tick):
+        // 0 while frames slow down means the vCPU ran, only slower (shared caches, a
+        // hyper-thread sibling), which `--probe` looks into.
+        say!("steal time over the run (all CPUs, the host ran something else): {ms:.0} ms");
+    }
+    if a.probe {
+        print_probe_split(&rows);
+    }
     say!("FPS (1000 / p50 total): {:.1}", 1000.0 / p50);
     say!(
         "throughput ({} frames / {:.2} s wall, {} worker{}): {:.1} FPS",
@@ -656,6 +694,40 @@ where
         a.frames as f64 / wall_s
     );
     Ok(())
+}
+
+/// Frames at least this many times the median count as slow in the probe split.
+const PROBE_SLOW_RATIO: f64 = 1.3;
+
+/// `bench --probe`'s summary: each machine probe's spread, and how it ran next to the slow
+/// frames against the others.
+fn print_probe_split(rows: &[FrameRow]) {
+    use crate::probe::PROBE_NAMES;
+    let frames: Vec<(f64, crate::probe::ProbeTimes)> =
+        rows.iter().filter_map(|r| Some((r.ms, r.probe?))).collect();
+    let split = crate::probe::split_by_frame_time(&frames, PROBE_SLOW_RATIO);
+    let mut spread = String::new();
+    for (k, name) in PROBE_NAMES.iter().enumerate() {
+        let max = frames.iter().map(|f| f.1.us[k]).fold(f64::NAN, f64::max);
+        spread.push_str(&format!(
+            " {name} {:.1} us (max / p50 {:.2});",
+            split.median_us[k],
+            max / split.median_us[k]
+        ));
+    }
+    say!("machine probes after each frame, p50:{spread}");
+    let mut side = String::new();
+    for (k, name) in PROBE_NAMES.iter().enumerate() {
+        side.push_str(&format!(
+            " {name} {:.2} ({:.2});",
+            split.slow_ratio[k], split.other_ratio[k]
+        ));
+    }
+    say!(
+        "next to the {} frames over {PROBE_SLOW_RATIO}x the median (the other {} in brackets),          each probe's median / its p50:{side} a probe as slow as the frames means the machine          ran slower, not the pipeline",
+        split.slow_frames,
+        split.other_frames
+    );
 }
 
 /// `eval`.

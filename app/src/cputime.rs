@@ -99,6 +99,36 @@ fn linux_thread_usage() -> Option<ThreadUsage> {
     })
 }
 
+/// Steal time of every CPU so far, in clock ticks (`/proc/stat`'s `cpu` line, 8th value): the
+/// time a virtual machine's host ran something else while a vCPU had work. `None` off Linux
+/// or where the file does not say.
+pub fn steal_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    parse_steal_ticks(&stat)
+}
+
+/// The steal ticks of `/proc/stat` text (the summed `cpu` line).
+fn parse_steal_ticks(stat: &str) -> Option<u64> {
+    let line = stat.lines().find(|l| l.starts_with("cpu "))?;
+    // user nice system idle iowait irq softirq steal ...
+    line.split_whitespace().nth(8)?.parse().ok()
+}
+
+/// Milliseconds per `/proc/stat` tick (`sysconf(_SC_CLK_TCK)`, 100 Hz on every Linux seen).
+pub fn ms_per_tick() -> Option<f64> {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: sysconf reads a constant of the C library; it has no side effect.
+        #[allow(unsafe_code)]
+        let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+        (hz > 0).then(|| 1000.0 / hz as f64)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        None
+    }
+}
+
 /// Latency of the frames that kept their core: the frames whose wall time exceeds their thread
 /// CPU time by less than `off_cpu_ms`, and how many did not.
 #[derive(Clone, Debug, PartialEq)]
@@ -193,6 +223,26 @@ mod tests {
         // Transparent huge pages could serve it in 32 faults of 2 MiB; base pages in 16384.
         assert!(d.minor_faults >= 32, "{d:?}");
         assert_eq!(u0.since(&u1).minor_faults, 0, "saturates");
+    }
+
+    #[test]
+    fn steal_ticks_are_read_from_the_summed_cpu_line() {
+        let stat = "cpu  176706 0 8616 66477 448 0 88 4506 0 0\n\
+                    cpu0 98305 0 3988 23910 120 0 16 2081 0 0\n\
+                    intr 1 2 3\n";
+        assert_eq!(parse_steal_ticks(stat), Some(4506));
+        // Old kernels without the steal column, or no cpu line: nothing, not a panic.
+        assert_eq!(parse_steal_ticks("cpu  1 2 3 4 5 6 7\n"), None);
+        assert_eq!(parse_steal_ticks("cpu0 1 2 3 4 5 6 7 8\n"), None);
+        assert_eq!(parse_steal_ticks(""), None);
+        if cfg!(target_os = "linux") {
+            assert!(
+                steal_ticks().is_some(),
+                "Linux's /proc/stat has a steal column"
+            );
+            let ms = ms_per_tick().unwrap_or(f64::NAN);
+            assert!(ms > 0.0 && ms <= 10.0, "{ms}");
+        }
     }
 
     #[test]

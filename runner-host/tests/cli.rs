@@ -314,6 +314,65 @@ fn bench_writes_every_frame_to_the_frames_csv() {
 }
 
 #[test]
+fn bench_probes_the_machine_next_to_every_frame() {
+    // `--probe`: six machine probes after every timed frame, as columns of the CSV (after the
+    // stages) and as the split of the summary; without it the CSV has no probe column.
+    let d = tmp("bench-probe");
+    let csv = d.join("frames.csv");
+    let out = bench_ok(&[
+        "--frames",
+        "4",
+        "--warmup",
+        "1",
+        "--probe",
+        "--frames-csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(
+        out.contains("machine probes after each frame, p50: alu "),
+        "{out}"
+    );
+    assert!(out.contains("dram ") && out.contains("stream "), "{out}");
+    assert!(
+        out.contains("frames over 1.3x the median (the other "),
+        "{out}"
+    );
+    if cfg!(target_os = "linux") {
+        assert!(out.contains("steal time over the run (all CPUs"), "{out}");
+    }
+    let body = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = body.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let probes = ["alu", "simd", "l2", "l3", "dram", "stream"].map(|p| format!("probe_{p}_us"));
+    let tail: Vec<String> = header[header.len() - 6..]
+        .iter()
+        .map(|h| h.to_string())
+        .collect();
+    assert_eq!(tail, probes, "{header:?}");
+    let mut n = 0;
+    for l in lines {
+        let v: Vec<&str> = l.split(',').collect();
+        assert_eq!(v.len(), header.len(), "{l}");
+        for us in &v[v.len() - 6..] {
+            let us: f64 = us.parse().unwrap();
+            assert!(us > 0.0 && us.is_finite(), "{l}");
+        }
+        n += 1;
+    }
+    assert_eq!(n, 4);
+    bench_ok(&[
+        "--frames",
+        "1",
+        "--warmup",
+        "0",
+        "--frames-csv",
+        csv.to_str().unwrap(),
+    ]);
+    let body = std::fs::read_to_string(&csv).unwrap();
+    assert!(!body.contains("probe_"), "{body}");
+}
+
+#[test]
 fn bench_with_two_workers_reports_the_stream_throughput() {
     // Two sessions run frames from one queue; each frame is checked against the warm-up
     // frame's detections inside the bench (a mismatch fails the run).
