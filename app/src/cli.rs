@@ -211,7 +211,8 @@ pub struct BenchArgs {
     /// chain, vector multiply-adds, pointer chases through L2-, L3- and memory-sized buffers:
     /// about 1 ms and 74 MiB per worker) and report how they ran next to the slow frames: tells
     /// a machine that ran slower (a VM host, a hyper-thread sibling, clock changes) from frames
-    /// that did more work. Adds `probe_*_us` columns to `--frames-csv`.
+    /// that did more work. Adds `probe_*_us` columns to `--frames-csv`. With `--rate` the probes
+    /// use the gap before the next release (a frame that overran starts ~1 ms later still).
     #[arg(long)]
     pub probe: bool,
     /// Thread placement for latency-bounded runs: CPU pinning, real-time priority, locked
