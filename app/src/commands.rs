@@ -724,7 +724,9 @@ fn print_probe_split(rows: &[FrameRow]) {
         ));
     }
     say!(
-        "next to the {} frames over {PROBE_SLOW_RATIO}x the median (the other {} in brackets),          each probe's median / its p50:{side} a probe as slow as the frames means the machine          ran slower, not the pipeline",
+        "next to the {} frames over {PROBE_SLOW_RATIO}x the median (the other {} in brackets), \
+         each probe's median / its p50:{side} a probe as slow as the frames means the machine \
+         ran slower, not the pipeline",
         split.slow_frames,
         split.other_frames
     );
