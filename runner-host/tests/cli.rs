@@ -337,6 +337,14 @@ fn bench_probes_the_machine_next_to_every_frame() {
         out.contains("frames over 1.3x the median (the other "),
         "{out}"
     );
+    // Each summary is one line of single-spaced words (a lost string continuation once left
+    // runs of spaces in it).
+    for l in out
+        .lines()
+        .filter(|l| l.starts_with("machine probes") || l.starts_with("next to the"))
+    {
+        assert!(!l.contains("  "), "{l}");
+    }
     if cfg!(target_os = "linux") {
         assert!(out.contains("steal time over the run (all CPUs"), "{out}");
     }
