@@ -5,9 +5,10 @@
 //! Each probe exercises one part of the core, so that which of them slows with the frames says
 //! where the machine lost speed: a dependent multiply chain (the core's clock: no cache, no
 //! execution-port pressure), independent vector multiply-adds (execution ports, shared with a
-//! hyper-thread sibling), and pointer chases through a buffer the size of the private L2 cache,
-//! of a shared L3 slice and far beyond the L3 (memory). A chase visits the lines of its buffer in
-//! one random cycle, so hardware prefetchers cannot hide its latency.
+//! hyper-thread sibling), pointer chases through a buffer the size of the private L2 cache, of a
+//! shared L3 slice and far beyond the L3 (memory latency: a chase visits the lines of its buffer
+//! in one random cycle, so hardware prefetchers cannot hide it), and an in-order sweep of a
+//! buffer larger than the L2 (bandwidth, as the nets' weight and activation passes use it).
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -30,9 +31,8 @@ pub struct ProbeTimes {
 /// The probes' buffers (about 74 MiB in all, allocated once by [`MachineProbe::new`]).
 ///
 /// A run touches about 2.2 MiB of them (the L2 buffer, 1,000 lines of each of the other
-/// chases, the 2 MiB sweep): it
-/// still displaces part of the frame's cached data, so frames run a little slower next to the
-/// probes; they diagnose, the runs without them measure.
+/// chases, the 2 MiB sweep): it displaces part of the frame's cached data, so the next frame can
+/// run a little slower; the probes diagnose, runs without them measure.
 pub struct MachineProbe {
     /// Chase buffers: 128 KiB (within a core's L2), 8 MiB (within an L3 on a quiet machine),
     /// 64 MiB (memory).
@@ -138,8 +138,7 @@ impl MachineProbe {
         }
     }
 
-    /// Runs every probe once (about 0.1 ms on a quiet server core, 0.6 ms on the VM where it was
-    /// written).
+    /// Runs every probe once (about 1.1 ms on the 2-vCPU EPYC VM where it was written).
     pub fn run(&self) -> ProbeTimes {
         let mut us = [0.0; PROBE_NAMES.len()];
         us[0] = time_us(|| {
