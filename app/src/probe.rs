@@ -105,8 +105,9 @@ fn simd(steps: usize) -> f32 {
 }
 
 /// Sums a buffer in order with four accumulators (vectorised loads: its time follows the
-/// bandwidth the core gets from the caches and memory).
-fn sweep(buf: &[u64]) -> u64 {
+/// bandwidth the core gets from the caches and memory). Public for the bench's control workload
+/// (`benches/examples/machine_tail.rs`).
+pub fn sweep(buf: &[u64]) -> u64 {
     let mut acc = [0u64; 4];
     for c in buf.chunks_exact(4) {
         for l in 0..4 {

@@ -36,13 +36,7 @@ fn unit(a: &[f32], b: &[f32], c: &mut [f32], sweep: &[u64]) -> u64 {
             *v *= 1e-3;
         }
     }
-    let mut acc = [0u64; 4];
-    for ch in sweep.chunks_exact(4) {
-        for l in 0..4 {
-            acc[l] = acc[l].wrapping_add(ch[l]);
-        }
-    }
-    acc.iter().fold(0, |x, &y| x.wrapping_add(y))
+    sccn_app::probe::sweep(black_box(sweep))
 }
 
 fn arg(args: &[String], name: &str, default: f64) -> Result<f64, String> {
