@@ -14,6 +14,7 @@ use crate::backend::BackendProvider;
 use crate::bop::{self, BopDataset, ResultRow};
 use crate::camera::Camera;
 use crate::cli::{BenchArgs, EstimateArgs, EvalArgs, StagesArgs, ensure_parent};
+use crate::cputime::percentile;
 use crate::draw::{self, Pose};
 use crate::imageio::{self, RgbImage};
 use crate::mesh;
@@ -303,15 +304,6 @@ pub fn stages<P: BackendProvider>(provider: &P, a: &StagesArgs) -> anyhow::Resul
         say!("  -> {}", p.display());
     }
     Ok(())
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    // Nearest-rank percentile.
-    let rank = (q * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
 /// A timed frame as the bench records it.

@@ -129,6 +129,16 @@ pub fn ms_per_tick() -> Option<f64> {
     }
 }
 
+/// Nearest-rank percentile `q` (0..=1) of ascending `sorted` values; NaN when empty. The
+/// bench's one definition (its tables, the probe split, the control workload's report).
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (q * sorted.len() as f64).ceil() as usize;
+    sorted[rank.clamp(1, sorted.len()) - 1]
+}
+
 /// Latency of the frames that kept their core: the frames whose wall time exceeds their thread
 /// CPU time by less than `off_cpu_ms`, and how many did not.
 #[derive(Clone, Debug, PartialEq)]
@@ -243,6 +253,16 @@ mod tests {
             let ms = ms_per_tick().unwrap_or(f64::NAN);
             assert!(ms > 0.0 && ms <= 10.0, "{ms}");
         }
+    }
+
+    #[test]
+    fn percentiles_are_nearest_rank() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(percentile(&v, 0.5), 3.0);
+        assert_eq!(percentile(&v[..4], 0.5), 2.0, "the lower middle of an even count");
+        assert_eq!(percentile(&v, 0.99), 5.0);
+        assert_eq!(percentile(&v, 0.0), 1.0);
+        assert!(percentile(&[], 0.5).is_nan());
     }
 
     #[test]

@@ -88,8 +88,8 @@ fn alu(steps: usize) -> u64 {
     x
 }
 
-/// Eight independent chains of 8-lane f32 multiply-adds: its time follows the execution ports
-/// the core can give it.
+/// Eight independent chains of 8-lane f32 multiplies and adds: its time follows the execution
+/// ports the core can give it.
 fn simd(steps: usize) -> f32 {
     let mut acc = [[1.0f32; 8]; 8];
     let m = black_box([0.999_9f32; 8]);
@@ -168,11 +168,8 @@ impl Default for MachineProbe {
 
 /// Median of `v` (NaN when empty); sorts `v`.
 fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
     v.sort_by(f64::total_cmp);
-    v[(v.len() - 1) / 2]
+    crate::cputime::percentile(v, 0.5)
 }
 
 /// How the probes ran next to the slow frames of a run against next to the others.

@@ -8,6 +8,7 @@
 //! cargo run --release -p sccn-benches --example machine_tail -- [--frames 1000] [--ms 25]
 //! taskset -c 0 target/release/examples/machine_tail --frames 1000   # pinned, like --pin-cpus 0
 //! ```
+use sccn_app::cputime::percentile;
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -48,11 +49,6 @@ fn arg(args: &[String], name: &str, default: f64) -> Result<f64, String> {
             .filter(|v: &f64| v.is_finite() && *v > 0.0)
             .ok_or_else(|| format!("{name} wants a positive number")),
     }
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    let rank = (q * sorted.len() as f64).ceil() as usize;
-    sorted[rank.clamp(1, sorted.len()) - 1]
 }
 
 fn main() -> Result<(), String> {
