@@ -259,7 +259,11 @@ mod tests {
     fn percentiles_are_nearest_rank() {
         let v = [1.0, 2.0, 3.0, 4.0, 5.0];
         assert_eq!(percentile(&v, 0.5), 3.0);
-        assert_eq!(percentile(&v[..4], 0.5), 2.0, "the lower middle of an even count");
+        assert_eq!(
+            percentile(&v[..4], 0.5),
+            2.0,
+            "the lower middle of an even count"
+        );
         assert_eq!(percentile(&v, 0.99), 5.0);
         assert_eq!(percentile(&v, 0.0), 1.0);
         assert!(percentile(&[], 0.5).is_nan());
