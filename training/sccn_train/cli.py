@@ -21,6 +21,10 @@ import time
 
 import numpy as np
 
+from .schedule import OPTIMIZERS, SCHEDULES, OptimSettings
+
+ARCHS = ("unet", "lite0")  # nets.SccnUNet, lite_nets.LiteUNet
+
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="python -m sccn_train", description=__doc__,
@@ -54,6 +58,24 @@ def parse_args(argv=None):
     p.add_argument("--cc-base", type=int, default=None, help="default 32 (one object) / 48 (several)")
     p.add_argument("--cc-depth", type=int, default=4)
     p.add_argument("--upsample", default="nearest", help="bilinear_ac|bilinear|nearest|nearest_dw|convt (default nearest)")
+    p.add_argument("--seg-arch", choices=ARCHS, default="unet",
+                   help="segmentation net: unet (the paper's, from scratch; default) or lite0 (ImageNet-pretrained "
+                        "EfficientNet-Lite0 encoder, light decoder: lite_nets.py)")
+    p.add_argument("--cc-arch", choices=ARCHS, default="unet", help="colour-code net: unet (default) or lite0")
+    p.add_argument("--seg-encoder-stages", type=int, default=5,
+                   help="lite0 seg encoder: stages 1..N (5: stride 16, default; 6: stride 32)")
+    p.add_argument("--cc-encoder-stages", type=int, default=5, help="lite0 cc encoder: stages 1..N (default 5: stride 16)")
+    p.add_argument("--freeze-stages", type=int, default=0,
+                   help="lite0 nets: freeze encoder stages 0..N-1 (stage 0 = the stem; default 0: nothing frozen)")
+    p.add_argument("--no-pretrained", action="store_true", help="lite0 nets: random encoder weights (ablation)")
+    p.add_argument("--optimizer", choices=OPTIMIZERS, default="adam", help="adam (default, the paper's) or adamw")
+    p.add_argument("--weight-decay", type=float, default=None, help="default 0 for adam, 1e-4 for adamw")
+    p.add_argument("--schedule", choices=SCHEDULES, default="paper",
+                   help="paper: the adaptive rate per data pass (default); cosine: cosine decay over the planned "
+                        "epochs x epoch samples")
+    p.add_argument("--warmup-steps", type=int, default=0, help="linear warm-up over the first N batches (default 0)")
+    p.add_argument("--encoder-lr-scale", type=float, default=1.0,
+                   help="lite0 nets: the pretrained encoder trains at this x the net's rate (default 1)")
     p.add_argument("--cc-mode", default=None, help="override every object's colour-code mode (ablation): standard|anisotropic|symmetric_anisotropic")
     p.add_argument("--only", choices=["seg", "cc"], default=None, help="train one net only (no export)")
     p.add_argument("--export-only", action="store_true", help="export the package from the latest checkpoints")
@@ -84,11 +106,46 @@ def obj_list(a):
 
 
 def model_cfgs(a, n_obj):
+    """The (seg, cc) net configs the arguments ask for; with --init-from, a package whose manifest records a
+    net's config (`net_config`) gives that net's config (a different --*-arch is an error)."""
     from .nets import cc_net, seg_net
 
-    seg = seg_net(n_obj, a.seg_base, a.seg_depth, a.upsample).config
-    cc = cc_net(n_obj, a.cc_base, a.cc_depth, a.upsample).config
+    if a.seg_arch == "lite0":
+        seg = {"arch": "lite0", "in_channels": 4, "out_channels": n_obj + 1, "kind": "seg", "stages": a.seg_encoder_stages}
+    else:
+        seg = seg_net(n_obj, a.seg_base, a.seg_depth, a.upsample).config
+    if a.cc_arch == "lite0":
+        cc = {"arch": "lite0", "in_channels": 5 + (n_obj if n_obj > 1 else 0), "out_channels": 6, "kind": "cc",
+              "stages": a.cc_encoder_stages}
+    else:
+        cc = cc_net(n_obj, a.cc_base, a.cc_depth, a.upsample).config
+    if a.init_from:
+        seg, cc = (package_net_config(a, net, cfg) for net, cfg in (("seg", seg), ("cc", cc)))
     return seg, cc
+
+
+def package_net_config(a, net: str, asked: dict) -> dict:
+    """The config of `net` recorded in the --init-from package's manifest, else `asked`."""
+    p = os.path.join(a.init_from, "manifest.json")
+    if not os.path.exists(p):
+        return asked
+    with open(p) as f:
+        section = json.load(f).get("segmentation" if net == "seg" else "colorcode", {})
+    cfg = section.get("net_config")
+    if cfg is None:
+        return asked
+    arch, want = section.get("arch", "unet"), asked.get("arch", "unet")
+    if arch != want:
+        raise ValueError(f"--init-from {a.init_from}: its {net} net is arch {arch!r}, asked --{net}-arch {want}")
+    return cfg
+
+
+def optim_settings(a, batch: int) -> OptimSettings:
+    """The optimizer / schedule arguments (schedule.py); warm-up steps count batches of all ranks."""
+    wd = a.weight_decay if a.weight_decay is not None else (1e-4 if a.optimizer == "adamw" else 0.0)
+    ws = int(os.environ.get("WORLD_SIZE", "1"))
+    return OptimSettings(optimizer=a.optimizer, weight_decay=wd, schedule=a.schedule,
+                         warmup_samples=a.warmup_steps * batch * ws, encoder_lr_scale=a.encoder_lr_scale)
 
 
 def runs_dir(a):
@@ -115,6 +172,8 @@ def check_seg_geometry(a, ds, hs: int, ws: int):
     full = (H // a.downscale, W // a.downscale)
     if H % a.downscale or W % a.downscale:
         raise ValueError(f"--downscale {a.downscale} does not divide the {W}x{H} images")
+    if getattr(a, "seg_arch", "unet") == "lite0":
+        return  # TF SAME padding: any size (an odd side is cut after each upsampling)
     for name, (h, w) in (("--seg-size", (hs, ws)), (f"the {W}x{H} frame at --downscale {a.downscale}", full)):
         if h % m or w % m:
             raise ValueError(f"{name}: {h}x{w} net px is not a multiple of 2**seg_depth = {m} "
@@ -131,23 +190,30 @@ def train_one(a, net: str):
     ds.enable_cache(a.cache)
     seg_cfg, cc_cfg = model_cfgs(a, len(objs))
     hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
+    optim = optim_settings(a, a.batch)
     extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames)}
     if net == "seg":
         check_seg_geometry(a, ds, hs, ws)
         samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
         window = lr_window(a, len(samples))
-        extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window)
+        extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window,
+                     optim=optim.to_json(), freeze_stages=a.freeze_stages)
         return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
                          a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, num_workers=a.workers,
-                         extra=extra, init_onnx=init_path(a, "seg"), lr_window_samples=window)
+                         extra=extra, init_onnx=init_path(a, "seg"), lr_window_samples=window, optim=optim,
+                         freeze_stages=a.freeze_stages if seg_cfg.get("arch") == "lite0" else 0,
+                         pretrained=not a.no_pretrained)
     samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale)
     window = lr_window(a, len(samples))
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  prob_downscale=a.downscale, lr_window=window,
-                 colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()})
+                 colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()},
+                 optim=optim.to_json(), freeze_stages=a.freeze_stages)
     return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
                      a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, num_workers=a.workers,
-                     extra=extra, init_onnx=init_path(a, "cc"), lr_window_samples=window)
+                     extra=extra, init_onnx=init_path(a, "cc"), lr_window_samples=window, optim=optim,
+                     freeze_stages=a.freeze_stages if cc_cfg.get("arch") == "lite0" else 0,
+                     pretrained=not a.no_pretrained)
 
 
 def lr_window(a, data_pass: int) -> int | None:
@@ -224,7 +290,8 @@ def export_package(a, command: str | None = None):
         ex = ck.get("extra", {})
         t = {"config": ck["config"], "input": list(shape), "params": count_params(m), "history": ck["history"],
              "train_size": ex.get("train_size"), "batch": ex.get("batch"), "lr": ex.get("lr"),
-             "ort_diff": f"{diff:.2e}", "init_from": ex.get("init_from")}
+             "ort_diff": f"{diff:.2e}", "init_from": ex.get("init_from"), "arch": ck["config"].get("arch", "unet"),
+             "pretrained": ex.get("pretrained", False), "optim": ex.get("optim"), "freeze_stages": ex.get("freeze_stages")}
         total_s += ck.get("train_seconds", 0.0)
         if not a.no_int8:
             qpath = os.path.join(a.out, f"{net}.int8.onnx")
@@ -237,13 +304,19 @@ def export_package(a, command: str | None = None):
             t["int8_diff"] = desc + " (onnxruntime CPU; ORT int8 on AVX2 without VNNI has extra error, see reference/inference.md)"
         info[net] = t
     info["train_minutes"] = f"{total_s / 60:.0f} (seg and cc in parallel)" if not a.sequential else f"{total_s / 60:.0f}"
-    info["upsampling"] = UPSAMPLING_NOTE.format(mode=cks["seg"]["config"]["upsample"])
+    seg_up = cks["seg"]["config"].get("upsample")
+    info["upsampling"] = UPSAMPLING_NOTE.format(mode=seg_up) if seg_up else LITE_UPSAMPLING_NOTE
+    if any(cks[n]["config"].get("arch") == "lite0" for n in cks):
+        from .lite_nets import WEIGHTS_NOTE
+
+        info["pretrained_weights"] = WEIGHTS_NOTE
     info["limits"] = LIMITS
     # the colour-code settings the cc net was trained with (the dataset's file may have changed since)
     trained_cc = cks["cc"].get("extra", {}).get("colorcode")
     m = manifest(a.name or os.path.basename(os.path.normpath(a.out)), ds, objs, seg_in, seg_out, cc_in, cc_out,
                  a.crop, d, (W, H), a.cc_mode, int8=not a.no_int8, trained_colorcode=trained_cc,
-                 max_instances=a.max_instances_per_object)
+                 max_instances=a.max_instances_per_object,
+                 net_configs={n: cks[n]["config"] for n in cks})
     write_manifest(a.out, m)
     model_card(a.out, m, info)
     return m
@@ -261,6 +334,10 @@ numbers in training/README.md):
 - ORT whole-net latency (1 thread, this CPU): within ~10% of bilinear for every variant except ConvTranspose
   (slowest). tract whole-net timings of the variants are still to be measured (ONNX files written by the
   study for that)."""
+
+LITE_UPSAMPLING_NOTE = """Decoder upsampling of the lite0 nets: nearest x2 (cut to the skip's size when a side is odd),
+concat the skip, then a 3x3 depthwise and a 1x1 conv: only ops that tract runs near ORT speed (see the
+UNet's upsampling study in training/README.md)."""
 
 LIMITS = """- Trained only on synthetic renders, for a short time on CPU (see the epochs above); the paper trains
   150 epochs on a GPU. Expect lower accuracy than the paper's, in particular on real frames.

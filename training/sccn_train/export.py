@@ -18,6 +18,12 @@ from .nets import DownBlock, SccnUNet, UpBlock
 def fold_bn(model: SccnUNet) -> SccnUNet:
     """Copy of the model in eval mode with every BN folded into the conv before it."""
     m = copy.deepcopy(model).eval().to("cpu").to(memory_format=torch.contiguous_format)
+    if hasattr(m, "folded_pairs"):  # lite_nets.LiteUNet: the net names its (conv, BN) pairs
+        for conv, bn in m.folded_pairs():
+            m.set_submodule(conv, fuse_conv_bn_eval(m.get_submodule(conv), m.get_submodule(bn)))
+            m.set_submodule(bn, nn.Identity())
+        assert not any(isinstance(x, nn.BatchNorm2d) for x in m.modules())
+        return m
     m.stem[0] = fuse_conv_bn_eval(m.stem[0], m.stem[1])
     m.stem[1] = nn.Identity()
     for mod in m.modules():
@@ -37,14 +43,76 @@ def export_onnx(model: SccnUNet, input_shape, path: str) -> str:
 
     m = fold_bn(model)
     x = torch.zeros(*input_shape, dtype=torch.float32)
+    if hasattr(m, "plan_padding"):  # TF SAME pads for the export size, fixed before tracing
+        m.plan_padding(int(input_shape[2]), int(input_shape[3]))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with torch.no_grad():
         torch.onnx.export(m, (x,), path, opset_version=17, input_names=["input"], output_names=["output"],
                           do_constant_folding=True, dynamo=False)
     g = onnx.load(path)
+    if fold_pads_into_convs(g):
+        onnx.save(g, path)
     onnx.checker.check_model(g)
     check_graph(g, input_shape)
     return path
+
+
+def fold_pads_into_convs(g) -> int:
+    """Removes every constant zero Pad over the spatial axes whose only consumer is a Conv by adding
+    its pads to the Conv's own (the TF SAME pads of the lite0 encoder): one op fewer per conv for the
+    runners. Returns how many were folded."""
+    from onnx import helper, numpy_helper
+
+    inits = {i.name: i for i in g.graph.initializer}
+    consts = {n.output[0]: n for n in g.graph.node if n.op_type == "Constant"}
+
+    def const_value(name):
+        if name in inits:
+            return numpy_helper.to_array(inits[name])
+        if name in consts:
+            return numpy_helper.to_array(consts[name].attribute[0].t)
+        return None
+
+    consumers = {}
+    for n in g.graph.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+    removed, folded = set(), 0
+    for pad in list(g.graph.node):
+        if pad.op_type != "Pad" or len(consumers.get(pad.output[0], [])) != 1:
+            continue
+        conv = consumers[pad.output[0]][0]
+        if conv.op_type != "Conv" or conv.input[0] != pad.output[0]:
+            continue
+        mode = next((a.s for a in pad.attribute if a.name == "mode"), b"constant")
+        pads = const_value(pad.input[1]) if len(pad.input) > 1 else None
+        value = const_value(pad.input[2]) if len(pad.input) > 2 and pad.input[2] else np.zeros(1)
+        if mode != b"constant" or pads is None or value is None or np.any(value != 0) or len(pad.input) > 3:
+            continue
+        pads = [int(v) for v in pads.ravel()]
+        if len(pads) != 8 or pads[0] or pads[1] or pads[4] or pads[5] or min(pads) < 0:
+            continue
+        attrs = {a.name: a for a in conv.attribute}
+        if "auto_pad" in attrs and attrs["auto_pad"].s not in (b"NOTSET", b""):
+            continue
+        old = list(attrs["pads"].ints) if "pads" in attrs else [0, 0, 0, 0]
+        new = [old[0] + pads[2], old[1] + pads[3], old[2] + pads[6], old[3] + pads[7]]
+        keep = [a for a in conv.attribute if a.name != "pads"]
+        del conv.attribute[:]
+        conv.attribute.extend(keep + [helper.make_attribute("pads", new)])
+        conv.input[0] = pad.input[0]
+        removed.add(pad.output[0])
+        folded += 1
+    if folded:
+        nodes = [n for n in g.graph.node if not (n.op_type == "Pad" and n.output[0] in removed)]
+        del g.graph.node[:]
+        g.graph.node.extend(nodes)
+        used = {i for n in g.graph.node for i in n.input}
+        for c in [n for n in g.graph.node if n.op_type == "Constant" and n.output[0] not in used]:
+            g.graph.node.remove(c)
+        for i in [i for i in g.graph.initializer if i.name not in used]:
+            g.graph.initializer.remove(i)
+    return folded
 
 
 def check_graph(g, input_shape=None):

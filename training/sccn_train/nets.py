@@ -143,8 +143,14 @@ def cc_net(n_objects: int, base: int | None = None, depth: int = 4, upsample: st
     return SccnUNet(cin, 6, base, depth, upsample, "cc")
 
 
-def build_from_config(cfg: dict) -> SccnUNet:
-    return SccnUNet(**cfg)
+def build_from_config(cfg: dict) -> nn.Module:
+    """The net a checkpoint's or manifest's config describes: SccnUNet, or with `arch` 'lite0' the
+    EfficientNet-Lite0 net of lite_nets.py (random weights: the caller loads them)."""
+    if cfg.get("arch", "unet") == "unet":
+        return SccnUNet(**{k: v for k, v in cfg.items() if k != "arch"})
+    from .lite_nets import LiteUNet
+
+    return LiteUNet(**cfg)
 
 
 def count_params(m: nn.Module) -> int:

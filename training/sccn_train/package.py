@@ -8,10 +8,14 @@ import os
 
 def manifest(name: str, ds, obj_ids, seg_in, seg_out, cc_in, cc_out, crop_size: int, downscale: int,
              image_wh, cc_mode: str | None, point_budget: int = 1000, int8: bool = True,
-             trained_colorcode: dict | None = None, max_instances: int | None = None) -> dict:
+             trained_colorcode: dict | None = None, max_instances: int | None = None,
+             net_configs: dict | None = None) -> dict:
     """max_instances: most instances per object and frame the runner estimates (0 = all); default:
     the most instances of one object in any frame of `ds` (1 for LM-O-like data, where every object
-    appears at most once, so further regions are false detections)."""
+    appears at most once, so further regions are false detections).
+    net_configs: {'seg': cfg, 'cc': cfg}, the training configs of the nets: each net's section then says
+    its `arch` ('unet' or 'lite0') and `net_config`, which `--init-from` builds the net from. The
+    runners ignore both keys (the ONNX files are self-contained)."""
     from .colorcode import ColorCodeSpec
 
     if max_instances is None:
@@ -34,6 +38,11 @@ def manifest(name: str, ds, obj_ids, seg_in, seg_out, cc_in, cc_out, crop_size: 
     if int8:
         seg["onnx_int8"] = "seg.int8.onnx"
         cc["onnx_int8"] = "cc.int8.onnx"
+    for sec, key in ((seg, "seg"), (cc, "cc")):
+        cfg = (net_configs or {}).get(key)
+        if cfg is not None:
+            sec["arch"] = cfg.get("arch", "unet")
+            sec["net_config"] = dict(cfg)
     return {"format": "sccn-package/1", "name": name,
             "image": {"width": int(image_wh[0]), "height": int(image_wh[1])},
             "contour_threshold": int(ds.contour_threshold),
@@ -80,8 +89,11 @@ def model_card(out_dir: str, m: dict, info: dict) -> str:
                      for o in m["objects"])
     L = []
     L.append(f"# Model card: {m['name']}\n")
+    archs = {n: m[sec].get("arch", "unet") for n, sec in (("seg", "segmentation"), ("cc", "colorcode"))}
+    desc = {"unet": "UNet (depthwise-separable, paper section III)",
+            "lite0": "net with an EfficientNet-Lite0 encoder and a light depthwise-separable decoder"}
     L.append("SCCN (Sparse Color-Code Net) model package for sccn (format sccn-package/1). Two nets: a "
-             "segmentation UNet and a colour-code UNet (depthwise-separable, paper section III), exported to ONNX "
+             f"segmentation {desc[archs['seg']]} and a colour-code {desc[archs['cc']]}, exported to ONNX "
              "opset 17 (fp32, BN folded) and int8 QDQ (signed, symmetric, zero point 0, per-channel weights).\n")
     L.append("## Objects\n")
     L.append(objs + "\n")
@@ -95,13 +107,29 @@ def model_card(out_dir: str, m: dict, info: dict) -> str:
     L.append("## Nets\n")
     for net in ("seg", "cc"):
         t = info.get(net, {})
-        L.append(f"- **{net}**: {t.get('config')}, input {t.get('input')}, {t.get('params', '?')} parameters; "
-                 f"trained at {t.get('train_size')} batch {t.get('batch')}, Adam lr {t.get('lr')}; "
+        opt = t.get("optim") or {}
+        opt_desc = (f"{ {'adam': 'Adam', 'adamw': 'AdamW'}.get(opt.get('optimizer', 'adam'))} lr {t.get('lr')}"
+                    + (f", weight decay {opt['weight_decay']:g}" if opt.get("weight_decay") else "")
+                    + (f", {opt['schedule']} schedule" if opt.get("schedule", "paper") != "paper" else "")
+                    + (f", warm-up {opt['warmup_samples']} samples" if opt.get("warmup_samples") else "")
+                    + (f", encoder at {opt['encoder_lr_scale']:g} x the rate" if t.get("arch") == "lite0"
+                       and opt.get("encoder_lr_scale", 1.0) != 1.0 else "")
+                    + (f", encoder stages 0..{t['freeze_stages'] - 1} frozen" if t.get("arch") == "lite0"
+                       and t.get("freeze_stages") else ""))
+        L.append(f"- **{net}** (arch {t.get('arch', 'unet')}): {t.get('config')}, input {t.get('input')}, "
+                 f"{t.get('params', '?')} parameters; "
+                 + ("encoder from the pretrained ImageNet weights (below); " if t.get("pretrained") else "")
+                 + f"trained at {t.get('train_size')} batch {t.get('batch')}, {opt_desc}; "
                  f"{_hist_lines(t.get('history'))}"
                  + (f" (warm-started from `{t['init_from']}`, whose own training is not counted here)" if t.get("init_from") else "")
                  + ". Export check: torch vs onnxruntime fp32 max abs diff "
                  f"{t.get('ort_diff', '?')}; int8 vs fp32 on calibration-like inputs: {t.get('int8_diff', '?')}.\n")
     L.append(f"- Training hardware: {info.get('hardware', '?')}; total training time {info.get('train_minutes', '?')} min.\n")
+    if info.get("pretrained_weights"):
+        L.append("## Pretrained weights\n")
+        L.append("The lite0 nets' " + info["pretrained_weights"] + ". Licence: Apache License 2.0 "
+                 "(http://www.apache.org/licenses/LICENSE-2.0); pinned with its hash in training/requirements.txt "
+                 "and checked at load time.\n")
     L.append("## Upsampling choice\n")
     L.append(info.get("upsampling", "") + "\n")
     L.append("## Accuracy\n")

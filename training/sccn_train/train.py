@@ -17,6 +17,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from .losses import cc_loss, seg_loss
 from .nets import build_from_config
+from .schedule import OptimSettings, lr_at, make_optimizer, set_lr
 
 
 class SampleDataset(Dataset):
@@ -106,19 +107,28 @@ def model_from_checkpoint(ck) -> torch.nn.Module:
 def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int, batch: int, lr: float,
               epoch_samples: int | None = None, seed: int = 0, resume: bool = True, threads: int = 1,
               max_minutes: float | None = None, num_workers: int = 0, log=print, extra: dict | None = None,
-              init_onnx: str | None = None, lr_window_samples: int | None = None):
+              init_onnx: str | None = None, lr_window_samples: int | None = None,
+              optim: OptimSettings | None = None, freeze_stages: int = 0, pretrained: bool = True):
     """Trains one net ('seg' or 'cc'); returns the history (list of per-epoch dicts).
     epoch_samples: samples per epoch (default: the dataset size), drawn at random when given.
     init_onnx: a folded fp32 ONNX export of this net config to start from (warmstart.py) when there is
     no checkpoint to resume.
-    lr_window_samples: samples per window of the adaptive rate (`lr_from_history`); None = per epoch."""
+    lr_window_samples: samples per window of the adaptive rate (`lr_from_history`); None = per epoch.
+    optim: optimizer, schedule, warm-up, encoder rate (schedule.py; default: the paper's Adam and rule).
+    freeze_stages / pretrained: for a net with a pretrained encoder (lite_nets.py): stages 0..N-1 frozen;
+    a fresh start (no checkpoint, no init_onnx) loads the ImageNet weights unless pretrained is False."""
+    optim = optim or OptimSettings()
     dev, ws, rank = setup_device(threads)
     os.makedirs(run_dir, exist_ok=True)
     torch.manual_seed(seed)
     model = build_from_config(model_cfg).to(dev)
     if dev.type == "cpu":
         model = model.to(memory_format=torch.channels_last)
-    opt = torch.optim.Adam(model.parameters(), lr=lr, betas=(0.9, 0.999), eps=1e-8)
+    if hasattr(model, "set_freeze_stages"):
+        model.set_freeze_stages(freeze_stages)
+    elif freeze_stages:
+        raise ValueError(f"[{net_name}] freeze stages {freeze_stages}: the net has no pretrained encoder")
+    opt = make_optimizer(model, lr, optim)
     start_epoch, history, cur_lr, elapsed0 = 0, [], lr, 0.0
     ck = load_checkpoint(run_dir, net_name) if resume else None
     if ck is not None:
@@ -129,9 +139,16 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
         start_epoch, history = ck["epoch"], ck["history"]
         cur_lr = lr_from_history(lr, history, lr_window_samples)
         elapsed0 = ck.get("train_seconds", 0.0)
+        lineage = {k: v for k, v in ck.get("extra", {}).items() if k in ("init_from", "pretrained")}
+        extra = dict(extra or {}, **lineage)
         if rank == 0:
             log(f"[{net_name}] resumed at epoch {start_epoch} (lr {cur_lr:.3g} from the log"
                 + (f"; the checkpoint's {ck['lr']:.3g})" if abs(cur_lr - ck["lr"]) > 1e-12 * lr else ")"))
+    elif init_onnx is None and pretrained and hasattr(model, "load_pretrained"):
+        n_loaded = model.load_pretrained()
+        extra = dict(extra or {}, pretrained=True)
+        if rank == 0:
+            log(f"[{net_name}] encoder from the ImageNet weights ({n_loaded} tensors)")
     elif init_onnx is not None:
         from .warmstart import warm_start_from_onnx
 
@@ -153,9 +170,11 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
     dset = SampleDataset(samples, seed=seed, length=epoch_samples)
     sampler = torch.utils.data.distributed.DistributedSampler(dset, shuffle=True, seed=seed) if ws > 1 else None
     t_start = time.time()
+    planned = epochs * len(dset)
+    seen = sum(int(r.get("samples", 0)) for r in history)
     for epoch in range(start_epoch, epochs):
-        for g in opt.param_groups:
-            g["lr"] = cur_lr
+        lr_epoch = lr_at(optim, lr, cur_lr, seen, planned)
+        set_lr(opt, lr_epoch)
         dset.set_epoch(epoch)
         if sampler is not None:
             sampler.set_epoch(epoch)
@@ -166,6 +185,8 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
         t0 = time.time()
         tot, n, parts = 0.0, 0, {}
         for batch_data in loader:
+            if optim.schedule != "paper" or seen + n * ws < optim.warmup_samples:
+                set_lr(opt, lr_at(optim, lr, cur_lr, seen + n * ws, planned))
             batch_data = [b.to(dev, non_blocking=True) for b in batch_data]
             x = batch_data[0]
             if dev.type == "cpu":
@@ -188,7 +209,8 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
             torch.distributed.all_reduce(stats)
         mean = float(stats[0] / max(1.0, float(stats[1])))
         dt = time.time() - t0
-        rec = {"epoch": epoch + 1, "loss": mean, "lr": cur_lr, "seconds": dt, "samples": int(stats[1]),
+        seen += int(stats[1])
+        rec = {"epoch": epoch + 1, "loss": mean, "lr": lr_epoch, "seconds": dt, "samples": int(stats[1]),
                **{k: v / max(1, n) for k, v in parts.items()}}
         history.append(rec)
         cur_lr = lr_from_history(lr, history, lr_window_samples)

@@ -20,6 +20,8 @@ from .nets import DownBlock, SccnUNet, UpBlock
 
 def folded_pairs(model: SccnUNet):
     """(conv name, BN module) for every conv that export folds a BN into."""
+    if hasattr(model, "folded_pairs"):  # lite_nets.LiteUNet names its pairs
+        return [(conv, model.get_submodule(bn)) for conv, bn in model.folded_pairs()]
     pairs = [("stem.0", model.stem[1])]
     for name, mod in model.named_modules():
         if isinstance(mod, DownBlock):
@@ -60,7 +62,8 @@ def warm_start_from_onnx(model: SccnUNet, onnx_path: str, batch: torch.Tensor) -
             raise ValueError(f"{onnx_path}: {k} has shape {tuple(w[k].shape)}, the net wants {tuple(v.shape)}")
         new[k] = torch.from_numpy(np.array(w[k], dtype=np.float32))
     used = set(new) | set(folded_bias)
-    extra = sorted(set(w) - used)
+    # constants of the graph (Clip bounds, Resize scales) are not parameters
+    extra = sorted(k for k in set(w) - used if k.endswith((".weight", ".bias")))
     if extra:
         raise ValueError(f"{onnx_path}: initializers the net does not have: {extra[:5]}")
     for b in folded_bias:
