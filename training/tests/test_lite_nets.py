@@ -198,3 +198,35 @@ def test_one_command_lite_package_and_warm_start_from_it(tiny_bop, tmp_path):
         # the package's cc net is lite0, the command asks for the default unet
         main(base + ["--out", str(tmp_path / "pkg3"), "--runs", str(tmp_path / "runs3"), "--init-from", out,
                      "--only", "cc"])
+
+
+def test_tract_runs_the_lite_nets_as_onnxruntime(tmp_path):
+    """The host runner's backend on the exported lite0 nets (fp32 and int8 QDQ), at the shipped package's
+    sizes: the fp32 outputs equal ORT's; int8 stays near fp32."""
+    import json
+    import os
+
+    from sccn_train.tract_check import DEFAULT_NET_IO, check_package
+
+    if not os.path.exists(DEFAULT_NET_IO):
+        pytest.skip(f"{DEFAULT_NET_IO} not built (cargo build --release -p sccn-host --example net_io)")
+    torch.manual_seed(5)
+    rng = np.random.default_rng(1)
+    man = {"segmentation": {"onnx": "seg.onnx", "onnx_int8": "seg.int8.onnx", "input": [1, 4, 120, 160],
+                            "output": [1, 9, 120, 160], "arch": "lite0"},
+           "colorcode": {"onnx": "cc.onnx", "onnx_int8": "cc.int8.onnx", "input": [1, 13, 64, 64],
+                         "output": [1, 6, 64, 64], "arch": "lite0"}}
+    for net, sec in ((lite_seg_net(8), "segmentation"), (lite_cc_net(8), "colorcode")):
+        shape = man[sec]["input"]
+        net.load_pretrained()
+        net = _bn_moved(net, torch.randn(2, *shape[1:]))
+        p = export_onnx(net, shape, str(tmp_path / man[sec]["onnx"]))
+        quantize_int8(p, str(tmp_path / man[sec]["onnx_int8"]),
+                      [rng.uniform(-1, 1, shape).astype(np.float32) for _ in range(4)])
+    with open(tmp_path / "manifest.json", "w") as f:
+        json.dump(man, f)
+    rows = {r["net"]: r for r in check_package(str(tmp_path))}
+    for net in ("seg.onnx", "cc.onnx"):
+        assert rows[net]["tract_vs_ort"] < 1e-4 * max(1.0, rows[net]["output_scale"]), rows[net]
+    for net in ("seg.int8.onnx", "cc.int8.onnx"):
+        assert rows[net]["tract_int8_vs_ort_fp32_mean"] < 0.1 * max(1.0, rows[net]["output_scale"]), rows[net]
