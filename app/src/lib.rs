@@ -2,7 +2,7 @@
 //!
 //! Model packages ([`package`]), cameras ([`camera`]), image files ([`imageio`]), BOP datasets
 //! and results ([`bop`]), PLY meshes ([`mesh`], the workspace's one PLY reader, also used by
-//! `sccn-synth`), pictures ([`draw`]), thread CPU time and machine probes for the bench ([`cputime`], [`probe`]), the backend seam ([`backend`]) and, generic over it, the
+//! `sccn-synth`), pictures ([`draw`]), the nearest-point index of the ADD-S metric ([`nearest`]), thread CPU time and machine probes for the bench ([`cputime`], [`probe`]), the backend seam ([`backend`]) and, generic over it, the
 //! one-frame session ([`session`]) with its helper threads for the detections of a frame
 //! ([`instances`]), the placement of the threads that run frames ([`realtime`]), stream mode
 //! ([`stream`], [`dirwatch`]) and the shared CLI subcommands ([`cli`]).
@@ -28,6 +28,7 @@ pub mod imageio;
 pub mod instances;
 pub mod mesh;
 pub mod metrics;
+pub mod nearest;
 pub mod package;
 pub mod probe;
 pub mod realtime;

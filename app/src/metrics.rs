@@ -57,7 +57,8 @@ pub fn package_mirror(obj: &PackageObject) -> Option<sccn_core::metrics::ModelMi
     sccn_core::metrics::ModelMirror::from_symmetry_frame(&r, axis, mid).ok()
 }
 
-/// Scores `est` against `gt` on the model points (mm) with the core's metrics (SPEC 9).
+/// Scores `est` against `gt` on the model points (mm) with the core's metrics (SPEC 9); ADD-S
+/// through [`crate::nearest`] (the same value, far faster).
 pub fn score_pose(
     est: &Pose,
     gt: &Pose,
@@ -67,7 +68,8 @@ pub fn score_pose(
 ) -> Result<PoseScores, sccn_core::metrics::MetricError> {
     let (e, g) = (core_pose(est), core_pose(gt));
     let a = sccn_core::metrics::add_mm(&e, &g, points)?;
-    let s = sccn_core::metrics::adds_mm(&e, &g, points)?;
+    // The kd-tree's ADD-S: the core's brute-force value bit for bit, in O(n log n).
+    let s = crate::nearest::adds_mm(&e, &g, points)?;
     let prime = match package_mirror(obj) {
         Some(m) => Some(sccn_core::metrics::adds_prime_mm(&e, &g, points, &m)?.error_mm),
         None => None,
