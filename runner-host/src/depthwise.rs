@@ -15,8 +15,8 @@
 //! so the result is bit-identical on every CPU and path (tested against a naive sum).
 //!
 //! [`replace_depthwise_convs`] swaps the op into a decluttered model before `into_optimized`, for
-//! the convolutions it supports (f32, NCHW, OIHW kernel, group = channels, constant kernel and
-//! bias, no dilation, explicit or no padding); anything else keeps tract's op.
+//! the convolutions it supports (f32, NCHW or batch-less CHW, OIHW kernel, group = channels,
+//! constant kernel and bias, no dilation, explicit or no padding); anything else keeps tract's op.
 
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::internal::*;
@@ -1017,12 +1017,13 @@ impl EvalOp for DepthwiseConv2d {
     fn eval(&self, _ctx: &EvalContext, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
         let (input, kernel, bias) = args_3!(inputs);
         let shape = input.shape();
-        ensure!(
-            shape.len() == 4,
-            "depthwise conv: input rank {}",
-            shape.len()
-        );
-        let (n, c, h, w) = (shape[0], shape[1], shape[2], shape[3]);
+        // NCHW, or CHW: tract's declutter drops the batch axis of a chain of convs whose matrix
+        // products it runs batch-less (the MBConv blocks of an EfficientNet encoder)
+        let (n, c, h, w) = match *shape {
+            [n, c, h, w] => (n, c, h, w),
+            [c, h, w] => (1, c, h, w),
+            _ => bail!("depthwise conv: input rank {}", shape.len()),
+        };
         ensure!(
             kernel.shape() == [c, 1, self.kernel[0], self.kernel[1]],
             "depthwise conv: kernel shape {:?} for {c} channels",
@@ -1046,7 +1047,11 @@ impl EvalOp for DepthwiseConv2d {
             l => bail!("depthwise conv: {l} biases for {c} channels"),
         };
         let taps = self.kernel[0] * self.kernel[1];
-        let mut output = Tensor::zero::<f32>(&[n, c, ho, wo])?;
+        let mut output = if shape.len() == 3 {
+            Tensor::zero::<f32>(&[c, ho, wo])?
+        } else {
+            Tensor::zero::<f32>(&[n, c, ho, wo])?
+        };
         let mut view = output.to_plain_array_view_mut::<f32>()?;
         let out = view
             .as_slice_mut()
@@ -1067,12 +1072,15 @@ impl TypedOp for DepthwiseConv2d {
 
     fn output_facts(&self, inputs: &[&TypedFact]) -> TractResult<TVec<TypedFact>> {
         let s = &inputs[0].shape;
-        ensure!(s.len() == 4, "depthwise conv: input rank {}", s.len());
-        let (h, w) = (s[2].to_usize()?, s[3].to_usize()?);
+        let r = s.len();
+        ensure!(r == 4 || r == 3, "depthwise conv: input rank {r}");
+        let (h, w) = (s[r - 2].to_usize()?, s[r - 1].to_usize()?);
         let Some([ho, wo]) = self.output_hw(h, w) else {
             bail!("depthwise conv: kernel larger than the padded input {h}x{w}")
         };
-        let shape: TVec<TDim> = tvec![s[0].clone(), s[1].clone(), ho.to_dim(), wo.to_dim()];
+        let mut shape: TVec<TDim> = s.iter().take(r - 2).cloned().collect();
+        shape.push(ho.to_dim());
+        shape.push(wo.to_dim());
         Ok(tvec!(f32::fact(shape)))
     }
 }
@@ -1085,9 +1093,21 @@ pub(crate) fn plain_conv_geometry(
     node: &TypedNode,
     conv: &Conv,
 ) -> Option<DepthwiseConv2d> {
+    conv_geometry(model, node, conv, false)
+}
+
+/// [`plain_conv_geometry`], with `batchless` also for a CHW input of rank 3 (what tract's
+/// declutter makes of the depthwise convs between batch-less matrix products).
+fn conv_geometry(
+    model: &TypedModel,
+    node: &TypedNode,
+    conv: &Conv,
+    batchless: bool,
+) -> Option<DepthwiseConv2d> {
     let ps = &conv.pool_spec;
+    let chw = batchless && ps.data_format == DataFormat::CHW;
     if conv.q_params.is_some()
-        || ps.data_format != DataFormat::NCHW
+        || (ps.data_format != DataFormat::NCHW && !chw)
         || conv.kernel_fmt != KernelFormat::OIHW
         || ps.kernel_shape.len() != 2
         || node.inputs.len() != 3
@@ -1109,8 +1129,8 @@ pub(crate) fn plain_conv_geometry(
     let consts = facts[1..]
         .iter()
         .all(|f| f.is_some_and(|f| f.konst.is_some()));
-    let input_rank4 = facts[0].is_some_and(|f| f.rank() == 4);
-    if !(f32_ok && consts && input_rank4) {
+    let input_rank_ok = facts[0].is_some_and(|f| f.rank() == if chw { 3 } else { 4 });
+    if !(f32_ok && consts && input_rank_ok) {
         return None;
     }
     let pad = match &ps.padding {
@@ -1140,7 +1160,7 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
     {
         return None;
     }
-    let op = plain_conv_geometry(model, node, conv)?;
+    let op = conv_geometry(model, node, conv, true)?;
     // Where tract's own op measured faster (benches/README.md): stride 1 on wide planes (rows of
     // 256 outputs or more: the first levels of a segmentation net at 320 x 240), which it runs
     // without copying the input. On 160-px rows (the 160 x 120 segmentation net's full-resolution
@@ -1153,9 +1173,11 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
         .ok()
         .and_then(|f| f.shape.as_concrete().map(|s| s.to_vec()));
     if let Some(s) = shape
-        && s.len() == 4
+        && s.len() >= 3
         && op.stride == [1, 1]
-        && op.output_hw(s[2], s[3]).is_some_and(|[_, wo]| wo >= 256)
+        && op
+            .output_hw(s[s.len() - 2], s[s.len() - 1])
+            .is_some_and(|[_, wo]| wo >= 256)
     {
         return None;
     }
@@ -1446,5 +1468,63 @@ mod tests {
         )
         .unwrap();
         assert_eq!(r[0].shape(), &[1, 2, 4, 4]);
+    }
+
+    #[test]
+    fn batchless_chw_input_gives_the_nchw_result_without_the_batch_axis() {
+        let op = DepthwiseConv2d {
+            kernel: [5, 5],
+            stride: [2, 2],
+            pad: [1, 1, 2, 2],
+        };
+        let (c, h, w) = (3, 9, 12);
+        let x = data(c * h * w, 5);
+        let k = Tensor::from_shape(&[c, 1, 5, 5], &data(c * 25, 6)).unwrap();
+        let b = Tensor::from_shape(&[c], &data(c, 7)).unwrap();
+        let run = |shape: &[usize]| {
+            let input = Tensor::from_shape(shape, &x).unwrap();
+            let facts = op
+                .output_facts(&[&f32::fact(
+                    shape.iter().map(|&d| d.to_dim()).collect::<TVec<_>>(),
+                )])
+                .unwrap();
+            let r = EvalOp::eval(
+                &op,
+                &EvalContext::out_of_plan(),
+                tvec!(
+                    input.into_tvalue(),
+                    k.clone().into_tvalue(),
+                    b.clone().into_tvalue()
+                ),
+            )
+            .unwrap();
+            let got = r[0]
+                .to_plain_array_view::<f32>()
+                .unwrap()
+                .iter()
+                .copied()
+                .collect::<Vec<_>>();
+            (
+                facts[0].shape.as_concrete().map(|s| s.to_vec()),
+                r[0].shape().to_vec(),
+                got,
+            )
+        };
+        let (f4, s4, nchw) = run(&[1, c, h, w]);
+        let (f3, s3, chw) = run(&[c, h, w]);
+        assert_eq!(s4, [1, c, 4, 6]);
+        assert_eq!(s3, [c, 4, 6]);
+        assert_eq!(f4.as_deref(), Some(&s4[..]));
+        assert_eq!(f3.as_deref(), Some(&s3[..]));
+        assert!(same_bits(&nchw, &chw));
+        let one = reference(
+            &op,
+            &x[..h * w],
+            h,
+            w,
+            &data(c * 25, 6)[..25],
+            data(c, 7)[0],
+        );
+        assert!(same_bits(&one, &chw[..one.len()]));
     }
 }

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import tempfile
 
@@ -30,8 +31,9 @@ def net_input(shape, rng) -> np.ndarray:
     return x
 
 
-def run_tract(net_io: str, onnx_path: str, x: np.ndarray, out_shape, ops: str = "sccn") -> np.ndarray:
-    """The output of `onnx_path` on `x` as TractBackend computes it."""
+def run_tract(net_io: str, onnx_path: str, x: np.ndarray, out_shape, ops: str = "sccn") -> tuple[np.ndarray, dict]:
+    """The output of `onnx_path` on `x` as TractBackend computes it, and how many nodes ran on sccn's
+    ops ({'depthwise': n, 'dense': n, '1x1': n, 'QuantizeLinear': n})."""
     with tempfile.TemporaryDirectory() as d:
         src, dst = os.path.join(d, "in.f32"), os.path.join(d, "out.f32")
         x.astype("<f4").tofile(src)
@@ -40,7 +42,24 @@ def run_tract(net_io: str, onnx_path: str, x: np.ndarray, out_shape, ops: str = 
                            capture_output=True, text=True)
         if r.returncode != 0:
             raise RuntimeError(f"net_io failed on {onnx_path}: {r.stderr.strip()}")
-        return np.fromfile(dst, "<f4").reshape(out_shape)
+        counts = {k: int(v) for v, k in re.findall(r"(\d+) (depthwise|dense|1x1|QuantizeLinear)", r.stdout)}
+        return np.fromfile(dst, "<f4").reshape(out_shape), counts
+
+
+def depthwise_convs(onnx_path: str) -> int:
+    """Depthwise (group = channels > 1) Conv nodes of an ONNX file."""
+    import onnx
+
+    g = onnx.load(onnx_path)
+    shapes = {i.name: i.dims for i in g.graph.initializer}
+    n = 0
+    for node in g.graph.node:
+        if node.op_type != "Conv":
+            continue
+        group = next((a.i for a in node.attribute if a.name == "group"), 1)
+        w = shapes.get(node.input[1])
+        n += int(group > 1 and w is not None and w[1] == 1)
+    return n
 
 
 def check_package(model_dir: str, net_io: str = DEFAULT_NET_IO, samples: int = 2, seed: int = 0) -> list[dict]:
@@ -61,11 +80,13 @@ def check_package(model_dir: str, net_io: str = DEFAULT_NET_IO, samples: int = 2
             if key not in s:
                 continue
             path = os.path.join(model_dir, s[key])
-            tr = [run_tract(net_io, path, x, s["output"]) for x in xs]
+            runs = [run_tract(net_io, path, x, s["output"]) for x in xs]
+            tr = [t for t, _ in runs]
             ort = ort_fp32 if key == "onnx" else [ort_run(path, x) for x in xs]
             row = {"net": s[key], "arch": s.get("arch", "unet"),
                    "tract_vs_ort": max(float(np.abs(a - b).max()) for a, b in zip(tr, ort)),
-                   "output_scale": max(float(np.abs(b).max()) for b in ort)}
+                   "output_scale": max(float(np.abs(b).max()) for b in ort),
+                   "sccn_ops": runs[0][1], "depthwise_convs": depthwise_convs(path)}
             if key == "onnx_int8":
                 row["tract_int8_vs_ort_fp32_mean"] = float(np.mean([np.abs(a - b).mean() for a, b in zip(tr, ort_fp32)]))
             rows.append(row)

@@ -228,5 +228,7 @@ def test_tract_runs_the_lite_nets_as_onnxruntime(tmp_path):
     rows = {r["net"]: r for r in check_package(str(tmp_path))}
     for net in ("seg.onnx", "cc.onnx"):
         assert rows[net]["tract_vs_ort"] < 1e-4 * max(1.0, rows[net]["output_scale"]), rows[net]
+        # every depthwise conv on sccn's op, the encoder's batch-less (CHW) ones included
+        assert rows[net]["depthwise_convs"] == 15 and rows[net]["sccn_ops"]["depthwise"] == 15, rows[net]
     for net in ("seg.int8.onnx", "cc.int8.onnx"):
         assert rows[net]["tract_int8_vs_ort_fp32_mean"] < 0.1 * max(1.0, rows[net]["output_scale"]), rows[net]
