@@ -22,6 +22,9 @@ Examples:
   sccn estimate --model models/lmo --image frame.png --objects 1,5 --json poses.json
   # ADD(-S) table and BOP results CSV on a BOP scene
   sccn eval --model models/lmo --bop /data/lmo --split test --scene 2 --results sccn_lmo-test.csv
+  # Stage by stage per object, a real and a synthetic scene side by side
+  sccn diagnose --model models/lmo --scene /data/lmo/test/000002=/data/lmo/test_targets_dev.json \\
+       --scene /data/synth/test_synth/000000
   # One picture per stage, to debug a new object
   sccn stages --model models/lmo --image frame.png --out stages/
   # The contour map of SPEC 1 (0/255 PNG)
@@ -57,6 +60,10 @@ pub enum Command {
     /// Frames from a directory or stdin, one JSON line per frame on stdout (warm-up first): the
     /// way a robot process runs sccn.
     Stream(crate::stream::StreamArgs),
+    /// Per-object diagnostics of each stage on BOP scenes, side by side: detection recall and
+    /// precision against the visible boxes, false detections per frame, the colour-code stage's
+    /// ADD(-S) on ground-truth boxes, the full pipeline's ADD(-S).
+    Diagnose(crate::diagnose::DiagnoseArgs),
 }
 
 /// `estimate` arguments.
@@ -233,6 +240,7 @@ where
         Command::Eval(a) => crate::commands::eval(provider, a),
         Command::Stages(a) => crate::commands::stages(provider, a),
         Command::Bench(a) => crate::commands::bench(provider, a),
+        Command::Diagnose(a) => crate::diagnose::diagnose(provider, a),
         Command::Stream(a) => {
             let stdout = std::io::stdout();
             let frames = crate::stream::run(provider, a, &mut stdout.lock())?;

@@ -22,6 +22,7 @@ pub mod camera;
 pub mod cli;
 pub mod commands;
 pub mod cputime;
+pub mod diagnose;
 pub mod dirwatch;
 pub mod draw;
 pub mod imageio;

@@ -526,6 +526,90 @@ impl<P: BackendProvider> Session<P> {
         }
     }
 
+    /// The colour-code stage on given boxes (the diagnostics' ground-truth boxes): stages 1-4 of
+    /// the frame for the boxes' objects (contours, segmentation net, probabilities), then, for
+    /// each `(obj_id, box)`, the crop the pipeline makes of that box, the colour-code net,
+    /// sampling and pose, serially. `planes` ((K+1) planes at the segmentation size, as
+    /// [`Session::last_probabilities`]) replaces the net's probabilities in the crops when given.
+    /// One detection per box, in order.
+    pub fn estimate_boxes(
+        &mut self,
+        rgb: &RgbImage,
+        camera: &Camera,
+        boxes: &[(u32, sccn_core::mask::ObjectBox)],
+        planes: Option<&[f32]>,
+    ) -> anyhow::Result<Vec<Detection>> {
+        let mut ids: Vec<u32> = boxes.iter().map(|b| b.0).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        if ids.is_empty() {
+            return Ok(Vec::new());
+        }
+        let (view, k) = self.frame_inputs(rgb, camera, Some(&ids))?;
+        let mut ws = self.buffers.workspace();
+        self.estimator
+            .find_instances(&view, Some(&ids), &mut ws, &mut self.clock, &mut NoObserver)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        if let Some(p) = planes {
+            if p.len() != ws.probabilities.len() {
+                bail!(
+                    "probability planes hold {} values, the package's segmentation {}",
+                    p.len(),
+                    ws.probabilities.len()
+                );
+            }
+            ws.probabilities.copy_from_slice(p);
+        }
+        let (frame, mut iws) = ws.split();
+        let mut timings = StageTimings::default();
+        let mut out = Vec::with_capacity(boxes.len());
+        for (obj_id, bbox) in boxes {
+            let object = self
+                .config
+                .objects
+                .iter()
+                .position(|o| o.obj_id == *obj_id)
+                .ok_or_else(|| anyhow::anyhow!("object {obj_id} is not in the package"))?;
+            let inst = sccn_core::estimator::FoundInstance {
+                object,
+                instance: 0,
+                bbox: *bbox,
+            };
+            let transform = self
+                .estimator
+                .crop_instance(
+                    &view,
+                    &frame,
+                    &inst,
+                    &mut iws,
+                    &mut self.clock,
+                    &mut timings,
+                )
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let (_, cc) = self.estimator.networks_mut();
+            let det = sccn_core::estimator::estimate_instance::<
+                core::convert::Infallible,
+                _,
+                POINT_CAPACITY,
+                _,
+                _,
+            >(
+                cc,
+                &self.config,
+                &inst,
+                &transform,
+                &mut iws,
+                &k,
+                &mut self.clock,
+                &mut NoObserver,
+                &mut timings,
+            )
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            out.push(det);
+        }
+        Ok(out)
+    }
+
     /// The contour map of the last frame (0/1, image size).
     pub fn last_contours(&self) -> &[u8] {
         &self.buffers.contour
