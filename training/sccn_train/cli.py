@@ -85,6 +85,10 @@ def parse_args(argv=None):
     p.add_argument("--cache", default=None,
                    help="decoded-frame cache dir (bop.py): each frame's PNGs decoded once, ~2x faster samples; "
                         "shared by the parallel trainings; about 2 MB per frame")
+    p.add_argument("--sampler", choices=["python", "rust"], default="python",
+                   help="who builds the training samples: data.py (default) or the Rust sampler (training/sampler, "
+                        "built into the venv by setup_venv.sh; worker threads SCCN_SAMPLER_THREADS, default 1, "
+                        "frames in memory SCCN_SAMPLER_FRAMES, default 1000; sccn_train/rust_sampler.py)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --runs")
     p.add_argument("--init-from", default=None, help="package dir whose fp32 seg.onnx / cc.onnx start the nets "
                    "(when there is no checkpoint to resume): go on from a shipped package, or fine-tune it")
@@ -132,9 +136,12 @@ def package_net_config(a, net: str, asked: dict) -> dict:
     with open(p) as f:
         section = json.load(f).get("segmentation" if net == "seg" else "colorcode", {})
     cfg = section.get("net_config")
-    if cfg is None:
-        return asked
     arch, want = section.get("arch", "unet"), asked.get("arch", "unet")
+    if cfg is None:  # a package written before the manifest recorded its nets: UNets
+        if want != "unet":
+            raise ValueError(f"--init-from {a.init_from}: its {net} net is a UNet (its manifest records no "
+                             f"net_config), asked --{net}-arch {want}")
+        return asked
     if arch != want:
         raise ValueError(f"--init-from {a.init_from}: its {net} net is arch {arch!r}, asked --{net}-arch {want}")
     return cfg
@@ -183,6 +190,7 @@ def check_seg_geometry(a, ds, hs: int, ws: int):
 def train_one(a, net: str):
     from .bop import BopDataset
     from .data import CCSamples, SegSamples
+    from .rust_sampler import RustSamples
     from .train import train_net
 
     objs = obj_list(a)
@@ -194,7 +202,8 @@ def train_one(a, net: str):
     extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames)}
     if net == "seg":
         check_seg_geometry(a, ds, hs, ws)
-        samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
+        samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True) if a.sampler == "python" else \
+            RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws))
         window = lr_window(a, len(samples))
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window,
                      optim=optim.to_json(), freeze_stages=a.freeze_stages)
@@ -203,7 +212,8 @@ def train_one(a, net: str):
                          extra=extra, init_onnx=init_path(a, "seg"), lr_window_samples=window, optim=optim,
                          freeze_stages=a.freeze_stages if seg_cfg.get("arch") == "lite0" else 0,
                          pretrained=not a.no_pretrained)
-    samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale)
+    samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale) \
+        if a.sampler == "python" else RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale, mode=a.cc_mode)
     window = lr_window(a, len(samples))
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  prob_downscale=a.downscale, lr_window=window,

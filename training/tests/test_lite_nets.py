@@ -198,6 +198,15 @@ def test_one_command_lite_package_and_warm_start_from_it(tiny_bop, tmp_path):
         # the package's cc net is lite0, the command asks for the default unet
         main(base + ["--out", str(tmp_path / "pkg3"), "--runs", str(tmp_path / "runs3"), "--init-from", out,
                      "--only", "cc"])
+    # a package without net_config (the shipped UNet package's manifest) cannot start a lite0 net
+    unet_pkg = tmp_path / "unet_pkg"
+    unet_pkg.mkdir()
+    m["colorcode"].pop("net_config")
+    m["colorcode"].pop("arch")
+    (unet_pkg / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ValueError, match="UNet"):
+        main(common + ["--out", str(tmp_path / "pkg4"), "--runs", str(tmp_path / "runs4"), "--init-from",
+                       str(unet_pkg), "--only", "cc"])
 
 
 def test_tract_runs_the_lite_nets_as_onnxruntime(tmp_path):
