@@ -178,9 +178,12 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
         dset.set_epoch(epoch)
         if sampler is not None:
             sampler.set_epoch(epoch)
-        gen = torch.Generator().manual_seed(seed * 1000003 + epoch)
-        loader = DataLoader(dset, batch_size=batch, shuffle=sampler is None, sampler=sampler, drop_last=len(dset) >= batch,
-                            num_workers=num_workers, generator=gen)
+        if hasattr(samples, "epoch_batches"):  # the Rust sampler (rust_sampler.py): ready batches, no DataLoader
+            loader = samples.epoch_batches(epoch, max(1, len(dset) // ws // batch), batch, seed * 1000003 + rank)
+        else:
+            gen = torch.Generator().manual_seed(seed * 1000003 + epoch)
+            loader = DataLoader(dset, batch_size=batch, shuffle=sampler is None, sampler=sampler,
+                                drop_last=len(dset) >= batch, num_workers=num_workers, generator=gen)
         train_model.train()
         t0 = time.time()
         tot, n, parts = 0.0, 0, {}

@@ -365,10 +365,14 @@ impl SplitIndex {
         out
     }
 
-    /// Decodes frame `fi`: RGB, and each instance's visible mask and coordinates over the
-    /// mask's box (instances of objects not in `obj_ids` only their mask, for the label maps
-    /// they do not enter: none is read).
-    pub fn decode(&self, fi: usize, obj_ids: &[u32]) -> Result<DecodedFrame, SamplerError> {
+    /// Decodes frame `fi`: RGB, and each instance's visible mask and (with `coords`) its
+    /// coordinates over the mask's box; instances of objects not in `obj_ids` are not read.
+    pub fn decode(
+        &self,
+        fi: usize,
+        obj_ids: &[u32],
+        coords: bool,
+    ) -> Result<DecodedFrame, SamplerError> {
         let fr = self
             .frames
             .get(fi)
@@ -399,8 +403,15 @@ impl SplitIndex {
                 m[y * bw..(y + 1) * bw]
                     .copy_from_slice(&mask[(y0 + y) * w + x0..(y0 + y) * w + x1]);
             }
-            let cpath = fr.instance_path("coord", g.gt_index);
-            let coord = decode_coord_box(&cpath, (w, h), (x0, y0, x1, y1))?;
+            let coord = if coords {
+                decode_coord_box(
+                    &fr.instance_path("coord", g.gt_index),
+                    (w, h),
+                    (x0, y0, x1, y1),
+                )?
+            } else {
+                Vec::new()
+            };
             instances.push(InstanceMap {
                 x0,
                 y0,

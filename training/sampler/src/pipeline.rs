@@ -281,7 +281,10 @@ impl Sampler {
         if fi >= sh.index.frames.len() {
             return Err(SamplerError::Sample(format!("no frame {i}")));
         }
-        let frame = Arc::new(sh.index.decode(fi, obj_ids(&sh.kind))?);
+        let frame = Arc::new(
+            sh.index
+                .decode(fi, obj_ids(&sh.kind), needs_coords(&sh.kind))?,
+        );
         let chunk = Chunk {
             frames: vec![fi],
             decoded: vec![frame],
@@ -305,6 +308,11 @@ fn obj_ids(kind: &SampleKind) -> &[u32] {
         SampleKind::Seg(s) => &s.obj_ids,
         SampleKind::ColorCode(c) => &c.obj_ids,
     }
+}
+
+/// Only the colour-code targets read coordinates.
+fn needs_coords(kind: &SampleKind) -> bool {
+    matches!(kind, SampleKind::ColorCode(_))
 }
 
 fn empty_batch(kind: &SampleKind, n: usize) -> Batch {
@@ -462,7 +470,8 @@ fn load_chunk(sh: &Shared, k: usize, threads: usize) -> Result<Chunk, SamplerErr
                     if i >= frames.len() {
                         break;
                     }
-                    *lock(&slots[i]) = Some(sh.index.decode(frames[i], ids));
+                    *lock(&slots[i]) =
+                        Some(sh.index.decode(frames[i], ids, needs_coords(&sh.kind)));
                 }
             });
         }

@@ -679,7 +679,7 @@ mod tests {
         let index = SplitIndex::open(&root, "train_synth", None).unwrap();
         for obj in [1u32, 2] {
             let set = cc_settings(&index, &[obj], false);
-            let frame = index.decode(1, &[obj]).unwrap();
+            let frame = index.decode(1, &[obj], true).unwrap();
             let g = gts(&index, 1);
             let gt = g.iter().position(|e| e.0 == obj).unwrap();
             let s = set.crop;
@@ -803,7 +803,7 @@ mod tests {
         let index = SplitIndex::open(&root, "train_synth", None).unwrap();
         let set = cc_settings(&index, &[1, 2], true);
         let frames: Vec<Arc<DecodedFrame>> = (0..3)
-            .map(|f| Arc::new(index.decode(f, &[1, 2]).unwrap()))
+            .map(|f| Arc::new(index.decode(f, &[1, 2], true).unwrap()))
             .collect();
         let s = set.crop;
         let c = set.in_channels();
@@ -872,7 +872,7 @@ mod tests {
             downscale: 2,
             augment: false,
         };
-        let frame = index.decode(0, &[1, 2]).unwrap();
+        let frame = index.decode(0, &[1, 2], false).unwrap();
         let (h, w) = (40, 56);
         let mut x = vec![0.0; 4 * h * w];
         let mut labels = vec![0i64; h * w];
