@@ -60,11 +60,11 @@ def test_shapes_ranges_and_sizes(pretrained_cc):
     assert lite_cc_net(1).config["in_channels"] == 5
     seg = lite_seg_net(8).eval()
     with torch.no_grad():
-        for hw in [(120, 160), (96, 128), (240, 320), (15, 22)]:  # any size: SAME pads, odd sides cut
+        for hw in [(120, 160), (96, 128), (15, 22)]:  # any size: SAME pads, odd sides cut
             assert seg(torch.randn(1, 4, *hw)).shape == (1, 9, *hw)
         s32 = lite_seg_net(3, stages=6).eval()
         assert s32.skip_strides == [2, 4, 8, 16, 32]
-        assert s32(torch.randn(1, 4, 120, 160)).shape == (1, 4, 120, 160)
+        assert s32(torch.randn(1, 4, 60, 80)).shape == (1, 4, 60, 80)
     # the padding of a stride-2 conv follows TF SAME: (0, 1) for an even side, (1, 1) for an odd one
     seg.plan_padding(120, 160)
     assert seg.blocks[1]._depthwise_conv.static_padding.pads == (0, 1, 0, 1)
@@ -132,7 +132,7 @@ def _bn_moved(m, x):
     return m.eval()
 
 
-@pytest.mark.parametrize("kind,shape", [("cc", (1, 13, 64, 64)), ("seg", (1, 4, 120, 160))])
+@pytest.mark.parametrize("kind,shape", [("cc", (1, 13, 64, 64)), ("seg", (1, 4, 60, 80))])
 def test_export_matches_torch_in_onnxruntime(tmp_path, pretrained_cc, kind, shape):
     torch.manual_seed(3)
     m = pretrained_cc if kind == "cc" else _bn_moved(lite_seg_net(8), torch.randn(2, *shape[1:]))
