@@ -51,6 +51,7 @@ fn assets() -> SceneAssets {
         objects,
         distractors,
         photos,
+        table: sccn_synth::table::TableAssets::default(),
     }
 }
 

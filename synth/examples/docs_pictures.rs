@@ -25,6 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         objects,
         distractors,
         photos,
+        table: sccn_synth::table::TableAssets::default(),
     };
     let cam = Camera::lmo();
     let params = SceneParams {

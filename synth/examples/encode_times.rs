@@ -29,6 +29,7 @@ fn main() {
             .map(|d| d.0)
             .unwrap_or_default(),
         photos: load_photos(&data.join("backgrounds")).unwrap_or_default(),
+        table: sccn_synth::table::TableAssets::default(),
     };
     let cam = Camera::lmo();
     let params = SceneParams::default();

@@ -13,10 +13,11 @@ use crate::mesh::{Mesh, MeshError};
 use crate::raster::Camera;
 use crate::rng::{hash_str, mix_seed};
 use crate::scene::{
-    Distractor, Photo, RenderedImage, SceneAssets, SceneError, SceneObject, SceneParams,
-    render_image,
+    Distractor, Photo, RenderedImage, SceneAssets, SceneError, SceneLayout, SceneObject,
+    SceneParams, render_image,
 };
 use crate::sparse_png::{SparseKind, SparsePngError, encode_sparse_png};
+use crate::table::TableAssets;
 
 /// Why a dataset could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -370,8 +371,8 @@ pub fn load_distractors(dir: &Path) -> Result<(Vec<Distractor>, Vec<String>), Sy
 pub struct DatasetConfig {
     /// Folder with `models_info.json` and `obj_XXXXXX.ply`.
     pub models_dir: PathBuf,
-    /// Folder of background photos (None: procedural backgrounds only).
-    pub backgrounds_dir: Option<PathBuf>,
+    /// Folders of background photos (none: procedural backgrounds only), read in order.
+    pub backgrounds_dirs: Vec<PathBuf>,
     /// BOP `camera.json`.
     pub camera_file: PathBuf,
     /// Output dataset root.
@@ -425,9 +426,12 @@ pub fn load_inputs(config: &DatasetConfig) -> Result<LoadedInputs, SynthError> {
     let camera = read_camera(&config.camera_file)?;
     let (objects, photos) = rayon::join(
         || load_objects(&config.models_dir, config.objects.as_deref()),
-        || match &config.backgrounds_dir {
-            Some(d) => load_photos(d),
-            None => Ok(Vec::new()),
+        || -> Result<Vec<Photo>, SynthError> {
+            let mut photos = Vec::new();
+            for d in &config.backgrounds_dirs {
+                photos.extend(load_photos(d)?);
+            }
+            Ok(photos)
         },
     );
     let (infos, objects) = objects?;
@@ -442,11 +446,19 @@ pub fn load_inputs(config: &DatasetConfig) -> Result<LoadedInputs, SynthError> {
         assets: SceneAssets {
             objects,
             distractors,
+            table: match config.params.layout {
+                SceneLayout::Table(_) => TableAssets::build(&photos, TABLE_ASSETS_SEED),
+                SceneLayout::Free => TableAssets::default(),
+            },
             photos,
         },
         skipped_distractors,
     })
 }
+
+/// The seed of the tables and primitives of the table layout: the same for every dataset, so
+/// that an image depends only on its own seed and the input files.
+pub const TABLE_ASSETS_SEED: u64 = 0x7AB1E;
 
 /// The seed of one image: the master seed, the split name, scene and image id mixed.
 pub fn image_seed(seed: u64, split: &str, scene: usize, im: usize) -> u64 {
@@ -732,7 +744,7 @@ mod tests {
         .unwrap();
         DatasetConfig {
             models_dir: models,
-            backgrounds_dir: None,
+            backgrounds_dirs: Vec::new(),
             camera_file: camera,
             out_dir: dir.join("out"),
             scenes: 2,

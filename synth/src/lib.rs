@@ -6,6 +6,7 @@
 //! - [`raster`]: projection with the BOP K, z-buffer, exact fixed-point coverage, silhouettes.
 //! - [`resize`]: tent-filter down-scaling of background photos on load.
 //! - [`scene`]: one image: pose sampling, backgrounds, shading, occluders, camera effects, GT.
+//! - [`table`]: the table layout: resting poses, camera above the table, clutter, lights, shadows.
 //! - [`jpeg`]: the JPEG artefact model of the camera effects (pure integer / f32 arithmetic).
 //! - [`sparse_png`]: PNG writer for images that are zero outside a box (masks, coord images).
 //! - [`bop`]: BOP json files byte-compatible with the BOP toolkit's writer.
@@ -28,3 +29,4 @@ pub mod resize;
 pub mod rng;
 pub mod scene;
 pub mod sparse_png;
+pub mod table;

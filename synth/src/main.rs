@@ -5,7 +5,8 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use sccn_synth::dataset::{DatasetConfig, generate, load_inputs};
-use sccn_synth::scene::SceneParams;
+use sccn_synth::scene::{SceneLayout, SceneParams};
+use sccn_synth::table::TableParams;
 
 /// Render a synthetic BOP dataset (rgb, masks, coord images, contours, scene_gt*.json).
 #[derive(Parser, Debug)]
@@ -15,8 +16,10 @@ struct Args {
     #[arg(long)]
     models: PathBuf,
     /// Folder of background photos (png/jpg); procedural backgrounds are always mixed in.
+    /// May be given several times (e.g. the shared photos and the wallpapers of
+    /// `scripts/setup_textures.sh`): the photos of every folder are used.
     #[arg(long)]
-    backgrounds: Option<PathBuf>,
+    backgrounds: Vec<PathBuf>,
     /// BOP camera.json.
     #[arg(long)]
     camera: PathBuf,
@@ -50,6 +53,11 @@ struct Args {
     /// Probability that each object appears in an image.
     #[arg(long, default_value_t = 0.85)]
     p_object: f64,
+    /// Object arrangement: `free` (objects anywhere in view in any orientation, one light) or
+    /// `table` (objects resting on a textured table among clutter, seen from above, several
+    /// lights, shadows).
+    #[arg(long, value_enum, default_value_t = Layout::Free)]
+    layout: Layout,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
@@ -57,6 +65,13 @@ struct Args {
     /// comparing the two).
     #[arg(long)]
     no_avx2: bool,
+}
+
+/// `--layout` values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Layout {
+    Free,
+    Table,
 }
 
 fn main() -> ExitCode {
@@ -72,11 +87,15 @@ fn main() -> ExitCode {
     }
     let params = SceneParams {
         p_object: args.p_object.clamp(0.0, 1.0),
+        layout: match args.layout {
+            Layout::Free => SceneLayout::Free,
+            Layout::Table => SceneLayout::Table(TableParams::default()),
+        },
         ..SceneParams::default()
     };
     let config = DatasetConfig {
         models_dir: args.models,
-        backgrounds_dir: args.backgrounds,
+        backgrounds_dirs: args.backgrounds,
         camera_file: args.camera,
         out_dir: args.out,
         scenes: args.scenes,

@@ -10,6 +10,7 @@ use crate::boximage::BoxImage;
 use crate::mesh::Mesh;
 use crate::raster::{Camera, NO_ITEM, Pose, RenderItem, pixel_rays, rasterize};
 use crate::rng::Rng;
+use crate::table::{ShadowMap, TableAssets, TableParams};
 
 /// Why an image could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -72,6 +73,20 @@ pub struct SceneAssets {
     pub distractors: Vec<Distractor>,
     /// Background photos (may be empty: procedural backgrounds only).
     pub photos: Vec<Photo>,
+    /// Tables and primitives of the table layout (may be empty when it is not used).
+    pub table: TableAssets,
+}
+
+/// How the objects of an image are arranged.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum SceneLayout {
+    /// Objects float anywhere in view in any orientation, in front of a background photo or
+    /// pattern, under one light.
+    #[default]
+    Free,
+    /// Objects rest on a textured table among clutter, seen from above, several lights and
+    /// shadows (`table` module).
+    Table(TableParams),
 }
 
 /// Knobs of the image generator (defaults follow LM-O test statistics and the paper's
@@ -115,6 +130,8 @@ pub struct SceneParams {
     pub jpeg_quality: (u8, u8),
     /// Contour threshold T (SPEC 1).
     pub contour_threshold: u32,
+    /// Object arrangement and lighting.
+    pub layout: SceneLayout,
 }
 
 impl Default for SceneParams {
@@ -138,6 +155,7 @@ impl Default for SceneParams {
             p_jpeg: 0.5,
             jpeg_quality: (35, 95),
             contour_threshold: sccn_core::contour::DEFAULT_CONTOUR_THRESHOLD,
+            layout: SceneLayout::Free,
         }
     }
 }
@@ -314,7 +332,7 @@ crate::cpu::avx2_or_baseline! {
 /// A random crop of a photo (random scale and flip), bilinearly resized to the image and
 /// appended to `out` (row by row: the image is written once, never cleared first).
 #[inline(never)]
-fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut Vec<f32>) {
+pub(crate) fn photo_background(rng: &mut Rng, photo: &Photo, w: usize, h: usize, out: &mut Vec<f32>) {
     let (iw, ih) = (photo.width as f64, photo.height as f64);
     let full = iw.min(ih * w as f64 / h as f64);
     let cw = full * rng.range(0.35, 1.0);
@@ -455,7 +473,7 @@ fn floor_i64(x: f32) -> i64 {
 /// A procedural background (value noise, gradient, stripes, checkers or flat colour with noise)
 /// over `out`, which must arrive all zero (3 floats per pixel).
 #[inline(never)]
-fn procedural_background(rng: &mut Rng, w: usize, h: usize, out: &mut [f32]) {
+pub(crate) fn procedural_background(rng: &mut Rng, w: usize, h: usize, out: &mut [f32]) {
     let kind = rng.below(5);
     let c0 = random_color(rng);
     let c1 = random_color(rng);
@@ -805,6 +823,253 @@ fn shade_pixel(
     }
 }
 
+/// How an image is lit.
+enum Lighting {
+    /// One light, camera frame (the free layout).
+    Single {
+        light_dir: [f32; 3],
+        light_col: [f32; 3],
+    },
+    /// Several lights, an ambient colour and maybe a shadow map (the table layout).
+    Table(Box<TableLighting>),
+}
+
+/// The table layout's lights in the camera frame.
+struct TableLighting {
+    /// Unit directions towards the lights and their colours; the first is the main light.
+    lights: Vec<([f32; 3], [f32; 3])>,
+    /// Ambient colour.
+    ambient: [f32; 3],
+    /// The main light's shadow map, when it casts shadows.
+    shadow: Option<ShadowMap>,
+}
+
+/// Moves the red plane of an interleaved f32 RGB image by (dx, dy) px and the blue plane by
+/// (-dx, -dy) (bilinear, edges clamped), as a lens's lateral chromatic aberration does.
+fn chromatic_shift(img: &mut [f32], w: usize, h: usize, dx: f32, dy: f32) {
+    if w < 2 || h < 2 || img.len() != 3 * w * h {
+        return;
+    }
+    let src: Vec<f32> = img.to_vec();
+    let sample = |c: usize, x: f32, y: f32| -> f32 {
+        let x = x.clamp(0.0, (w - 1) as f32);
+        let y = y.clamp(0.0, (h - 1) as f32);
+        let (x0, y0) = (x as usize, y as usize);
+        let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+        let (ax, ay) = (x - x0 as f32, y - y0 as f32);
+        let at = |xx: usize, yy: usize| src[3 * (yy * w + xx) + c];
+        let top = at(x0, y0) + (at(x1, y0) - at(x0, y0)) * ax;
+        let bot = at(x0, y1) + (at(x1, y1) - at(x0, y1)) * ax;
+        top + (bot - top) * ay
+    };
+    for v in 0..h {
+        for u in 0..w {
+            let o = 3 * (v * w + u);
+            // the plane seen at (u, v) comes from (u - d): the image content moves by +d
+            img[o] = sample(0, u as f32 - dx, v as f32 - dy);
+            img[o + 2] = sample(2, u as f32 + dx, v as f32 + dy);
+        }
+    }
+}
+
+/// Shades one visible surface point as [`shade_pixel`] does, under several lights, an ambient
+/// colour and the main light's shadow.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn shade_pixel_lights(
+    fr: &crate::raster::Fragment,
+    it: &RenderItem<'_>,
+    cv: &[[f64; 3]],
+    r: &[[f32; 3]; 3],
+    m: &Material,
+    lit: &TableLighting,
+    out: &mut [f32],
+) {
+    let mesh = it.mesh;
+    let [a, b, c] = fr.face.map(|x| x as usize);
+    let [wa, wb, wc] = fr.weights;
+    let lerp3 = |p: &[[f32; 3]]| -> [f32; 3] {
+        [
+            wa * p[a][0] + wb * p[b][0] + wc * p[c][0],
+            wa * p[a][1] + wb * p[b][1] + wc * p[c][1],
+            wa * p[a][2] + wb * p[b][2] + wc * p[c][2],
+        ]
+    };
+    let mut albedo = lerp3(&mesh.colors);
+    if let (Some(tex), false) = (&mesh.texture, mesh.uvs.is_empty()) {
+        let uv = [
+            wa * mesh.uvs[a][0] + wb * mesh.uvs[b][0] + wc * mesh.uvs[c][0],
+            wa * mesh.uvs[a][1] + wb * mesh.uvs[b][1] + wc * mesh.uvs[c][1],
+        ];
+        let t = tex.sample(uv[0], uv[1]);
+        albedo = [albedo[0] * t[0], albedo[1] * t[1], albedo[2] * t[2]];
+    }
+    let nm = lerp3(&mesh.normals);
+    let mut nc = normalize_f32([dot3(r[0], nm), dot3(r[1], nm), dot3(r[2], nm)]);
+    let wf = fr.weights_f64;
+    let p64 = [
+        wf[0] * cv[a][0] + wf[1] * cv[b][0] + wf[2] * cv[c][0],
+        wf[0] * cv[a][1] + wf[1] * cv[b][1] + wf[2] * cv[c][1],
+        wf[0] * cv[a][2] + wf[1] * cv[b][2] + wf[2] * cv[c][2],
+    ];
+    let view = normalize_f32([-p64[0] as f32, -p64[1] as f32, -p64[2] as f32]);
+    if !mesh.cull_back_faces && dot3(nc, view) < 0.0 {
+        nc = [-nc[0], -nc[1], -nc[2]];
+    }
+    let mut diffuse = [0.0f32; 3];
+    let mut specular = [0.0f32; 3];
+    for (k, &(dir, col)) in lit.lights.iter().enumerate() {
+        let diff = dot3(nc, dir).max(0.0);
+        if diff <= 0.0 {
+            continue;
+        }
+        let vis = match (&lit.shadow, k) {
+            (Some(map), 0) => map.visibility(p64, fr.item as u16),
+            _ => 1.0,
+        };
+        if vis <= 0.0 {
+            continue;
+        }
+        let half = normalize_f32([dir[0] + view[0], dir[1] + view[1], dir[2] + view[2]]);
+        let mut spec = dot3(nc, half).max(0.0);
+        for _ in 0..m.shininess_log2 {
+            spec *= spec;
+        }
+        for ch in 0..3 {
+            diffuse[ch] += vis * diff * col[ch];
+            specular[ch] += vis * spec * col[ch];
+        }
+    }
+    for (ch, o) in out.iter_mut().enumerate().take(3) {
+        let shade = m.ambient * lit.ambient[ch] + m.diffuse * diffuse[ch];
+        *o = 255.0 * (albedo[ch] * m.tint[ch] * shade + m.specular * specular[ch]);
+    }
+}
+
+/// Ground-truth items (object index, model-to-camera pose), render items (ground-truth
+/// objects first, then the clutter and the table), their materials and the lighting.
+type StagedScene<'a> = (
+    Vec<(usize, Pose)>,
+    Vec<RenderItem<'a>>,
+    Vec<Material>,
+    Lighting,
+);
+
+/// Steps 1-2 of [`render_image`] for the table layout.
+fn table_scene<'a>(
+    rng: &mut Rng,
+    assets: &'a SceneAssets,
+    camera: &Camera,
+    params: &SceneParams,
+    tp: &TableParams,
+) -> Result<StagedScene<'a>, SceneError> {
+    use crate::table::{compose, sample_layout};
+    let objects: Vec<&Mesh> = assets.objects.iter().map(|o| &o.mesh).collect();
+    let distractors: Vec<&Mesh> = assets.distractors.iter().map(|d| &d.mesh).collect();
+    let layout = sample_layout(
+        rng,
+        tp,
+        params.p_object,
+        &objects,
+        &distractors,
+        &assets.table,
+    );
+    let cam = &layout.camera;
+    // objects behind or too near the camera are left out (their ground truth would be wrong)
+    let in_front: Vec<(usize, Pose)> = layout
+        .objects
+        .iter()
+        .filter(|(oi, p)| compose(cam, p).t[2] > assets.objects[*oi].radius + 50.0)
+        .copied()
+        .collect();
+    let gt_items: Vec<(usize, Pose)> = in_front
+        .iter()
+        .map(|(oi, p)| (*oi, compose(cam, p)))
+        .collect();
+    // (mesh, model-to-world pose) of everything drawn, in item order
+    let mut world: Vec<(&Mesh, Pose)> = in_front
+        .iter()
+        .map(|(oi, p)| (&assets.objects[*oi].mesh, *p))
+        .collect();
+    world.extend(
+        layout
+            .distractors
+            .iter()
+            .map(|(di, p)| (&assets.distractors[*di].mesh, *p)),
+    );
+    world.extend(
+        layout
+            .primitives
+            .iter()
+            .map(|(pi, p)| (&assets.table.primitives[*pi], *p)),
+    );
+    let n_casters = world.len();
+    if let Some(t) = assets.table.tables.get(layout.table.0) {
+        world.push((t, layout.table.1));
+    }
+    if let Some((bi, pose)) = layout.board
+        && let Some(board) = assets.table.boards.get(bi)
+    {
+        world.push((board, pose));
+    }
+    let items: Vec<RenderItem<'a>> = world
+        .iter()
+        .enumerate()
+        .map(|(k, (mesh, p))| RenderItem {
+            mesh,
+            pose: compose(cam, p),
+            silhouette: k < gt_items.len(),
+        })
+        .collect();
+    if items.len() >= NO_ITEM as usize {
+        return Err(SceneError::TooManyItems(items.len()));
+    }
+    let materials: Vec<Material> = (0..items.len())
+        .map(|k| {
+            let mut m = sample_material(rng, k >= gt_items.len() && k < n_casters);
+            if k >= n_casters {
+                // the table: matt
+                m.specular *= 0.3;
+            }
+            m
+        })
+        .collect();
+    let to_cam = |d: [f64; 3]| -> [f32; 3] {
+        let r = &cam.r;
+        normalize_f32(core::array::from_fn(|i| {
+            (r[i][0] * d[0] + r[i][1] * d[1] + r[i][2] * d[2]) as f32
+        }))
+    };
+    let shadow = match (layout.shadow_step, layout.lights.first()) {
+        (Some(step), Some(main)) => {
+            let casters: Vec<(&Mesh, Pose, u16)> = world[..n_casters]
+                .iter()
+                .enumerate()
+                .map(|(k, (m, p))| (*m, *p, k as u16))
+                .collect();
+            Some(ShadowMap::build(
+                main,
+                layout.extent,
+                cam,
+                &casters,
+                (camera.width, camera.height),
+                step,
+            ))
+        }
+        _ => None,
+    };
+    let lighting = Lighting::Table(Box::new(TableLighting {
+        lights: layout
+            .lights
+            .iter()
+            .map(|l| (to_cam(l.dir), l.color))
+            .collect(),
+        ambient: layout.ambient,
+        shadow,
+    }));
+    Ok((gt_items, items, materials, lighting))
+}
+
 crate::cpu::avx2_or_baseline! {
     /// The contour map of an RGB image (core, SPEC 1) as 0 / 255 bytes.
     fn contour_image(rgb: &[u8], w: usize, h: usize, threshold: u32) -> Result<Vec<u8>, SceneError> {
@@ -839,84 +1104,100 @@ pub fn render_image(
     let (w, h) = (camera.width, camera.height);
     let n = w * h;
 
-    // 1. Which objects, where.
-    let mut chosen: Vec<usize> = (0..assets.objects.len())
-        .filter(|_| rng.chance(params.p_object))
-        .collect();
-    if chosen.is_empty() {
-        chosen.push(rng.below(assets.objects.len()));
-    }
-    let mut placer = Placer {
-        camera,
-        params,
-        placed: Vec::new(),
-        cluster: None,
-    };
-    if rng.chance(params.p_cluster) {
-        let (w_f, h_f) = (w as f64, h as f64);
-        let u = rng.range(0.25 * w_f, 0.75 * w_f);
-        let v = rng.range(0.25 * h_f, 0.75 * h_f);
-        let d = rng.range(
-            params.distance_mm.0 + 250.0,
-            (params.distance_mm.1 - 250.0).max(params.distance_mm.0 + 250.0),
-        );
-        placer.cluster = Some(translation_through(camera, u, v, d));
-    }
-    // (object index or usize::MAX + distractor index, pose)
-    let mut gt_items: Vec<(usize, Pose)> = Vec::new();
-    for &oi in &chosen {
-        let obj = &assets.objects[oi];
-        let r = sample_rotation(&mut rng, params);
-        if let Some(t) = placer.place(&mut rng, obj.radius) {
-            gt_items.push((oi, Pose { r, t }));
-        }
-    }
-    let mut distractor_items: Vec<(usize, Pose)> = Vec::new();
-    if !assets.distractors.is_empty() {
-        let nd = rng.below(params.max_distractors + 1);
-        for _ in 0..nd {
-            let di = rng.below(assets.distractors.len());
-            let r = sample_rotation(&mut rng, params);
-            if let Some(t) = placer.place(&mut rng, assets.distractors[di].radius) {
-                distractor_items.push((di, Pose { r, t }));
+    // 1-2. Objects, clutter and lights, as the layout arranges them.
+    let (gt_items, items, materials, lighting) = match &params.layout {
+        SceneLayout::Free => {
+            // 1. Which objects, where.
+            let mut chosen: Vec<usize> = (0..assets.objects.len())
+                .filter(|_| rng.chance(params.p_object))
+                .collect();
+            if chosen.is_empty() {
+                chosen.push(rng.below(assets.objects.len()));
             }
-        }
-    }
-    let mut items: Vec<RenderItem<'_>> =
-        Vec::with_capacity(gt_items.len() + distractor_items.len());
-    for (oi, pose) in &gt_items {
-        items.push(RenderItem {
-            mesh: &assets.objects[*oi].mesh,
-            pose: *pose,
-            silhouette: true,
-        });
-    }
-    for (di, pose) in &distractor_items {
-        items.push(RenderItem {
-            mesh: &assets.distractors[*di].mesh,
-            pose: *pose,
-            silhouette: false,
-        });
-    }
-    if items.len() >= NO_ITEM as usize {
-        return Err(SceneError::TooManyItems(items.len()));
-    }
-    let materials: Vec<Material> = (0..items.len())
-        .map(|i| sample_material(&mut rng, i >= gt_items.len()))
-        .collect();
+            let mut placer = Placer {
+                camera,
+                params,
+                placed: Vec::new(),
+                cluster: None,
+            };
+            if rng.chance(params.p_cluster) {
+                let (w_f, h_f) = (w as f64, h as f64);
+                let u = rng.range(0.25 * w_f, 0.75 * w_f);
+                let v = rng.range(0.25 * h_f, 0.75 * h_f);
+                let d = rng.range(
+                    params.distance_mm.0 + 250.0,
+                    (params.distance_mm.1 - 250.0).max(params.distance_mm.0 + 250.0),
+                );
+                placer.cluster = Some(translation_through(camera, u, v, d));
+            }
+            // (object index or usize::MAX + distractor index, pose)
+            let mut gt_items: Vec<(usize, Pose)> = Vec::new();
+            for &oi in &chosen {
+                let obj = &assets.objects[oi];
+                let r = sample_rotation(&mut rng, params);
+                if let Some(t) = placer.place(&mut rng, obj.radius) {
+                    gt_items.push((oi, Pose { r, t }));
+                }
+            }
+            let mut distractor_items: Vec<(usize, Pose)> = Vec::new();
+            if !assets.distractors.is_empty() {
+                let nd = rng.below(params.max_distractors + 1);
+                for _ in 0..nd {
+                    let di = rng.below(assets.distractors.len());
+                    let r = sample_rotation(&mut rng, params);
+                    if let Some(t) = placer.place(&mut rng, assets.distractors[di].radius) {
+                        distractor_items.push((di, Pose { r, t }));
+                    }
+                }
+            }
+            let mut items: Vec<RenderItem<'_>> =
+                Vec::with_capacity(gt_items.len() + distractor_items.len());
+            for (oi, pose) in &gt_items {
+                items.push(RenderItem {
+                    mesh: &assets.objects[*oi].mesh,
+                    pose: *pose,
+                    silhouette: true,
+                });
+            }
+            for (di, pose) in &distractor_items {
+                items.push(RenderItem {
+                    mesh: &assets.distractors[*di].mesh,
+                    pose: *pose,
+                    silhouette: false,
+                });
+            }
+            if items.len() >= NO_ITEM as usize {
+                return Err(SceneError::TooManyItems(items.len()));
+            }
+            let materials: Vec<Material> = (0..items.len())
+                .map(|i| sample_material(&mut rng, i >= gt_items.len()))
+                .collect();
 
-    // 2. Light (camera frame, towards the light), colour x intensity.
-    let light_dir = normalize_f32([
-        rng.range_f32(-1.0, 1.0),
-        rng.range_f32(-1.0, 1.0),
-        rng.range_f32(-1.5, -0.2),
-    ]);
-    let intensity = rng.range_f32(0.7, 1.3);
-    let light_col = [
-        intensity * rng.range_f32(0.85, 1.15),
-        intensity * rng.range_f32(0.85, 1.15),
-        intensity * rng.range_f32(0.85, 1.15),
-    ];
+            // 2. Light (camera frame, towards the light), colour x intensity.
+            let light_dir = normalize_f32([
+                rng.range_f32(-1.0, 1.0),
+                rng.range_f32(-1.0, 1.0),
+                rng.range_f32(-1.5, -0.2),
+            ]);
+            let intensity = rng.range_f32(0.7, 1.3);
+            let light_col = [
+                intensity * rng.range_f32(0.85, 1.15),
+                intensity * rng.range_f32(0.85, 1.15),
+                intensity * rng.range_f32(0.85, 1.15),
+            ];
+
+            (
+                gt_items,
+                items,
+                materials,
+                Lighting::Single {
+                    light_dir,
+                    light_col,
+                },
+            )
+        }
+        SceneLayout::Table(tp) => table_scene(&mut rng, assets, camera, params, tp)?,
+    };
 
     // 3. Background.
     // Not cleared first: a photo background is appended row by row (clearing 3.7 MB that is
@@ -1121,16 +1402,30 @@ pub fn render_image(
             let Some(fr) = frame.fragment_on_ray(&items, i, [rx, ry, 1.0]) else {
                 continue;
             };
-            shade_pixel(
-                &fr,
-                &items[fr.item],
-                &frame.cam_vertices[fr.item],
-                &rot32[fr.item],
-                &materials[fr.item],
-                light_dir,
-                light_col,
-                &mut img[3 * i..3 * i + 3],
-            );
+            match &lighting {
+                Lighting::Single {
+                    light_dir,
+                    light_col,
+                } => shade_pixel(
+                    &fr,
+                    &items[fr.item],
+                    &frame.cam_vertices[fr.item],
+                    &rot32[fr.item],
+                    &materials[fr.item],
+                    *light_dir,
+                    *light_col,
+                    &mut img[3 * i..3 * i + 3],
+                ),
+                Lighting::Table(lit) => shade_pixel_lights(
+                    &fr,
+                    &items[fr.item],
+                    &frame.cam_vertices[fr.item],
+                    &rot32[fr.item],
+                    &materials[fr.item],
+                    lit,
+                    &mut img[3 * i..3 * i + 3],
+                ),
+            }
             if fr.item < n_gt {
                 let k = fr.item;
                 let Some(bi) = mask_visib[k].index(u, v) else {
@@ -1177,6 +1472,22 @@ pub fn render_image(
     } else {
         0.0
     };
+    // The table layout's sensor model (drawn only there, so free-layout images keep their
+    // bits): lateral chromatic aberration and the colour saturation of the camera.
+    if let SceneLayout::Table(tp) = &params.layout {
+        if rng.chance(tp.p_chromatic) {
+            let a = rng.range_f32(0.0, core::f32::consts::TAU);
+            let m = rng.range_f32(tp.chromatic_px.0, tp.chromatic_px.1);
+            chromatic_shift(&mut img, w, h, m * libm::cosf(a), m * libm::sinf(a));
+        }
+        let sat = rng.range_f32(tp.saturation.0, tp.saturation.1);
+        for px in img.chunks_exact_mut(3) {
+            let grey = 0.299 * px[0] + 0.587 * px[1] + 0.114 * px[2];
+            for c in px.iter_mut() {
+                *c = grey + sat * (*c - grey);
+            }
+        }
+    }
     // Per channel (x g - 127.5) c + 127.5 + b. The gains are laid out as the samples of 512
     // interleaved pixels, so that the pass is one plain loop over two arrays, which vectorises
     // (per pixel with the channel index it did not: 3.3 M instructions per image; a 12-lane
@@ -1303,6 +1614,7 @@ mod tests {
             objects,
             distractors: Vec::new(),
             photos: Vec::new(),
+            table: TableAssets::default(),
         }
     }
 
@@ -1337,16 +1649,84 @@ mod tests {
 
     #[test]
     fn gt_pose_reprojects_onto_the_mask_and_coord_holds_the_surface_points() {
-        let assets = cube_assets();
-        let cam = Camera::lmo();
         let params = SceneParams {
             p_object: 1.0,
             p_occluder: 1.0,
             ..SceneParams::default()
         };
+        check_ground_truth(&cube_assets(), &params, 0..6, 0.0);
+    }
+
+    #[test]
+    fn table_scenes_have_exact_ground_truth_and_the_same_bits_per_seed() {
+        let mut assets = cube_assets();
+        assets.table = TableAssets::build(&[], 1);
+        let params = SceneParams {
+            p_object: 1.0,
+            p_occluder: 0.5,
+            layout: SceneLayout::Table(TableParams::default()),
+            ..SceneParams::default()
+        };
+        // Cubes lying on a side show two faces at grazing angles, where the z-buffer (1/z in
+        // f32) may give a pixel just beside an edge to the other face: its coordinate is then
+        // on the shared edge, a few micrometres from the exact hit.
+        check_ground_truth(&assets, &params, 0..6, 0.02);
+        let cam = Camera::lmo();
+        let a = render_image(&assets, &cam, &params, 4).unwrap();
+        let b = render_image(&assets, &cam, &params, 4).unwrap();
+        let c = render_image(&assets, &cam, &params, 5).unwrap();
+        assert_eq!(a.rgb, b.rgb);
+        assert_eq!(a.instances.len(), b.instances.len());
+        for (x, y) in a.instances.iter().zip(&b.instances) {
+            assert_eq!(x.coord, y.coord);
+            assert_eq!(x.pose, y.pose);
+        }
+        assert_ne!(a.rgb, c.rgb);
+        // the table fills the lower part of the view at least: few pixels keep the background
+        let free = render_image(&cube_assets(), &cam, &SceneParams::default(), 4).unwrap();
+        assert_ne!(a.rgb, free.rgb);
+    }
+
+    #[test]
+    fn chromatic_shift_moves_red_and_blue_apart_and_keeps_green() {
+        let (w, h) = (32usize, 8usize);
+        // a bright vertical line at x = 10 in every channel
+        let mut img = vec![0.0f32; 3 * w * h];
+        for v in 0..h {
+            for c in 0..3 {
+                img[3 * (v * w + 10) + c] = 200.0;
+            }
+        }
+        let before = img.clone();
+        chromatic_shift(&mut img, w, h, 2.0, 0.0);
+        let col = |c: usize| -> Vec<f32> { (0..w).map(|u| img[3 * (3 * w + u) + c]).collect() };
+        assert_eq!(col(0)[12], 200.0, "red line moved by +2");
+        assert_eq!(col(0)[10], 0.0);
+        assert_eq!(col(2)[8], 200.0, "blue line moved by -2");
+        for (i, (a, b)) in img.iter().zip(&before).enumerate() {
+            if i % 3 == 1 {
+                assert_eq!(a, b, "green unchanged");
+            }
+        }
+        // a half-pixel shift splits the line over two columns, keeping its energy
+        let mut img2 = before.clone();
+        chromatic_shift(&mut img2, w, h, 0.5, 0.0);
+        let red: f32 = (0..w).map(|u| img2[3 * (3 * w + u)]).sum();
+        assert!((red - 200.0).abs() < 1e-3 && img2[3 * (3 * w + 10)] == 100.0);
+    }
+
+    /// Masks, coordinates and counts of every instance against the analytic cube; `edge_mm`
+    /// is the slack of a coordinate beyond a quantisation step (mm).
+    fn check_ground_truth(
+        assets: &SceneAssets,
+        params: &SceneParams,
+        seeds: core::ops::Range<u64>,
+        edge_mm: f64,
+    ) {
+        let cam = Camera::lmo();
         let mut checked = 0;
-        for seed in 0..6u64 {
-            let img = render_image(&assets, &cam, &params, seed).unwrap();
+        for seed in seeds {
+            let img = render_image(assets, &cam, params, seed).unwrap();
             for inst in &img.instances {
                 let side = if inst.obj_id == 1 { 80.0 } else { 120.0 };
                 let hull = cube_hull(&cam, &inst.pose, side);
@@ -1381,7 +1761,7 @@ mod tests {
                                 for k in 0..3 {
                                     // Half a quantisation step plus rounding slack.
                                     assert!(
-                                        (p[k] - want[k]).abs() <= side / 65535.0,
+                                        (p[k] - want[k]).abs() <= side / 65535.0 + edge_mm,
                                         "seed {seed} ({u}, {v}): coord {p:?} vs {want:?}"
                                     );
                                 }

@@ -88,6 +88,7 @@ pub fn cube_assets() -> SceneAssets {
             height: ph,
             data,
         }],
+        table: sccn_synth::table::TableAssets::default(),
     }
 }
 
@@ -113,5 +114,6 @@ pub fn lmo_assets() -> Option<SceneAssets> {
             .map(|d| d.0)
             .expect("distractors"),
         photos: load_photos(&data.join("backgrounds")).expect("photos"),
+        table: sccn_synth::table::TableAssets::default(),
     })
 }
