@@ -66,6 +66,7 @@ def weights_path() -> str:
 
 
 def file_sha256(path: str) -> str:
+    """Hex sha256 of a file's bytes."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -270,9 +271,11 @@ class LiteUNet(nn.Module):
         return self
 
     def frozen_modules(self) -> list[nn.Module]:
+        """The modules of the frozen stages (`set_freeze_stages`)."""
         return [m for st in range(self.freeze_stages) for m in self.stage_modules(st)]
 
     def train(self, mode: bool = True):
+        """nn.Module.train, with the frozen stages kept in eval mode (their BN statistics fixed)."""
         super().train(mode)
         for m in self.frozen_modules():
             m.eval()

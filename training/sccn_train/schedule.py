@@ -36,6 +36,7 @@ class OptimSettings:
             raise ValueError(f"weight decay and warm-up must be >= 0 and the encoder rate scale > 0: {self}")
 
     def to_json(self) -> dict:
+        """The settings as a dict (checkpoint `extra`, model card)."""
         return asdict(self)
 
 

@@ -30,6 +30,7 @@ def untrained_net(arch: str, kind: str, in_channels: int, out_channels: int, sta
 
 
 def main(argv=None):
+    """The command line (module doc)."""
     from .export import export_onnx, quantize_int8
     from .tract_check import net_input
 

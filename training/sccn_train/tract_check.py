@@ -94,6 +94,7 @@ def check_package(model_dir: str, net_io: str = DEFAULT_NET_IO, samples: int = 2
 
 
 def main(argv=None):
+    """The command line (module doc)."""
     p = argparse.ArgumentParser(prog="python -m sccn_train.tract_check", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", required=True, help="package directory")
