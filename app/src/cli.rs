@@ -25,6 +25,9 @@ Examples:
   # Stage by stage per object, a real and a synthetic scene side by side
   sccn diagnose --model models/lmo --scene /data/lmo/test/000002=/data/lmo/test_targets_dev.json \\
        --scene /data/synth/test_synth/000000
+  # The pose stage alone on ground-truth crops of a rendered split: exact, noisy, net codes
+  sccn pose-bench --model models/lmo --bop /data/synth --codes exact,noise:0.1,net \\
+       --stage spec --stage points=both,margin=2,window=2,thr-crop=2
   # One picture per stage, to debug a new object
   sccn stages --model models/lmo --image frame.png --out stages/
   # The contour map of SPEC 1 (0/255 PNG)
@@ -64,6 +67,10 @@ pub enum Command {
     /// precision against the visible boxes, false detections per frame, the colour-code stage's
     /// ADD(-S) on ground-truth boxes, the full pipeline's ADD(-S).
     Diagnose(crate::diagnose::DiagnoseArgs),
+    /// The pose stage alone on ground-truth crops of a rendered split, with exact codes, exact
+    /// codes under named error models, or the package's colour-code net's: ADD(-S), rotation,
+    /// translation and depth errors, time per pose, for each pose-stage setting.
+    PoseBench(crate::posebench::PoseBenchArgs),
 }
 
 /// `estimate` arguments.
@@ -241,6 +248,7 @@ where
         Command::Stages(a) => crate::commands::stages(provider, a),
         Command::Bench(a) => crate::commands::bench(provider, a),
         Command::Diagnose(a) => crate::diagnose::diagnose(provider, a),
+        Command::PoseBench(a) => crate::posebench::pose_bench(provider, a),
         Command::Stream(a) => {
             let stdout = std::io::stdout();
             let frames = crate::stream::run(provider, a, &mut stdout.lock())?;

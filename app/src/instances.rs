@@ -434,6 +434,7 @@ mod tests {
             contour: ContourParams::default(),
             mask: MaskParams::default(),
             ransac: RansacParams::default(),
+            pose: sccn_core::posestage::PoseStageParams::default(),
             max_instances_per_object: 0,
             objects,
         }

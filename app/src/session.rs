@@ -13,6 +13,7 @@ use sccn_core::estimator::{
 };
 use sccn_core::mask::MaskParams;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
+use sccn_core::posestage::PoseStageParams;
 use serde::Serialize;
 
 use crate::backend::{BackendProvider, NetRequest, NetRole};
@@ -229,6 +230,7 @@ pub fn estimator_config(package: &ModelPackage) -> anyhow::Result<EstimatorConfi
         },
         mask: MaskParams::default(),
         ransac,
+        pose: PoseStageParams::default(),
         max_instances_per_object: package.max_instances_per_object,
         objects,
     })

@@ -17,7 +17,7 @@
 
 use core::fmt;
 
-use crate::colorcode::{ColorCodeSpec, SignFlips};
+use crate::colorcode::ColorCodeSpec;
 use crate::contour::{ContourError, ContourParams, contour_map};
 use crate::crop::{CropError, CropParams, CropSources, CropTransform, crop_for_colorcode};
 use crate::image::{GrayViewMut, ImageError, PlanarF32View, PlanarF32ViewMut, Rgb8View};
@@ -26,8 +26,9 @@ use crate::mask::{
     object_mask, softmax_probabilities,
 };
 use crate::network::{Network, NetworkError, NetworkErrorKind, TensorShape};
-use crate::pnp::{CameraIntrinsics, PnpError, PoseEstimate, RansacParams, solve_pnp_ransac};
-use crate::sampling::{OnObjectParams, SamplingError, sample_sparse_symmetry};
+use crate::pnp::{CameraIntrinsics, PnpError, PoseEstimate, RansacParams};
+use crate::posestage::{PoseStageError, PoseStageParams, best_pose, sample_codes};
+use crate::sampling::SamplingError;
 
 /// Most objects one package may hold.
 pub const MAX_OBJECTS: usize = 16;
@@ -173,6 +174,9 @@ pub struct EstimatorConfig {
     pub mask: MaskParams,
     /// RANSAC settings (SPEC 8).
     pub ransac: RansacParams,
+    /// Point selection, code averaging and threshold of the pose stage ([`PoseStageParams`];
+    /// the default is SPEC 7 and 8).
+    pub pose: PoseStageParams,
     /// Most instances kept per object and frame, 0 = all (up to [`MAX_INSTANCES`]). The largest
     /// are kept (most cells at the high threshold, then most cells; ties in raster order), the
     /// rest count as dropped. A package whose objects appear at most once per scene (LM-O)
@@ -245,6 +249,7 @@ impl EstimatorConfig {
         self.mask
             .validate()
             .map_err(|_| ConfigError::MaskThresholds)?;
+        self.pose.validate().map_err(ConfigError::PoseStage)?;
         Ok(())
     }
 }
@@ -267,6 +272,8 @@ pub enum ConfigError {
     ClassIndex(usize),
     /// Mask thresholds are not descending in (0, 1).
     MaskThresholds,
+    /// Pose-stage settings out of range.
+    PoseStage(PoseStageError),
 }
 
 /// Buffer lengths a [`Workspace`] needs for a configuration (elements).
@@ -328,6 +335,9 @@ pub struct PointBuffers<const N: usize> {
     pub code: [[f32; 3]; N],
     /// Symmetry code at each point (the net's tanh channels), [-1, 1].
     pub sym: [[f32; 3]; N],
+    /// Whether the point's code is the mean of a window of codes
+    /// ([`crate::posestage::PoseStageParams::code_window_radius`]) rather than its own.
+    pub averaged: [bool; N],
     /// Decoded model points, mm (of the decoding being scored).
     pub model_mm: [[f64; 3]; N],
 }
@@ -341,6 +351,7 @@ impl<const N: usize> PointBuffers<N> {
             crop_px: [[0.0; 2]; N],
             code: [[0.0; 3]; N],
             sym: [[0.0; 3]; N],
+            averaged: [false; N],
             model_mm: [[0.0; 3]; N],
         }
     }
@@ -1022,8 +1033,15 @@ pub fn estimate_instance<SE, Cc: Network, const N: usize, C: Clock, O: StageObse
     let cc_out = PlanarF32View::packed(iws.cc_output, 6, s, s).map_err(EstimatorError::Image)?;
     let crop_contour =
         crate::image::GrayView::packed(iws.crop_contour, s, s).map_err(EstimatorError::Image)?;
-    let n = sample_stage(&cc_out, &crop_contour, transform, iws.points)
-        .map_err(EstimatorError::Sampling)?;
+    let n = sample_codes(
+        &cc_out,
+        &crop_contour,
+        transform,
+        &obj.colorcode,
+        &config.pose,
+        iws.points,
+    )
+    .map_err(EstimatorError::Sampling)?;
     timer.mark(timings, Stage::Sampling);
     observer.crop(&CropObservation {
         obj_id: obj.obj_id,
@@ -1037,7 +1055,8 @@ pub fn estimate_instance<SE, Cc: Network, const N: usize, C: Clock, O: StageObse
 
     // 8. Decode with each sign convention of the symmetric axes (SPEC 6), RANSAC-EPnP on each
     // (SPEC 8), keep the best.
-    let (pose, sign_flips) = best_pose(&obj.colorcode, iws.points, n, camera, &config.ransac);
+    let ransac = config.pose.ransac_for_crop(&config.ransac, transform);
+    let (pose, sign_flips) = best_pose(&obj.colorcode, iws.points, n, camera, &ransac, None);
     timer.mark(timings, Stage::Pose);
     Ok(Detection {
         obj_id: obj.obj_id,
@@ -1134,92 +1153,6 @@ const CLASS_PLANES: [usize; MAX_OBJECTS + 1] = {
     }
     a
 };
-
-/// Decodes the sampled codes with each of the 2^|A| sign conventions of the symmetric axes
-/// (SPEC 6), runs RANSAC-EPnP on each (SPEC 8) and keeps the pose with the most inliers (then
-/// the lower RMS; ties keep the earlier variant, variant 0 = the net's signs first).
-fn best_pose<const N: usize>(
-    spec: &ColorCodeSpec,
-    pts: &mut PointBuffers<N>,
-    n: usize,
-    camera: &CameraIntrinsics,
-    ransac: &RansacParams,
-) -> (Result<PoseEstimate, PnpError>, u8) {
-    let mut n = n;
-    let mut best: Option<(PoseEstimate, SignFlips)> = None;
-    let mut first_err = PnpError::TooFewPoints { needed: 4, got: n };
-    for (v, flips) in spec.sign_variants().enumerate() {
-        let mut m = 0usize;
-        for i in 0..n {
-            // Every sampled point is on the object, so the decode succeeds; a NaN code would
-            // drop the point (the image point is moved along to keep the pairs aligned).
-            if let Some(x) = spec.decode_prediction(pts.code[i], pts.sym[i], flips) {
-                pts.model_mm[m] = [f64::from(x[0]), f64::from(x[1]), f64::from(x[2])];
-                pts.crop_px[m] = pts.crop_px[i];
-                let ip = pts.image_px[i];
-                pts.image_px[m] = ip;
-                pts.code[m] = pts.code[i];
-                pts.sym[m] = pts.sym[i];
-                m += 1;
-            }
-        }
-        pts.len = m;
-        n = m;
-        let n_now = m;
-        match solve_pnp_ransac(
-            &pts.model_mm[..n_now],
-            &pts.image_px[..n_now],
-            camera,
-            ransac,
-            None,
-        ) {
-            Ok(p) => {
-                let better = match &best {
-                    None => true,
-                    Some((b, _)) => {
-                        p.inliers > b.inliers || (p.inliers == b.inliers && p.rms_px < b.rms_px)
-                    }
-                };
-                if better {
-                    best = Some((p, flips));
-                }
-            }
-            Err(e) => {
-                if v == 0 {
-                    first_err = e;
-                }
-            }
-        }
-    }
-    match best {
-        Some((p, f)) => (Ok(p), f.0),
-        None => (Err(first_err), 0),
-    }
-}
-
-/// Sparse sampling (SPEC 7) of the crop with [`sample_sparse_symmetry`] (candidates: contour
-/// AND on the object, `max_i |s_i| > 0.7`; budget N), then each sample's image position and its
-/// colour and symmetry codes into `pts`.
-fn sample_stage<const N: usize>(
-    cc_out: &PlanarF32View<'_>,
-    crop_contour: &crate::image::GrayView<'_>,
-    transform: &CropTransform,
-    pts: &mut PointBuffers<N>,
-) -> Result<usize, SamplingError> {
-    let samples = sample_sparse_symmetry::<N>(crop_contour, cc_out, &OnObjectParams::default())?;
-    let mut n = 0usize;
-    for px in samples.pixels() {
-        let (x, y) = (usize::from(px.x), usize::from(px.y));
-        let q = px.centre();
-        pts.crop_px[n] = q;
-        pts.image_px[n] = transform.crop_to_image(q);
-        pts.code[n] = [0, 1, 2].map(|c| cc_out.get(c, x, y).unwrap_or(f32::NAN));
-        pts.sym[n] = [0, 1, 2].map(|c| cc_out.get(3 + c, x, y).unwrap_or(f32::NAN));
-        n += 1;
-    }
-    pts.len = n;
-    Ok(n)
-}
 
 #[cfg(test)]
 #[allow(clippy::expect_used, clippy::unwrap_used)]
@@ -1416,6 +1349,7 @@ mod tests {
             contour: ContourParams::default(),
             mask: MaskParams::default(),
             ransac: RansacParams::default(),
+            pose: crate::posestage::PoseStageParams::default(),
             max_instances_per_object: 0,
             objects,
         }

@@ -6,7 +6,8 @@
 //!
 //! The modules follow the pipeline of `SPEC.md`, in order:
 //! [`image`] (borrowed views) → [`contour`] (SPEC 1) → [`mask`] (SPEC 3) → [`crop`] (SPEC 4) →
-//! [`colorcode`] (SPEC 6) → [`sampling`] (SPEC 7) → [`pnp`] (SPEC 8) → [`metrics`] (SPEC 9).
+//! [`colorcode`] (SPEC 6) → [`sampling`] (SPEC 7) → [`pnp`] (SPEC 8) → [`metrics`] (SPEC 9);
+//! [`posestage`] runs SPEC 6-8 on one detection's crop.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
 
@@ -19,4 +20,5 @@ pub mod mask;
 pub mod metrics;
 pub mod network;
 pub mod pnp;
+pub mod posestage;
 pub mod sampling;

@@ -291,31 +291,32 @@ fn checked_size(contour: &GrayView<'_>) -> Result<(usize, usize), SamplingError>
     Ok(size)
 }
 
-/// Calls `f(x, y)` for every candidate (contour pixel with `on(x, y)`), in raster order.
+/// Calls `f(x, y)` for every candidate (`is_candidate(x, y)`) of a `width x height` crop, in
+/// raster order.
 fn for_each_candidate(
-    contour: &GrayView<'_>,
-    on: &impl Fn(usize, usize) -> bool,
+    (width, height): (usize, usize),
+    is_candidate: &impl Fn(usize, usize) -> bool,
     mut f: impl FnMut(usize, usize),
 ) {
-    for y in 0..contour.height() {
-        for (x, &c) in contour.row(y).iter().enumerate() {
-            if c != 0 && on(x, y) {
+    for y in 0..height {
+        for x in 0..width {
+            if is_candidate(x, y) {
                 f(x, y);
             }
         }
     }
 }
 
-/// The sampler proper, over a candidate test `on(x, y)` that is asked about contour pixels
-/// only. The caller has checked that the crop is at most [`MAX_SAMPLING_SIDE`] on a side.
+/// The sampler proper, over a candidate test `on(x, y)` on a `size` crop. The caller
+/// has checked that the crop is at most [`MAX_SAMPLING_SIDE`] on a side.
 fn sample_with<const N: usize>(
-    contour: &GrayView<'_>,
+    size: (usize, usize),
     on: impl Fn(usize, usize) -> bool,
 ) -> SparseSamples<N> {
     // Pass 1: count the candidates, in total and on each thinning lattice.
     let mut total = 0usize;
     let mut per_lattice = [0usize; 4];
-    for_each_candidate(contour, &on, |x, y| {
+    for_each_candidate(size, &on, |x, y| {
         total += 1;
         for (n, l) in per_lattice.iter_mut().zip(Lattice::THINNING) {
             *n += usize::from(l.keeps(x, y));
@@ -339,7 +340,7 @@ fn sample_with<const N: usize>(
     let mut pixels = heapless::Vec::new();
     let (mut i, mut j) = (0u128, 0u128);
     let mut next = target(0);
-    for_each_candidate(contour, &on, |x, y| {
+    for_each_candidate(size, &on, |x, y| {
         if i >= n || !lattice.keeps(x, y) {
             return;
         }
@@ -377,8 +378,8 @@ pub fn sample_sparse<const N: usize>(
             actual: on_object.size(),
         });
     }
-    Ok(sample_with::<N>(contour, |x, y| {
-        on_object.get(x, y).is_some_and(|v| v != 0)
+    Ok(sample_with::<N>(size, |x, y| {
+        contour.get(x, y).is_some_and(|c| c != 0) && on_object.get(x, y).is_some_and(|v| v != 0)
     }))
 }
 
@@ -394,10 +395,25 @@ pub fn sample_sparse_symmetry<const N: usize>(
     let size = checked_size(contour)?;
     symmetry_planes(cc, size, params)?;
     let c0 = params.first_channel;
-    Ok(sample_with::<N>(contour, |x, y| {
-        let s = [0, 1, 2].map(|k| cc.get(c0 + k, x, y).unwrap_or(0.0));
-        is_on_object(s, params.threshold)
+    Ok(sample_with::<N>(size, |x, y| {
+        contour.get(x, y).is_some_and(|c| c != 0) && {
+            let s = [0, 1, 2].map(|k| cc.get(c0 + k, x, y).unwrap_or(0.0));
+            is_on_object(s, params.threshold)
+        }
     }))
+}
+
+/// Samples up to N candidates of a `size` crop where `is_candidate(x, y)` holds, with the same
+/// thinning rule as [`sample_sparse`] (a point selection beyond SPEC 7, e.g. every on-object
+/// pixel instead of the contour pixels only). Errors: [`SamplingError::TooLarge`].
+pub fn sample_sparse_where<const N: usize>(
+    size: (usize, usize),
+    is_candidate: impl Fn(usize, usize) -> bool,
+) -> Result<SparseSamples<N>, SamplingError> {
+    if size.0 > MAX_SAMPLING_SIDE || size.1 > MAX_SAMPLING_SIDE {
+        return Err(SamplingError::TooLarge { size });
+    }
+    Ok(sample_with::<N>(size, is_candidate))
 }
 
 /// One 2D-3D correspondence: an image pixel position and the model point seen there.

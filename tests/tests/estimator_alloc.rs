@@ -152,6 +152,7 @@ fn a_frame_allocates_nothing() {
         contour: ContourParams::default(),
         mask: MaskParams::default(),
         ransac: RansacParams::default(),
+        pose: sccn_core::posestage::PoseStageParams::default(),
         max_instances_per_object: 0,
         objects,
     };

@@ -1,0 +1,221 @@
+//! The model-surface lookup of the pose stage ([`sccn_core::posestage::SurfaceTable`]), built
+//! from a mesh's vertices and normals: for each cell of a `side^3` grid over the model's box,
+//! the vertex nearest to the cell centre and its unit normal.
+
+use sccn_core::posestage::{PoseStageError, SurfaceTable};
+
+use crate::mesh::PlyMesh;
+
+/// The owned data of a [`SurfaceTable`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurfaceGrid {
+    /// Box minimum, model frame, mm.
+    pub box_min: [f32; 3],
+    /// Box size, mm.
+    pub box_size: [f32; 3],
+    /// Cells per axis.
+    pub side: usize,
+    /// Nearest vertex per cell, index `(z * side + y) * side + x`.
+    pub points: Vec<[f32; 3]>,
+    /// Its unit normal (zero where the mesh gives none that can be normalised).
+    pub normals: Vec<[f32; 3]>,
+}
+
+impl SurfaceGrid {
+    /// The grid of `mesh` (finite positions and normals needed) with `side` cells per axis
+    /// (1..=128) over the vertices' bounding box.
+    pub fn from_mesh(mesh: &PlyMesh, side: usize) -> Result<Self, String> {
+        if !(1..=128).contains(&side) {
+            return Err(format!("surface grid side {side} is outside 1..=128"));
+        }
+        let normals = mesh
+            .normals
+            .as_ref()
+            .ok_or("the mesh has no vertex normals (nx ny nz)")?;
+        let pos = &mesh.positions;
+        if pos.is_empty() || normals.len() != pos.len() {
+            return Err("the mesh has no vertices, or not one normal per vertex".into());
+        }
+        if pos.iter().flatten().any(|v| !v.is_finite()) {
+            return Err("the mesh has a non-finite vertex".into());
+        }
+        let mut lo = pos[0];
+        let mut hi = pos[0];
+        for p in pos {
+            for i in 0..3 {
+                lo[i] = lo[i].min(p[i]);
+                hi[i] = hi[i].max(p[i]);
+            }
+        }
+        let size = [0, 1, 2].map(|i| (hi[i] - lo[i]).max(1e-3));
+        let unit: Vec<[f32; 3]> = normals
+            .iter()
+            .map(|n| {
+                let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                if l.is_finite() && l > 1e-12 {
+                    n.map(|v| v / l)
+                } else {
+                    [0.0; 3]
+                }
+            })
+            .collect();
+        // Vertices bucketed on a coarse grid, searched in growing shells around each cell.
+        let bside = 16usize;
+        let bcell = size.map(|s| f64::from(s) / bside as f64);
+        let bucket_of = |p: [f64; 3]| -> [usize; 3] {
+            [0, 1, 2].map(|i| {
+                let u = (p[i] - f64::from(lo[i])) / bcell[i];
+                (u.max(0.0) as usize).min(bside - 1)
+            })
+        };
+        let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); bside * bside * bside];
+        for (k, p) in pos.iter().enumerate() {
+            let b = bucket_of(p.map(f64::from));
+            buckets[(b[2] * bside + b[1]) * bside + b[0]].push(k as u32);
+        }
+        let min_cell = bcell.iter().copied().fold(f64::INFINITY, f64::min);
+        let cell = size.map(|s| f64::from(s) / side as f64);
+        let mut points = Vec::with_capacity(side * side * side);
+        let mut out_normals = Vec::with_capacity(side * side * side);
+        for z in 0..side {
+            for y in 0..side {
+                for x in 0..side {
+                    let c = [x, y, z];
+                    let q = [0, 1, 2].map(|i| f64::from(lo[i]) + (c[i] as f64 + 0.5) * cell[i]);
+                    let b = bucket_of(q);
+                    let mut best = (f64::INFINITY, 0usize);
+                    for shell in 0..bside as isize {
+                        // Every vertex outside shell `s` is at least `s * min_cell` away.
+                        if best.0.is_finite() && (shell as f64 - 1.0) * min_cell > best.0.sqrt() {
+                            break;
+                        }
+                        for_shell(b, shell, bside, |k| {
+                            for &v in &buckets[k] {
+                                let p = pos[v as usize];
+                                let d: f64 = (0..3).map(|i| (f64::from(p[i]) - q[i]).powi(2)).sum();
+                                if d < best.0 || (d == best.0 && (v as usize) < best.1) {
+                                    best = (d, v as usize);
+                                }
+                            }
+                        });
+                    }
+                    points.push(pos[best.1]);
+                    out_normals.push(unit[best.1]);
+                }
+            }
+        }
+        Ok(Self {
+            box_min: lo,
+            box_size: size,
+            side,
+            points,
+            normals: out_normals,
+        })
+    }
+
+    /// The core's view of the grid.
+    pub fn table(&self) -> Result<SurfaceTable<'_>, PoseStageError> {
+        SurfaceTable::new(
+            self.box_min,
+            self.box_size,
+            self.side,
+            &self.points,
+            &self.normals,
+        )
+    }
+}
+
+/// Calls `f(bucket index)` for every bucket at Chebyshev distance exactly `shell` from `b`.
+fn for_shell(b: [usize; 3], shell: isize, side: usize, mut f: impl FnMut(usize)) {
+    let s = side as isize;
+    let (bx, by, bz) = (b[0] as isize, b[1] as isize, b[2] as isize);
+    for dz in -shell..=shell {
+        for dy in -shell..=shell {
+            for dx in -shell..=shell {
+                if dx.abs().max(dy.abs()).max(dz.abs()) != shell {
+                    continue;
+                }
+                let (x, y, z) = (bx + dx, by + dy, bz + dz);
+                if x < 0 || y < 0 || z < 0 || x >= s || y >= s || z >= s {
+                    continue;
+                }
+                f(((z * s + y) * s + x) as usize);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    /// Vertices on a sphere of radius 50 mm with their normals.
+    fn sphere() -> PlyMesh {
+        let mut positions = Vec::new();
+        let mut normals = Vec::new();
+        for i in 0..40 {
+            let th = std::f32::consts::PI * (i as f32 + 0.5) / 40.0;
+            for j in 0..80 {
+                let ph = std::f32::consts::TAU * j as f32 / 80.0;
+                let n = [th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()];
+                positions.push(n.map(|v| 50.0 * v));
+                normals.push(n.map(|v| 3.0 * v));
+            }
+        }
+        PlyMesh {
+            positions,
+            normals: Some(normals),
+            colors: None,
+            faces: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn nearest_vertex_matches_brute_force() {
+        let m = sphere();
+        let g = SurfaceGrid::from_mesh(&m, 12).unwrap();
+        let cell = g.box_size.map(|s| s / 12.0);
+        for (k, got) in g.points.iter().enumerate() {
+            let c = [k % 12, (k / 12) % 12, k / 144];
+            let q = [0, 1, 2].map(|i| g.box_min[i] + (c[i] as f32 + 0.5) * cell[i]);
+            let d = |p: &[f32; 3]| (0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f32>();
+            let best = m.positions.iter().map(d).fold(f32::INFINITY, f32::min);
+            assert!((d(got) - best).abs() < 1e-3, "cell {c:?}");
+        }
+        // Normals come out unit length.
+        assert!(g.normals.iter().all(|n| {
+            let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            (l - 1.0).abs() < 1e-5
+        }));
+    }
+
+    #[test]
+    fn snapping_puts_shrunken_and_grown_points_back_on_the_sphere() {
+        let g = SurfaceGrid::from_mesh(&sphere(), 32).unwrap();
+        let t = g.table().unwrap();
+        for (k, dir) in [[1.0f64, 0.2, -0.3], [-0.4, 0.9, 0.1], [0.1, -0.2, -1.0]]
+            .iter()
+            .enumerate()
+        {
+            let l = (dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]).sqrt();
+            let u = dir.map(|v| v / l);
+            for r in [45.0, 47.5, 52.5] {
+                let s = t.snap(u.map(|v| v * r));
+                let len = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+                assert!((len - 50.0).abs() < 1.0, "point {k} at {r}: {len}");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_meshes_and_sides_are_errors() {
+        let mut m = sphere();
+        assert!(SurfaceGrid::from_mesh(&m, 0).is_err());
+        assert!(SurfaceGrid::from_mesh(&m, 129).is_err());
+        m.normals = None;
+        assert!(SurfaceGrid::from_mesh(&m, 8).is_err());
+        let empty = PlyMesh::default();
+        assert!(SurfaceGrid::from_mesh(&empty, 8).is_err());
+    }
+}
