@@ -217,7 +217,10 @@ pub fn warp_rgb(
         let mut trow = nearest.as_deref_mut().map(|t| &mut t[y * dw..(y + 1) * dw]);
         for_each_source(&inv, y, dw, |x, u, v| {
             let (iu, iv) = (floor_i(u), floor_i(v));
-            let (ax, ay) = ((u - iu as f64) as f32, (v - iv as f64) as f32);
+            // 10-bit fixed-point weights (as OpenCV's fixed-point bilinear, finer): integer
+            // arithmetic, exact rounding of the 20-bit product sum
+            let ax = ((u - iu as f64) * 1024.0) as i32;
+            let ay = ((v - iv as f64) * 1024.0) as i32;
             let (x0, x1, y0, y1) = if iu >= 0 && iv >= 0 && iu + 1 < swi && iv + 1 < shi {
                 (iu as usize, iu as usize + 1, iv as usize, iv as usize + 1)
             } else {
@@ -229,15 +232,15 @@ pub fn warp_rgb(
                 )
             };
             let (r0, r1) = (y0 * sw * 3, y1 * sw * 3);
-            let (a, b, c, d) = (r0 + x0 * 3, r0 + x1 * 3, r1 + x0 * 3, r1 + x1 * 3);
+            let p00 = &src[r0 + x0 * 3..r0 + x0 * 3 + 3];
+            let p10 = &src[r0 + x1 * 3..r0 + x1 * 3 + 3];
+            let p01 = &src[r1 + x0 * 3..r1 + x0 * 3 + 3];
+            let p11 = &src[r1 + x1 * 3..r1 + x1 * 3 + 3];
+            let o = &mut row[x * 3..x * 3 + 3];
             for k in 0..3 {
-                let p00 = f32::from(src[a + k]);
-                let p10 = f32::from(src[b + k]);
-                let p01 = f32::from(src[c + k]);
-                let p11 = f32::from(src[d + k]);
-                let top = p00 + (p10 - p00) * ax;
-                let bot = p01 + (p11 - p01) * ax;
-                row[x * 3 + k] = (top + (bot - top) * ay + 0.5) as u8;
+                let top = i32::from(p00[k]) * (1024 - ax) + i32::from(p10[k]) * ax;
+                let bot = i32::from(p01[k]) * (1024 - ax) + i32::from(p11[k]) * ax;
+                o[k] = ((top * (1024 - ay) + bot * ay + (1 << 19)) >> 20) as u8;
             }
             if let Some(t) = trow.as_deref_mut() {
                 let (xs, ys) = (floor_i(u + 0.5), floor_i(v + 0.5));
