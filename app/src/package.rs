@@ -63,6 +63,8 @@ struct RawManifest {
     #[serde(default)]
     max_instances_per_object: usize,
     ransac: RansacSettings,
+    #[serde(default)]
+    pose_stage: PoseStageSettings,
     objects: Vec<RawObject>,
 }
 
@@ -115,6 +117,58 @@ pub struct RansacSettings {
     pub confidence: f64,
     /// PRNG seed of the minimal samples.
     pub seed: u64,
+}
+
+/// Which pixels the pose stage samples (manifest `pose_stage.points`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PointsName {
+    /// SPEC 7: contour pixels on the object.
+    #[default]
+    Contour,
+    /// Every on-object pixel.
+    Foreground,
+    /// Contour pixels and the pixels `interior_margin` px inside the silhouette.
+    ContourAndInterior,
+}
+
+/// Pose-stage settings beyond SPEC 7-8 (manifest block `pose_stage`, optional; absent or empty
+/// = SPEC): the core's [`sccn_core::posestage::PoseStageParams`] (see its docs and the
+/// `pose-bench` table of benches/README.md). Surface snapping and the code rescale need a
+/// surface table, which packages do not carry: they are `pose-bench` settings only.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseStageSettings {
+    /// Candidate pixels.
+    #[serde(default)]
+    pub points: PointsName,
+    /// Candidates need every pixel within this many crop px on the object.
+    #[serde(default)]
+    pub interior_margin: usize,
+    /// Radius of the code window mean, crop px (0: each pixel's own code).
+    #[serde(default)]
+    pub code_window_radius: usize,
+    /// RANSAC threshold in crop px (0: `ransac.threshold_px` in image px).
+    #[serde(default)]
+    pub threshold_crop_px: f64,
+}
+
+impl PoseStageSettings {
+    /// The core's settings.
+    pub fn params(&self) -> sccn_core::posestage::PoseStageParams {
+        use sccn_core::posestage::{PointSelection, PoseStageParams};
+        PoseStageParams {
+            points: match self.points {
+                PointsName::Contour => PointSelection::Contour,
+                PointsName::Foreground => PointSelection::Foreground,
+                PointsName::ContourAndInterior => PointSelection::ContourAndInterior,
+            },
+            interior_margin: self.interior_margin,
+            code_window_radius: self.code_window_radius,
+            threshold_crop_px: self.threshold_crop_px,
+            ..PoseStageParams::spec()
+        }
+    }
 }
 
 /// Colour-code mode of one object (SPEC 6).
@@ -222,6 +276,8 @@ pub struct ModelPackage {
     pub max_instances_per_object: usize,
     /// RANSAC settings.
     pub ransac: RansacSettings,
+    /// Pose-stage settings beyond SPEC (default: SPEC).
+    pub pose_stage: PoseStageSettings,
     /// Objects, sorted by class index (objects[k - 1] has class_index k).
     pub objects: Vec<PackageObject>,
 }
@@ -314,6 +370,10 @@ impl ModelPackage {
                 r.confidence
             )));
         }
+        raw.pose_stage
+            .params()
+            .validate()
+            .map_err(|e| invalid(format!("pose_stage: {e}")))?;
         let mut objects = Vec::with_capacity(k);
         let mut ids = BTreeSet::new();
         let mut classes = BTreeSet::new();
@@ -413,6 +473,7 @@ impl ModelPackage {
             point_budget: raw.point_budget,
             max_instances_per_object: raw.max_instances_per_object,
             ransac: raw.ransac,
+            pose_stage: raw.pose_stage,
             objects,
         })
     }
@@ -572,6 +633,44 @@ mod tests {
         );
         let p = ModelPackage::from_json(&d, &d.join("manifest.json"), &with).expect("valid");
         assert_eq!(p.max_instances_per_object, 1);
+    }
+
+    #[test]
+    fn pose_stage_block_is_optional_and_checked() {
+        let d = tmpdir("pose");
+        let p = ModelPackage::from_json(&d, &d.join("manifest.json"), &manifest(1, 2, &[1]))
+            .expect("valid");
+        assert_eq!(
+            p.pose_stage.params(),
+            sccn_core::posestage::PoseStageParams::spec()
+        );
+        let block = |b: &str| {
+            manifest(1, 2, &[1]).replace(
+                "\"point_budget\": 1000,",
+                &format!("\"point_budget\": 1000, \"pose_stage\": {b},"),
+            )
+        };
+        let with = block(
+            r#"{"points": "contour_and_interior", "interior_margin": 2, "code_window_radius": 2, "threshold_crop_px": 2.0}"#,
+        );
+        let p = ModelPackage::from_json(&d, &d.join("manifest.json"), &with).expect("valid");
+        let q = p.pose_stage.params();
+        assert_eq!(
+            q.points,
+            sccn_core::posestage::PointSelection::ContourAndInterior
+        );
+        assert_eq!((q.interior_margin, q.code_window_radius), (2, 2));
+        assert_eq!(q.threshold_crop_px, 2.0);
+        for bad in [
+            r#"{"points": "contour_and_interior"}"#,
+            r#"{"code_window_radius": 99}"#,
+            r#"{"threshold_crop_px": -1.0}"#,
+            r#"{"points": "everywhere"}"#,
+            r#"{"snap": 64}"#,
+        ] {
+            let e = ModelPackage::from_json(&d, &d.join("manifest.json"), &block(bad));
+            assert!(e.is_err(), "{bad}");
+        }
     }
 
     #[test]

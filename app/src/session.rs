@@ -13,7 +13,6 @@ use sccn_core::estimator::{
 };
 use sccn_core::mask::MaskParams;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
-use sccn_core::posestage::PoseStageParams;
 use serde::Serialize;
 
 use crate::backend::{BackendProvider, NetRequest, NetRole};
@@ -230,7 +229,7 @@ pub fn estimator_config(package: &ModelPackage) -> anyhow::Result<EstimatorConfi
         },
         mask: MaskParams::default(),
         ransac,
-        pose: PoseStageParams::default(),
+        pose: package.pose_stage.params(),
         max_instances_per_object: package.max_instances_per_object,
         objects,
     })
