@@ -37,7 +37,7 @@ fn main() {
         layout: SceneLayout::Table(tp),
         ..SceneParams::default()
     };
-    let variants: [(&str, SceneParams); 5] = [
+    let variants: [(&str, SceneParams); 7] = [
         ("free layout", SceneParams::default()),
         ("table layout", table(TableParams::default())),
         (
@@ -55,6 +55,20 @@ fn main() {
             }),
         ),
         (
+            "table, no chromatic aberration",
+            table(TableParams {
+                p_chromatic: 0.0,
+                ..TableParams::default()
+            }),
+        ),
+        (
+            "table, no marker board",
+            table(TableParams {
+                p_marker_board: 0.0,
+                ..TableParams::default()
+            }),
+        ),
+        (
             "table, no clutter",
             table(TableParams {
                 primitives: (0, 0),
@@ -63,8 +77,8 @@ fn main() {
             }),
         ),
     ];
-    let mut secs = [0.0f64; 5];
-    let mut instances = [0usize; 5];
+    let mut secs = [0.0f64; 7];
+    let mut instances = [0usize; 7];
     for seed in 0..n {
         for (k, (_, params)) in variants.iter().enumerate() {
             let t0 = Instant::now();

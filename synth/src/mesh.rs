@@ -97,9 +97,15 @@ impl Texture {
         let y0f = floor_f32(y);
         let ax = x - x0f;
         let ay = y - y0f;
+        // Euclidean remainder; for a power-of-two side (the table layout's textures) it is the
+        // low bits, the same value without two divisions.
         let wrap = |i: f32, n: usize| -> usize {
             let n_i = n as i64;
-            (((i as i64) % n_i + n_i) % n_i) as usize
+            if n.is_power_of_two() {
+                ((i as i64) & (n_i - 1)) as usize
+            } else {
+                (((i as i64) % n_i + n_i) % n_i) as usize
+            }
         };
         let x0 = wrap(x0f, self.width);
         let x1 = wrap(x0f + 1.0, self.width);

@@ -538,9 +538,15 @@ pub struct TableLayout {
 struct Footprints(Vec<([f64; 2], f64)>);
 
 impl Footprints {
-    /// A free spot for a footprint of radius `r` in the disc (centre, radius), or None.
+    /// A free spot for a footprint of radius `r` in the disc (centre, radius), or None. The
+    /// disc grows by 15 % after every 10 failed tries (up to 2.3 times), so that a crowd of
+    /// large objects still finds room, as close together as it fits.
     fn place(&mut self, rng: &mut Rng, centre: [f64; 2], disc: f64, r: f64) -> Option<[f64; 2]> {
-        for _ in 0..60 {
+        let mut disc = disc;
+        for attempt in 0..60 {
+            if attempt > 0 && attempt % 10 == 0 {
+                disc *= 1.15;
+            }
             let rad = disc * libm::sqrt(rng.f64());
             let a = rng.range(0.0, core::f64::consts::TAU);
             let p = [
