@@ -6,7 +6,8 @@ target and augmentation) with sccn-core's own contour, crop and colour-code code
 that run while the net trains; batches arrive ready, copied into torch tensors that are allocated
 once. Unaugmented samples are bit-identical to data.py's (tested); augmented ones follow the same
 distributions from another random stream. Frames are decoded from the split's PNGs into memory
-once (in chunks of SCCN_SAMPLER_FRAMES frames when the split is larger, default 1000, about 1 GB).
+once (in chunks of SCCN_SAMPLER_FRAMES frames when the split is larger, default 1000: ~1.3 GB of
+LM-O frames per chunk, two chunks held).
 
 Environment: SCCN_SAMPLER_THREADS (worker threads per net, default 1), SCCN_SAMPLER_FRAMES
 (frames in memory per chunk, 0 = the whole split; default 1000).

@@ -11,8 +11,8 @@
 //! chunks of that many frames, taken in a seeded random order per pass over the split; chunk
 //! `k` serves batches `k x batches_per_chunk ..` (about `uses_per_item` samples per sample
 //! source of the chunk), and chunk `k + 1` is decoded by a background thread while `k` serves.
-//! At most three chunks are held (the previous one until its last batch is built, the current
-//! and the next). With `frames_in_memory = 0` (or a split that fits), every frame is decoded
+//! At most two chunks are held (the serving one and the next), plus a previous one while its
+//! last batches are still being built. With `frames_in_memory = 0` (or a split that fits), every frame is decoded
 //! once and kept.
 
 use std::collections::BTreeMap;
@@ -129,6 +129,8 @@ struct Shared {
     batches_per_chunk: u64,
     cache: Mutex<BTreeMap<usize, Slot>>,
     cond: Condvar,
+    /// The newest chunk requested (`usize::MAX`: none yet), changed under the cache lock.
+    newest: std::sync::atomic::AtomicUsize,
     /// Batches handed back for reuse: fresh buffers cost a page fault per 4 KiB (measured:
     /// 15 % of a colour-code batch's CPU time).
     pool: Mutex<Vec<Batch>>,
@@ -226,6 +228,7 @@ impl Sampler {
                 batches_per_chunk,
                 cache: Mutex::new(BTreeMap::new()),
                 cond: Condvar::new(),
+                newest: std::sync::atomic::AtomicUsize::new(usize::MAX),
                 pool: Mutex::new(Vec::new()),
             }),
         })
@@ -499,9 +502,37 @@ fn load_chunk(sh: &Shared, k: usize, threads: usize) -> Result<Chunk, SamplerErr
 }
 
 /// Chunk `k`, decoded by this thread (with the configured threads) unless another thread is on
-/// it; starts decoding chunk `k + 1` in the background.
+/// it. The first request of a chunk newer than all before drops the older chunks from the cache
+/// (batches still being built keep theirs alive) and starts decoding chunk `k + 1` on a
+/// background thread, so that at most two chunks are held (one serving, one loading).
 fn get_chunk(sh: &Arc<Shared>, k: usize) -> Result<Arc<Chunk>, SamplerError> {
+    use std::sync::atomic::Ordering::Relaxed;
     let mut cache = lock(&sh.cache);
+    if sh.n_chunks > 1 {
+        let newest = sh.newest.load(Relaxed);
+        if newest == usize::MAX || k > newest {
+            sh.newest.store(k, Relaxed);
+            cache.retain(|&key, _| key >= k);
+            if let std::collections::btree_map::Entry::Vacant(e) = cache.entry(k + 1) {
+                e.insert(Slot::Loading);
+                let sh2 = sh.clone();
+                std::thread::spawn(move || {
+                    let r = load_chunk(&sh2, k + 1, 1);
+                    let mut cache = lock(&sh2.cache);
+                    if k + 1 >= sh2.newest.load(Relaxed) {
+                        cache.insert(
+                            k + 1,
+                            match r {
+                                Ok(c) => Slot::Ready(Arc::new(c)),
+                                Err(e) => Slot::Failed(e.to_string()),
+                            },
+                        );
+                    }
+                    sh2.cond.notify_all();
+                });
+            }
+        }
+    }
     loop {
         match cache.get(&k) {
             Some(Slot::Ready(c)) => return Ok(c.clone()),
@@ -519,24 +550,7 @@ fn get_chunk(sh: &Arc<Shared>, k: usize) -> Result<Arc<Chunk>, SamplerError> {
                         Err(e) => Slot::Failed(e.to_string()),
                     },
                 );
-                cache.retain(|&key, _| key + 1 >= k);
                 sh.cond.notify_all();
-                if sh.n_chunks > 1 && !cache.contains_key(&(k + 1)) {
-                    cache.insert(k + 1, Slot::Loading);
-                    let sh2 = sh.clone();
-                    std::thread::spawn(move || {
-                        let r = load_chunk(&sh2, k + 1, 1);
-                        let mut cache = lock(&sh2.cache);
-                        cache.insert(
-                            k + 1,
-                            match r {
-                                Ok(c) => Slot::Ready(Arc::new(c)),
-                                Err(e) => Slot::Failed(e.to_string()),
-                            },
-                        );
-                        sh2.cond.notify_all();
-                    });
-                }
             }
         }
     }
@@ -754,8 +768,8 @@ mod tests {
             s.batch(g).unwrap();
         }
         assert!(
-            lock(&s.shared.cache).len() <= 3,
-            "more than three chunks held"
+            lock(&s.shared.cache).len() <= 2,
+            "more than two chunks held"
         );
     }
 

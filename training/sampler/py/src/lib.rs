@@ -32,11 +32,15 @@ fn py_err(e: SamplerError) -> PyErr {
 }
 
 fn f32_array<'py>(py: Python<'py>, v: Vec<f32>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
+    Ok(PyArray1::from_vec(py, v)
+        .reshape(shape.to_vec())?
+        .into_any())
 }
 
 fn i64_array<'py>(py: Python<'py>, v: Vec<i64>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
+    Ok(PyArray1::from_vec(py, v)
+        .reshape(shape.to_vec())?
+        .into_any())
 }
 
 /// A batch as a tuple of numpy arrays: seg `(x, labels)`, cc `(x, cc, sym, contour)`.
@@ -69,8 +73,14 @@ fn batch_tuple<'py>(py: Python<'py>, b: Batch) -> PyResult<Bound<'py, PyTuple>> 
     }
 }
 
-fn copy_into<T: numpy::Element + Copy>(dst: &Bound<'_, PyArrayDyn<T>>, src: &[T], what: &str) -> PyResult<()> {
-    let mut rw = dst.try_readwrite().map_err(|e| PyValueError::new_err(format!("{what}: {e}")))?;
+fn copy_into<T: numpy::Element + Copy>(
+    dst: &Bound<'_, PyArrayDyn<T>>,
+    src: &[T],
+    what: &str,
+) -> PyResult<()> {
+    let mut rw = dst
+        .try_readwrite()
+        .map_err(|e| PyValueError::new_err(format!("{what}: {e}")))?;
     let d = rw
         .as_slice_mut()
         .map_err(|e| PyValueError::new_err(format!("{what}: {e} (needs a contiguous array)")))?;
@@ -129,7 +139,10 @@ impl PySampler {
         let index = SplitIndex::open(&bop, split, max_frames).map_err(py_err)?;
         let mode = match cc_mode {
             None => None,
-            Some(m) => Some(parse_mode(m).ok_or_else(|| PyValueError::new_err(format!("unknown cc_mode {m:?}")))?),
+            Some(m) => Some(
+                parse_mode(m)
+                    .ok_or_else(|| PyValueError::new_err(format!("unknown cc_mode {m:?}")))?,
+            ),
         };
         let kind = match net {
             "seg" => SampleKind::Seg(SegSettings {
@@ -158,7 +171,11 @@ impl PySampler {
                 augment,
                 occluder_p,
             }),
-            other => return Err(PyValueError::new_err(format!("net must be 'seg' or 'cc', got {other:?}"))),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "net must be 'seg' or 'cc', got {other:?}"
+                )));
+            }
         };
         let in_channels = match &kind {
             SampleKind::Seg(_) => 4,
@@ -209,7 +226,10 @@ impl PySampler {
     #[pyo3(signature = (i, seed = 0))]
     fn sample<'py>(&self, py: Python<'py>, i: usize, seed: u64) -> PyResult<Bound<'py, PyTuple>> {
         if i >= self.inner.len() {
-            return Err(PyIndexError::new_err(format!("sample {i} of {}", self.inner.len())));
+            return Err(PyIndexError::new_err(format!(
+                "sample {i} of {}",
+                self.inner.len()
+            )));
         }
         let b = py.detach(|| self.inner.sample(i, seed)).map_err(py_err)?;
         batch_tuple(py, b)
@@ -241,7 +261,12 @@ struct PyEpoch {
 
 impl PyEpoch {
     fn wait(&self, py: Python<'_>) -> PyResult<Option<Batch>> {
-        let r = py.detach(|| self.inner.lock().unwrap_or_else(|e| e.into_inner()).next_batch());
+        let r = py.detach(|| {
+            self.inner
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .next_batch()
+        });
         r.transpose().map_err(py_err)
     }
 }
@@ -273,7 +298,9 @@ impl PyEpoch {
         sym: &Bound<'_, PyArrayDyn<f32>>,
         contour: &Bound<'_, PyArrayDyn<f32>>,
     ) -> PyResult<bool> {
-        let Some(b) = self.wait(py)? else { return Ok(false) };
+        let Some(b) = self.wait(py)? else {
+            return Ok(false);
+        };
         match &b {
             Batch::ColorCode {
                 x: bx,
@@ -287,7 +314,11 @@ impl PyEpoch {
                 copy_into(sym, bsym, "sym")?;
                 copy_into(contour, bc, "contour")?;
             }
-            Batch::Seg { .. } => return Err(PyValueError::new_err("a segmentation sampler: use next_into_seg")),
+            Batch::Seg { .. } => {
+                return Err(PyValueError::new_err(
+                    "a segmentation sampler: use next_into_seg",
+                ));
+            }
         }
         self.sampler.recycle(b);
         Ok(true)
@@ -301,13 +332,21 @@ impl PyEpoch {
         x: &Bound<'_, PyArrayDyn<f32>>,
         labels: &Bound<'_, PyArrayDyn<i64>>,
     ) -> PyResult<bool> {
-        let Some(b) = self.wait(py)? else { return Ok(false) };
+        let Some(b) = self.wait(py)? else {
+            return Ok(false);
+        };
         match &b {
-            Batch::Seg { x: bx, labels: bl, .. } => {
+            Batch::Seg {
+                x: bx, labels: bl, ..
+            } => {
                 copy_into(x, bx, "x")?;
                 copy_into(labels, bl, "labels")?;
             }
-            Batch::ColorCode { .. } => return Err(PyValueError::new_err("a colour-code sampler: use next_into_cc")),
+            Batch::ColorCode { .. } => {
+                return Err(PyValueError::new_err(
+                    "a colour-code sampler: use next_into_cc",
+                ));
+            }
         }
         self.sampler.recycle(b);
         Ok(true)
