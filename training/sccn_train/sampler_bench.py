@@ -87,7 +87,7 @@ def main(argv=None):
     seg_kw = dict(split=a.split, seg_size=(hs, ws), downscale=a.downscale)
     print(f"{len(ds.frames)} frames, {len(cc_py)} instances of {a.bop}/{a.split}; batch {a.batch}; "
           f"load average {os.getloadavg()[0]:.1f} at the start")
-    print("| round | samples | builder | samples | wall s | samples/s | CPU s | CPU ms / sample | cores per 100 samples/s |")
+    print("| round | net | builder | samples | wall s | samples/s | CPU s | CPU ms / sample | cores per 100 samples/s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in range(a.rounds):
         for net, nb in (("cc", a.cc_batches), ("seg", a.seg_batches)):
