@@ -597,7 +597,20 @@ impl EpochBatches {
                             p.next_take += 1;
                             p.next_take - 1
                         };
-                        let r = build_batch(&sh, first + b as u64, &mut ws);
+                        // a panic in a builder (a bug) becomes the batch's error instead of a
+                        // consumer waiting forever for the batch
+                        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                            build_batch(&sh, first + b as u64, &mut ws)
+                        }))
+                        .unwrap_or_else(|_| {
+                            Err(SamplerError::Sample(format!(
+                                "building batch {} panicked",
+                                first + b as u64
+                            )))
+                        });
+                        if r.is_err() {
+                            ws = Workspace::default();
+                        }
                         let (m, cv) = &*state;
                         lock(m).ready.insert(b, r);
                         cv.notify_all();
