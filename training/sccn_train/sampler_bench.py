@@ -67,6 +67,8 @@ def main(argv=None):
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--train-steps", type=int, default=0, help="steps per sampler in part 2 (0: skip it)")
     p.add_argument("--cache", default=None, help="data.py's decoded-frame cache (bop.py) for the Python rows")
+    p.add_argument("--stats", type=int, default=0,
+                   help="only compare the statistics of N augmented colour-code crops of each sampler")
     a = p.parse_args(argv)
     import torch
 
@@ -85,6 +87,8 @@ def main(argv=None):
     seg_py = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
     cc_kw = dict(split=a.split, crop=a.crop, downscale=a.downscale)
     seg_kw = dict(split=a.split, seg_size=(hs, ws), downscale=a.downscale)
+    if a.stats:
+        return crop_stats(a, objs, cc_py, cc_kw)
     print(f"{len(ds.frames)} frames, {len(cc_py)} instances of {a.bop}/{a.split}; batch {a.batch}; "
           f"load average {os.getloadavg()[0]:.1f} at the start")
     print("| round | net | builder | samples | wall s | samples/s | CPU s | CPU ms / sample | cores per 100 samples/s |")
@@ -102,6 +106,27 @@ def main(argv=None):
                       f"{1e3 * cpu / n:.2f} | {100 * cpu / n:.3f} |", flush=True)
     if a.train_steps:
         train_split(a, objs, cc_py, cc_kw)
+
+
+def crop_stats(a, objs, cc_py, cc_kw):
+    """Means over N augmented crops of each sampler: the two recipes should agree."""
+    import sccn_sampler
+
+    rs = sccn_sampler.Sampler(a.bop, objs, "cc", seed=11, batch=a.batch, **cc_kw)
+    n_b = max(1, a.stats // a.batch)
+    rust = [tuple(v[j] for v in b) for b in rs.epoch(0, n_b) for j in range(a.batch)]
+    rng = np.random.default_rng(5)
+    py = [cc_py.sample(int(rng.integers(len(cc_py))), rng) for _ in range(len(rust))]
+    print(f"{len(rust)} augmented crops per sampler; means over the pasted pixels (RGB, contour), the object "
+          "(sign targets non-zero) and the rest (probability)")
+    print("| sampler | RGB mean | RGB std | contour | on object | pasted | probability on / off the object |")
+    print("|---|---|---|---|---|---|---|")
+    for name, S in (("data.py", py), ("rust", rust)):
+        x, sym = np.stack([s[0] for s in S]), np.stack([s[2] for s in S])
+        on, pasted = (sym != 0).any(1), np.abs(x[:, :3]).sum(1) > 0
+        rgb = x[:, :3].transpose(1, 0, 2, 3)[:, pasted]
+        print(f"| {name} | {rgb.mean():.3f} | {rgb.std():.3f} | {x[:, 3][pasted].mean():.3f} | {on.mean():.3f} | "
+              f"{pasted.mean():.3f} | {x[:, 4][on].mean():.3f} / {x[:, 4][~on & pasted].mean():.3f} |")
 
 
 def train_split(a, objs, cc_py, cc_kw):
