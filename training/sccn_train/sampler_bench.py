@@ -69,6 +69,7 @@ def main(argv=None):
     p.add_argument("--cache", default=None, help="data.py's decoded-frame cache (bop.py) for the Python rows")
     p.add_argument("--stats", type=int, default=0,
                    help="only compare the statistics of N augmented colour-code crops of each sampler")
+    p.add_argument("--stats-seed", type=int, default=0, help="added to both samplers' seeds of --stats")
     a = p.parse_args(argv)
     import torch
 
@@ -112,10 +113,10 @@ def crop_stats(a, objs, cc_py, cc_kw):
     """Means over N augmented crops of each sampler: the two recipes should agree."""
     import sccn_sampler
 
-    rs = sccn_sampler.Sampler(a.bop, objs, "cc", seed=11, batch=a.batch, **cc_kw)
+    rs = sccn_sampler.Sampler(a.bop, objs, "cc", seed=11 + a.stats_seed, batch=a.batch, **cc_kw)
     n_b = max(1, a.stats // a.batch)
     rust = [tuple(v[j] for v in b) for b in rs.epoch(0, n_b) for j in range(a.batch)]
-    rng = np.random.default_rng(5)
+    rng = np.random.default_rng(5 + a.stats_seed)
     py = [cc_py.sample(int(rng.integers(len(cc_py))), rng) for _ in range(len(rust))]
     print(f"{len(rust)} augmented crops per sampler; means over the pasted pixels (RGB, contour), the object "
           "(sign targets non-zero) and the rest (probability)")
