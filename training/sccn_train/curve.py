@@ -128,6 +128,7 @@ class Child:
         return False
 
     def signal(self, sig):
+        """Sends `sig` to the child's process group (SIGSTOP / SIGCONT around an evaluation)."""
         if self.alive:
             try:
                 os.killpg(self.pid, sig)
@@ -174,6 +175,7 @@ def read_rows(csv_path: str) -> list:
 
 
 def append_row(csv_path: str, row: dict):
+    """Appends one row (COLUMNS; a missing key is an empty cell), with the header when the file is new."""
     new = not os.path.exists(csv_path)
     with open(csv_path, "a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
@@ -183,6 +185,7 @@ def append_row(csv_path: str, row: dict):
 
 
 def fmt_cell(v) -> str:
+    """A CSV cell: empty for None or a non-finite float, floats to 4 decimals."""
     if v is None:
         return ""
     if isinstance(v, float):
@@ -191,6 +194,7 @@ def fmt_cell(v) -> str:
 
 
 def read_events(path: str) -> list:
+    """The checkpoints a curve has seen (checkpoints.jsonl: CPU seconds, epochs, samples per net)."""
     if not os.path.exists(path):
         return []
     with open(path) as f:
@@ -253,6 +257,7 @@ class Exporter:
 
 
 def run_tool(cmd: list, log_path: str):
+    """Runs a runner command with its output in `log_path`; a failure is a CurveError with the log's tail."""
     with open(log_path, "w") as f:
         f.write(" ".join(cmd) + "\n")
         f.flush()
@@ -303,6 +308,7 @@ def eval_metrics(txt_path: str) -> dict:
 
 
 def first_scene(bop: str, split: str) -> str:
+    """The first scene directory name of a split."""
     d = os.path.join(bop, split)
     scenes = sorted(s for s in os.listdir(d) if os.path.isdir(os.path.join(d, s))) if os.path.isdir(d) else []
     if not scenes:
@@ -347,6 +353,7 @@ def evaluate(c, exporter: Exporter, run_dir: str, out: str) -> dict:
 
 
 def parse_args(argv):
+    """The curve's own options (before `--`) and the training's arguments (after it, in `train_args`)."""
     if "--" in argv:
         k = argv.index("--")
         own, train = argv[:k], argv[k + 1:]
@@ -387,6 +394,7 @@ def training_namespace(c, run_dir: str, pkg_dir: str):
 
 
 def training_argv(c, run_dir: str, pkg_dir: str) -> list:
+    """`python -m sccn_train` arguments of the children (the run's directories, `--resume` always)."""
     return ["--bop", c.bop, "--objects", c.objects, "--out", pkg_dir, "--runs", run_dir,
             "--epochs", "1000000", "--threads", str(c.threads)] + c.train_args + ["--resume"]
 
@@ -512,6 +520,7 @@ def markdown(rows: list) -> str:
 
 
 def write_outputs(out_dir: str, rows: list):
+    """curve.md and curve.png of a configuration's rows."""
     with open(os.path.join(out_dir, "curve.md"), "w") as f:
         f.write(markdown(rows))
     if rows:
@@ -524,6 +533,7 @@ MARKERS = ("circle", "square", "triangle", "diamond")
 
 
 def nice_max(v: float) -> float:
+    """The axis end: the smallest 1, 2, 2.5, 5 x 10^k at or above v."""
     if v <= 0:
         return 1.0
     e = 10 ** math.floor(math.log10(v))
@@ -533,9 +543,10 @@ def nice_max(v: float) -> float:
     return 10 * e
 
 
-def plot(series: list, png: str, width: int = 1200, height: int = 520):
-    """Accuracy (percent columns of METRICS) against CPU-minutes (left) and samples (right), one colour
-    per configuration, one marker per metric; Pillow only."""
+def plot(series: list, png: str, width: int = 1500, height: int = 520):
+    """Accuracy (the percent columns of METRICS) against CPU-minutes and against samples, and the cc
+    net's median rotation error on the ground-truth crops against CPU-minutes (it moves long before
+    ADD(-S) does); one colour per configuration, one marker per metric; Pillow only."""
     from PIL import Image, ImageDraw, ImageFont
 
     img = Image.new("RGB", (width, height), "white")
@@ -544,30 +555,35 @@ def plot(series: list, png: str, width: int = 1200, height: int = 520):
     metrics = [m for m in METRICS if any(r.get(m) is not None for _, rows in series for r in rows)]
     legend_h = 16 * max(1, len(series) * max(1, len(metrics)))
     top, bottom = 30, height - 50 - min(legend_h, height // 3)
-    panels = (("cpu_minutes", "CPU-minutes (training)"), ("samples", "training samples"))
-    pw = (width - 80) // 2
-    for pi, (xk, xlabel) in enumerate(panels):
+    panels = (("cpu_minutes", "CPU-minutes (training)", metrics, 100.0, "accuracy %"),
+              ("samples", "training samples", metrics, 100.0, "accuracy %"),
+              ("cpu_minutes", "CPU-minutes (training)", ["cc_gt_rot_median_deg"], 180.0, "cc rotation error median deg"))
+    pw = (width - 80) // len(panels)
+    for pi, (xk, xlabel, ys, ymax, ylabel) in enumerate(panels):
         left = 60 + pi * (pw + 20)
         right = left + pw - 40
         xmax = nice_max(max([r.get(xk) or 0.0 for _, rows in series for r in rows] + [0.0]))
         dr.rectangle([left, top, right, bottom], outline="black")
-        for k in range(6):
-            y = bottom - (bottom - top) * k / 5
+        ny = 6 if ymax == 180.0 else 5
+        for k in range(ny + 1):
+            y = bottom - (bottom - top) * k / ny
             dr.line([left, y, right, y], fill=(225, 225, 225))
-            dr.text((left - 28, y - 6), f"{20 * k}", fill="black", font=font)
+            dr.text((left - 28, y - 6), f"{ymax * k / ny:g}", fill="black", font=font)
+        for k in range(6):
             x = left + (right - left) * k / 5
             dr.text((x - 12, bottom + 4), f"{xmax * k / 5:g}", fill="black", font=font)
         dr.text(((left + right) // 2 - 50, bottom + 20), xlabel, fill="black", font=font)
-        dr.text((left, top - 18), f"accuracy % vs {xlabel}", fill="black", font=font)
+        dr.text((left, top - 18), f"{ylabel} vs {xlabel}", fill="black", font=font)
         for si, (_, rows) in enumerate(series):
             col = PALETTE[si % len(PALETTE)]
-            for mi, m in enumerate(metrics):
-                pts = [(left + (right - left) * (r.get(xk) or 0.0) / xmax, bottom - (bottom - top) * r[m] / 100.0)
-                       for r in rows if r.get(m) is not None]
+            for m in ys:
+                mk = MARKERS[metrics.index(m) % len(MARKERS)] if m in metrics else "circle"
+                pts = [(left + (right - left) * (r.get(xk) or 0.0) / xmax,
+                        bottom - (bottom - top) * min(r[m], ymax) / ymax) for r in rows if r.get(m) is not None]
                 if len(pts) > 1:
                     dr.line(pts, fill=col, width=2)
                 for x, y in pts:
-                    marker(dr, MARKERS[mi % len(MARKERS)], x, y, col)
+                    marker(dr, mk, x, y, col)
     y = height - 20 - min(legend_h, height // 3)
     for si, (name, _) in enumerate(series):
         for mi, m in enumerate(metrics):
@@ -580,6 +596,7 @@ def plot(series: list, png: str, width: int = 1200, height: int = 520):
 
 
 def marker(dr, kind: str, x: float, y: float, col, r: float = 4):
+    """A filled circle, square, triangle or diamond at (x, y)."""
     if kind == "circle":
         dr.ellipse([x - r, y - r, x + r, y + r], fill=col)
     elif kind == "square":
@@ -591,6 +608,7 @@ def marker(dr, kind: str, x: float, y: float, col, r: float = 4):
 
 
 def compare_main(argv) -> int:
+    """`compare`: several configurations' CSVs in one plot (and optionally one markdown table)."""
     p = argparse.ArgumentParser(prog="python -m sccn_train.curve compare",
                                 description="Plot several configurations' curves into one PNG")
     p.add_argument("--out", required=True, help="PNG to write")
@@ -613,6 +631,7 @@ def compare_main(argv) -> int:
 
 
 def main(argv=None) -> int:
+    """`python -m sccn_train.curve` (or `... curve compare`)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "compare":
         return compare_main(argv[1:])

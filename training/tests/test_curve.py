@@ -135,7 +135,7 @@ def test_plot_and_compare_write_pngs(tmp_path):
                        str(tmp_path / "a"), str(tmp_path / "b" / "curve.csv")]) == 0
     im = Image.open(png)
     im.load()
-    assert im.format == "PNG" and im.size == (1200, 520)
+    assert im.format == "PNG" and im.size == (1500, 520)
     # something was drawn in each series' colour
     colours = {c for _, c in im.getcolors(1 << 20)}
     assert curve.PALETTE[0] in colours and curve.PALETTE[1] in colours
