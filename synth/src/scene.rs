@@ -762,20 +762,23 @@ fn normalize_f32(a: [f32; 3]) -> [f32; 3] {
     }
 }
 
-/// Shades one visible surface point: ambient + diffuse + Blinn-Phong specular of the material,
-/// albedo from the vertex colours (times the texture), written as RGB in [0, 255] (unclamped).
-#[allow(clippy::too_many_arguments)]
+/// What the shading needs of a visible surface point: albedo (vertex colours times the
+/// texture), the unit normal in the camera frame (turned towards the camera on two-sided
+/// meshes), the unit direction to the camera and the point itself (camera frame, mm).
+struct SurfaceSample {
+    albedo: [f32; 3],
+    normal: [f32; 3],
+    view: [f32; 3],
+    point: [f64; 3],
+}
+
 #[inline]
-fn shade_pixel(
+fn surface_sample(
     fr: &crate::raster::Fragment,
     it: &RenderItem<'_>,
     cv: &[[f64; 3]],
     r: &[[f32; 3]; 3],
-    m: &Material,
-    light_dir: [f32; 3],
-    light_col: [f32; 3],
-    out: &mut [f32],
-) {
+) -> SurfaceSample {
     let mesh = it.mesh;
     let [a, b, c] = fr.face.map(|x| x as usize);
     let [wa, wb, wc] = fr.weights;
@@ -796,30 +799,60 @@ fn shade_pixel(
         albedo = [albedo[0] * t[0], albedo[1] * t[1], albedo[2] * t[2]];
     }
     let nm = lerp3(&mesh.normals);
-    let mut nc = normalize_f32([dot3(r[0], nm), dot3(r[1], nm), dot3(r[2], nm)]);
+    let mut normal = normalize_f32([dot3(r[0], nm), dot3(r[1], nm), dot3(r[2], nm)]);
     let wf = fr.weights_f64;
-    let pc = [
-        (wf[0] * cv[a][0] + wf[1] * cv[b][0] + wf[2] * cv[c][0]) as f32,
-        (wf[0] * cv[a][1] + wf[1] * cv[b][1] + wf[2] * cv[c][1]) as f32,
-        (wf[0] * cv[a][2] + wf[1] * cv[b][2] + wf[2] * cv[c][2]) as f32,
+    let point = [
+        wf[0] * cv[a][0] + wf[1] * cv[b][0] + wf[2] * cv[c][0],
+        wf[0] * cv[a][1] + wf[1] * cv[b][1] + wf[2] * cv[c][1],
+        wf[0] * cv[a][2] + wf[1] * cv[b][2] + wf[2] * cv[c][2],
     ];
-    let view = normalize_f32([-pc[0], -pc[1], -pc[2]]);
-    if !mesh.cull_back_faces && dot3(nc, view) < 0.0 {
-        nc = [-nc[0], -nc[1], -nc[2]];
+    let view = normalize_f32([-point[0] as f32, -point[1] as f32, -point[2] as f32]);
+    if !mesh.cull_back_faces && dot3(normal, view) < 0.0 {
+        normal = [-normal[0], -normal[1], -normal[2]];
     }
-    let diff = dot3(nc, light_dir).max(0.0);
+    SurfaceSample {
+        albedo,
+        normal,
+        view,
+        point,
+    }
+}
+
+/// Blinn-Phong specular term of one light (`dir` towards it) at a surface point.
+#[inline]
+fn specular_term(sp: &SurfaceSample, dir: [f32; 3], m: &Material) -> f32 {
     let half = normalize_f32([
-        light_dir[0] + view[0],
-        light_dir[1] + view[1],
-        light_dir[2] + view[2],
+        dir[0] + sp.view[0],
+        dir[1] + sp.view[1],
+        dir[2] + sp.view[2],
     ]);
-    let mut spec = dot3(nc, half).max(0.0);
+    let mut spec = dot3(sp.normal, half).max(0.0);
     for _ in 0..m.shininess_log2 {
         spec *= spec;
     }
+    spec
+}
+
+/// Shades one visible surface point: ambient + diffuse + Blinn-Phong specular of the material,
+/// albedo from the vertex colours (times the texture), written as RGB in [0, 255] (unclamped).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn shade_pixel(
+    fr: &crate::raster::Fragment,
+    it: &RenderItem<'_>,
+    cv: &[[f64; 3]],
+    r: &[[f32; 3]; 3],
+    m: &Material,
+    light_dir: [f32; 3],
+    light_col: [f32; 3],
+    out: &mut [f32],
+) {
+    let sp = surface_sample(fr, it, cv, r);
+    let diff = dot3(sp.normal, light_dir).max(0.0);
+    let spec = specular_term(&sp, light_dir, m);
     let shade = m.ambient + m.diffuse * diff;
     for (ch, o) in out.iter_mut().enumerate().take(3) {
-        *o = 255.0 * light_col[ch] * (albedo[ch] * m.tint[ch] * shade + m.specular * spec);
+        *o = 255.0 * light_col[ch] * (sp.albedo[ch] * m.tint[ch] * shade + m.specular * spec);
     }
 }
 
@@ -885,56 +918,22 @@ fn shade_pixel_lights(
     lit: &TableLighting,
     out: &mut [f32],
 ) {
-    let mesh = it.mesh;
-    let [a, b, c] = fr.face.map(|x| x as usize);
-    let [wa, wb, wc] = fr.weights;
-    let lerp3 = |p: &[[f32; 3]]| -> [f32; 3] {
-        [
-            wa * p[a][0] + wb * p[b][0] + wc * p[c][0],
-            wa * p[a][1] + wb * p[b][1] + wc * p[c][1],
-            wa * p[a][2] + wb * p[b][2] + wc * p[c][2],
-        ]
-    };
-    let mut albedo = lerp3(&mesh.colors);
-    if let (Some(tex), false) = (&mesh.texture, mesh.uvs.is_empty()) {
-        let uv = [
-            wa * mesh.uvs[a][0] + wb * mesh.uvs[b][0] + wc * mesh.uvs[c][0],
-            wa * mesh.uvs[a][1] + wb * mesh.uvs[b][1] + wc * mesh.uvs[c][1],
-        ];
-        let t = tex.sample(uv[0], uv[1]);
-        albedo = [albedo[0] * t[0], albedo[1] * t[1], albedo[2] * t[2]];
-    }
-    let nm = lerp3(&mesh.normals);
-    let mut nc = normalize_f32([dot3(r[0], nm), dot3(r[1], nm), dot3(r[2], nm)]);
-    let wf = fr.weights_f64;
-    let p64 = [
-        wf[0] * cv[a][0] + wf[1] * cv[b][0] + wf[2] * cv[c][0],
-        wf[0] * cv[a][1] + wf[1] * cv[b][1] + wf[2] * cv[c][1],
-        wf[0] * cv[a][2] + wf[1] * cv[b][2] + wf[2] * cv[c][2],
-    ];
-    let view = normalize_f32([-p64[0] as f32, -p64[1] as f32, -p64[2] as f32]);
-    if !mesh.cull_back_faces && dot3(nc, view) < 0.0 {
-        nc = [-nc[0], -nc[1], -nc[2]];
-    }
+    let sp = surface_sample(fr, it, cv, r);
     let mut diffuse = [0.0f32; 3];
     let mut specular = [0.0f32; 3];
     for (k, &(dir, col)) in lit.lights.iter().enumerate() {
-        let diff = dot3(nc, dir).max(0.0);
+        let diff = dot3(sp.normal, dir).max(0.0);
         if diff <= 0.0 {
             continue;
         }
         let vis = match (&lit.shadow, k) {
-            (Some(map), 0) => map.visibility(p64, fr.item as u16),
+            (Some(map), 0) => map.visibility(sp.point, fr.item as u16),
             _ => 1.0,
         };
         if vis <= 0.0 {
             continue;
         }
-        let half = normalize_f32([dir[0] + view[0], dir[1] + view[1], dir[2] + view[2]]);
-        let mut spec = dot3(nc, half).max(0.0);
-        for _ in 0..m.shininess_log2 {
-            spec *= spec;
-        }
+        let spec = specular_term(&sp, dir, m);
         for ch in 0..3 {
             diffuse[ch] += vis * diff * col[ch];
             specular[ch] += vis * spec * col[ch];
@@ -942,7 +941,7 @@ fn shade_pixel_lights(
     }
     for (ch, o) in out.iter_mut().enumerate().take(3) {
         let shade = m.ambient * lit.ambient[ch] + m.diffuse * diffuse[ch];
-        *o = 255.0 * (albedo[ch] * m.tint[ch] * shade + m.specular * specular[ch]);
+        *o = 255.0 * (sp.albedo[ch] * m.tint[ch] * shade + m.specular * specular[ch]);
     }
 }
 
