@@ -23,9 +23,11 @@ use sccn_core::estimator::{
 };
 use sccn_core::network::Network;
 use sccn_core::pnp::CameraIntrinsics;
+use sccn_core::posestage::SurfaceTable;
 
 use crate::realtime::ThreadPlacement;
 use crate::session::{POINT_CAPACITY, StdClock};
+use crate::surface::{SurfaceGrid, surface_tables};
 
 /// The owned buffers of one instance's stages.
 pub(crate) struct InstanceBuffers {
@@ -45,12 +47,17 @@ impl InstanceBuffers {
         }
     }
 
-    pub(crate) fn workspace(&mut self) -> InstanceWorkspace<'_, POINT_CAPACITY> {
+    /// The core's view, with the objects' surface tables (empty: none).
+    pub(crate) fn workspace<'a>(
+        &'a mut self,
+        surfaces: &'a [Option<SurfaceTable<'a>>],
+    ) -> InstanceWorkspace<'a, POINT_CAPACITY> {
         InstanceWorkspace {
             cc_input: &mut self.cc_input,
             crop_contour: &mut self.crop_contour,
             cc_output: &mut self.cc_output,
             points: &mut self.points,
+            surfaces,
         }
     }
 }
@@ -63,6 +70,8 @@ pub(crate) struct InstanceJob {
     pub(crate) transform: CropTransform,
     pub(crate) camera: CameraIntrinsics,
     pub(crate) buffers: InstanceBuffers,
+    /// The objects' surface grids (the session's, shared; empty: none).
+    pub(crate) surfaces: Arc<Vec<SurfaceGrid>>,
     /// Times of the stages run on the job (crop on the frame's thread, the rest where it ran).
     pub(crate) timings: StageTimings,
     /// The detection, or the error's message.
@@ -93,6 +102,7 @@ impl InstanceJob {
             },
             camera: CameraIntrinsics::new(1.0, 1.0, 0.0, 0.0),
             buffers: InstanceBuffers::new(l),
+            surfaces: Arc::new(Vec::new()),
             timings: StageTimings::default(),
             outcome: Err(String::from("not run")),
         }
@@ -107,7 +117,9 @@ impl InstanceJob {
     ) where
         Cc::Error: std::fmt::Display,
     {
-        let mut ws = self.buffers.workspace();
+        let tables = surface_tables(&self.surfaces);
+        let n = self.surfaces.len().min(tables.len());
+        let mut ws = self.buffers.workspace(&tables[..n]);
         self.outcome = estimate_instance::<core::convert::Infallible, _, POINT_CAPACITY, _, _>(
             cc,
             config,

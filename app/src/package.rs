@@ -134,8 +134,9 @@ pub enum PointsName {
 
 /// Pose-stage settings beyond SPEC 7-8 (manifest block `pose_stage`, optional; absent or empty
 /// = SPEC): the core's [`sccn_core::posestage::PoseStageParams`] (see its docs and the
-/// `pose-bench` table of benches/README.md). Surface snapping and the code rescale need a
-/// surface table, which packages do not carry: they are `pose-bench` settings only.
+/// `pose-bench` table of benches/README.md). With `surface_grid` set, the session builds each
+/// object's surface table at load time from the package's meshes, `models/obj_XXXXXX.ply`
+/// (BOP's layout and names, with vertex normals) in the package directory.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseStageSettings {
@@ -151,6 +152,13 @@ pub struct PoseStageSettings {
     /// RANSAC threshold in crop px (0: `ransac.threshold_px` in image px).
     #[serde(default)]
     pub threshold_crop_px: f64,
+    /// Cells per axis of each object's surface table (0: none, SPEC; at most
+    /// [`sccn_core::posestage::MAX_SURFACE_GRID`]); needs the package's meshes.
+    #[serde(default)]
+    pub surface_grid: usize,
+    /// Scale the codes about their mean to fit the surface (needs `surface_grid`).
+    #[serde(default)]
+    pub rescale_codes: bool,
 }
 
 impl PoseStageSettings {
@@ -166,7 +174,8 @@ impl PoseStageSettings {
             interior_margin: self.interior_margin,
             code_window_radius: self.code_window_radius,
             threshold_crop_px: self.threshold_crop_px,
-            ..PoseStageParams::spec()
+            rescale_codes: self.rescale_codes,
+            surface_grid: self.surface_grid,
         }
     }
 }
@@ -661,7 +670,24 @@ mod tests {
         );
         assert_eq!((q.interior_margin, q.code_window_radius), (2, 2));
         assert_eq!(q.threshold_crop_px, 2.0);
+        assert_eq!((q.surface_grid, q.rescale_codes), (0, false));
+        let full = block(
+            r#"{"points": "contour_and_interior", "interior_margin": 2, "code_window_radius": 2, "threshold_crop_px": 2.0, "surface_grid": 64, "rescale_codes": true}"#,
+        );
+        let p = ModelPackage::from_json(&d, &d.join("manifest.json"), &full).expect("valid");
+        assert_eq!(
+            p.pose_stage.params(),
+            sccn_core::posestage::PoseStageParams {
+                surface_grid: 64,
+                rescale_codes: true,
+                ..q
+            }
+        );
         for bad in [
+            r#"{"surface_grid": 129}"#,
+            r#"{"rescale_codes": true}"#,
+            r#"{"surface_grid": -1}"#,
+            r#"{"rescale_codes": 1}"#,
             r#"{"points": "contour_and_interior"}"#,
             r#"{"code_window_radius": 99}"#,
             r#"{"threshold_crop_px": -1.0}"#,

@@ -18,7 +18,7 @@ use sccn_core::image::{GrayView, PlanarF32View};
 use sccn_core::metrics::{Pose, add_mm, adds_mm, rotation_error_deg};
 use sccn_core::network::Network;
 use sccn_core::pnp::{CameraIntrinsics, SplitMix64};
-use sccn_core::posestage::{PointSelection, PoseStageParams, best_pose_with, sample_codes};
+use sccn_core::posestage::{PointSelection, PoseStageParams, sample_codes, solve_pose};
 
 use crate::backend::{BackendProvider, NetRequest, NetRole};
 use crate::bop::{BopDataset, ModelInfo};
@@ -127,7 +127,10 @@ impl StageSetting {
                 "window" => st.params.code_window_radius = num()? as usize,
                 "thr-crop" => st.params.threshold_crop_px = num()?,
                 "thr" => st.threshold_px = Some(num()?).filter(|t| *t > 0.0),
-                "snap" => st.snap_cells = num()? as usize,
+                "snap" => {
+                    st.snap_cells = num()? as usize;
+                    st.params.surface_grid = st.snap_cells;
+                }
                 "rescale" => st.params.rescale_codes = num()? != 0.0,
                 _ => bail!("unknown stage setting {k:?}"),
             }
@@ -544,7 +547,6 @@ pub fn pose_bench<P: BackendProvider>(provider: &P, a: &PoseBenchArgs) -> anyhow
                 if let Some(t) = st.threshold_px {
                     ransac.threshold_px = t;
                 }
-                let ransac = st.params.ransac_for_crop(&ransac, &crop.transform);
                 let table = match obj.surfaces.get(&st.snap_cells) {
                     Some(g) => Some(g.table().map_err(|e| anyhow::anyhow!("{e}"))?),
                     None => None,
@@ -559,14 +561,16 @@ pub fn pose_bench<P: BackendProvider>(provider: &P, a: &PoseBenchArgs) -> anyhow
                     &mut pts,
                 )
                 .map_err(|e| anyhow::anyhow!("sampling: {e}"))?;
-                let (pose, _) = best_pose_with(
+                // The estimator's stage 8 (`estimate_instance` calls the same function).
+                let (pose, _) = solve_pose(
                     &obj.spec,
+                    &st.params,
                     &mut pts,
                     n,
                     &cam,
                     &ransac,
+                    &crop.transform,
                     table.as_ref(),
-                    st.params.rescale_codes,
                 );
                 let time_ns = t0.elapsed().as_nanos() as u64;
                 let mut o = CropOutcome {

@@ -13,7 +13,9 @@ use sccn_core::estimator::{
 };
 use sccn_core::mask::MaskParams;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
+use sccn_core::posestage::SurfaceTable;
 use serde::Serialize;
+use std::sync::Arc;
 
 use crate::backend::{BackendProvider, NetRequest, NetRole};
 use crate::camera::Camera;
@@ -21,6 +23,7 @@ use crate::imageio::RgbImage;
 use crate::instances::{InstanceBuffers, InstancePool};
 use crate::package::{ColorCodeModeName, ModelPackage, NetFiles};
 use crate::realtime::ThreadPlacement;
+use crate::surface::{SurfaceGrid, package_surfaces, surface_tables};
 
 /// Correspondence capacity of the pipeline (the core's const generic N, the sampler's budget);
 /// a package's `point_budget` must equal it.
@@ -138,7 +141,10 @@ impl Buffers {
         }
     }
 
-    fn workspace(&mut self) -> Workspace<'_, POINT_CAPACITY> {
+    fn workspace<'a>(
+        &'a mut self,
+        surfaces: &'a [Option<SurfaceTable<'a>>],
+    ) -> Workspace<'a, POINT_CAPACITY> {
         let i = &mut self.instance;
         Workspace {
             contour: &mut self.contour,
@@ -150,6 +156,7 @@ impl Buffers {
             crop_contour: &mut i.crop_contour,
             cc_output: &mut i.cc_output,
             points: &mut i.points,
+            surfaces,
         }
     }
 }
@@ -161,6 +168,8 @@ pub struct Session<P: BackendProvider> {
     /// The estimator's configuration, for the per-instance stages run outside it.
     config: EstimatorConfig,
     buffers: Buffers,
+    /// The objects' surface grids, package order (empty without `pose_stage.surface_grid`).
+    surfaces: Arc<Vec<SurfaceGrid>>,
     backend: String,
     clock: StdClock,
     /// Helper threads for the detections of a frame ([`Session::start_instance_threads`]).
@@ -259,9 +268,11 @@ impl<P: BackendProvider> Session<P> {
         Self::from_package(provider, package)
     }
 
-    /// Loads the nets of an already read package.
+    /// Loads the nets of an already read package, and builds its surface tables when its
+    /// `pose_stage` block sets `surface_grid`.
     pub fn from_package(provider: &P, package: ModelPackage) -> anyhow::Result<Self> {
         let config = estimator_config(&package)?;
+        let surfaces = Arc::new(package_surfaces(&package)?);
         let seg = load_net(provider, NetRole::Segmentation, &package.segmentation)?;
         let cc = load_net(provider, NetRole::ColorCode, &package.colorcode)?;
         let backend = format!(
@@ -278,6 +289,7 @@ impl<P: BackendProvider> Session<P> {
             estimator,
             config,
             buffers: Buffers::new(&layout),
+            surfaces,
             backend,
             clock: StdClock::default(),
             pool: None,
@@ -426,7 +438,10 @@ impl<P: BackendProvider> Session<P> {
         observer: &mut O,
     ) -> anyhow::Result<FrameResult> {
         let (view, k) = self.frame_inputs(rgb, camera, objects)?;
-        let mut ws = self.buffers.workspace();
+        let tables = surface_tables(&self.surfaces);
+        let mut ws = self
+            .buffers
+            .workspace(&tables[..self.surfaces.len().min(MAX_OBJECTS)]);
         self.estimator
             .frame_observed(&view, &k, objects, &mut ws, &mut self.clock, observer)
             .map_err(|e| anyhow::anyhow!("{e}"))
@@ -450,7 +465,10 @@ impl<P: BackendProvider> Session<P> {
         let Some(pool) = self.pool.as_mut() else {
             return self.run_core(rgb, camera, objects, &mut NoObserver);
         };
-        let mut ws = self.buffers.workspace();
+        let tables = surface_tables(&self.surfaces);
+        let mut ws = self
+            .buffers
+            .workspace(&tables[..self.surfaces.len().min(MAX_OBJECTS)]);
         let found = self
             .estimator
             .find_instances(&view, objects, &mut ws, &mut self.clock, &mut NoObserver)
@@ -467,12 +485,13 @@ impl<P: BackendProvider> Session<P> {
             job.slot = slot;
             job.instance = *inst;
             job.camera = k;
+            job.surfaces = Arc::clone(&self.surfaces);
             job.timings = StageTimings::default();
             match self.estimator.crop_instance(
                 &view,
                 &frame,
                 inst,
-                &mut job.buffers.workspace(),
+                &mut job.buffers.workspace(&[]),
                 &mut self.clock,
                 &mut job.timings,
             ) {
@@ -547,7 +566,10 @@ impl<P: BackendProvider> Session<P> {
             return Ok(Vec::new());
         }
         let (view, k) = self.frame_inputs(rgb, camera, Some(&ids))?;
-        let mut ws = self.buffers.workspace();
+        let tables = surface_tables(&self.surfaces);
+        let mut ws = self
+            .buffers
+            .workspace(&tables[..self.surfaces.len().min(MAX_OBJECTS)]);
         self.estimator
             .find_instances(&view, Some(&ids), &mut ws, &mut self.clock, &mut NoObserver)
             .map_err(|e| anyhow::anyhow!("{e}"))?;

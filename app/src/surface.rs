@@ -2,9 +2,83 @@
 //! from a mesh's vertices and normals: for each cell of a `side^3` grid over the model's box,
 //! the vertex nearest to the cell centre and its unit normal.
 
+use std::path::PathBuf;
+
+use sccn_core::estimator::MAX_OBJECTS;
 use sccn_core::posestage::{PoseStageError, SurfaceTable};
 
-use crate::mesh::PlyMesh;
+use crate::mesh::{MeshError, PlyMesh};
+use crate::package::ModelPackage;
+
+/// Why a package's surface tables could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SurfaceError {
+    /// The object's mesh could not be read.
+    #[error("object {obj_id}: surface table: {source}")]
+    Mesh {
+        /// BOP object id.
+        obj_id: u32,
+        /// The mesh's path.
+        path: PathBuf,
+        /// What went wrong.
+        source: MeshError,
+    },
+    /// The mesh gives no table (no vertices or normals, or a grid size out of range).
+    #[error("object {obj_id}: surface table from {path}: {what}")]
+    Grid {
+        /// BOP object id.
+        obj_id: u32,
+        /// The mesh's path.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
+}
+
+/// The mesh of object `obj_id` in a package: `DIR/models/obj_XXXXXX.ply` (BOP's names).
+pub fn package_mesh_path(package: &ModelPackage, obj_id: u32) -> PathBuf {
+    package
+        .dir
+        .join("models")
+        .join(format!("obj_{obj_id:06}.ply"))
+}
+
+/// The surface grids of a package's objects, in its object order, when its `pose_stage`
+/// block sets `surface_grid` (none otherwise): built from the package's meshes.
+pub fn package_surfaces(package: &ModelPackage) -> Result<Vec<SurfaceGrid>, SurfaceError> {
+    let side = package.pose_stage.surface_grid;
+    if side == 0 {
+        return Ok(Vec::new());
+    }
+    package
+        .objects
+        .iter()
+        .map(|o| {
+            let path = package_mesh_path(package, o.obj_id);
+            let mesh = crate::mesh::read_ply(&path).map_err(|source| SurfaceError::Mesh {
+                obj_id: o.obj_id,
+                path: path.clone(),
+                source,
+            })?;
+            SurfaceGrid::from_mesh(&mesh, side).map_err(|what| SurfaceError::Grid {
+                obj_id: o.obj_id,
+                path,
+                what,
+            })
+        })
+        .collect()
+}
+
+/// The core's views of `grids` (object order), as the estimator's workspace takes them
+/// (`&tables[..grids.len()]`); a grid beyond [`MAX_OBJECTS`] or one whose view fails is `None`
+/// (the estimator then reports the object's missing table).
+pub fn surface_tables(grids: &[SurfaceGrid]) -> [Option<SurfaceTable<'_>>; MAX_OBJECTS] {
+    let mut out = [None; MAX_OBJECTS];
+    for (slot, g) in out.iter_mut().zip(grids) {
+        *slot = g.table().ok();
+    }
+    out
+}
 
 /// The owned data of a [`SurfaceTable`].
 #[derive(Debug, Clone, PartialEq)]

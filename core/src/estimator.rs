@@ -27,7 +27,7 @@ use crate::mask::{
 };
 use crate::network::{Network, NetworkError, NetworkErrorKind, TensorShape};
 use crate::pnp::{CameraIntrinsics, PnpError, PoseEstimate, RansacParams};
-use crate::posestage::{PoseStageError, PoseStageParams, best_pose, sample_codes};
+use crate::posestage::{PoseStageError, PoseStageParams, SurfaceTable, sample_codes, solve_pose};
 use crate::sampling::SamplingError;
 
 /// Most objects one package may hold.
@@ -384,6 +384,9 @@ pub struct Workspace<'a, const N: usize> {
     pub cc_output: &'a mut [f32],
     /// Correspondences of the last detection.
     pub points: &'a mut PointBuffers<N>,
+    /// The objects' surface tables, indexed as [`EstimatorConfig::objects`] (built by the caller
+    /// at load time); may be empty when [`PoseStageParams::surface_grid`] is 0.
+    pub surfaces: &'a [Option<SurfaceTable<'a>>],
 }
 
 impl<const N: usize> Workspace<'_, N> {
@@ -420,6 +423,7 @@ impl<'a, const N: usize> Workspace<'a, N> {
                 crop_contour: self.crop_contour,
                 cc_output: self.cc_output,
                 points: self.points,
+                surfaces: self.surfaces,
             },
         )
     }
@@ -447,6 +451,8 @@ pub struct InstanceWorkspace<'a, const N: usize> {
     pub cc_output: &'a mut [f32],
     /// Correspondences.
     pub points: &'a mut PointBuffers<N>,
+    /// The objects' surface tables, as [`Workspace::surfaces`].
+    pub surfaces: &'a [Option<SurfaceTable<'a>>],
 }
 
 impl<const N: usize> InstanceWorkspace<'_, N> {
@@ -582,6 +588,16 @@ pub enum EstimatorError<SE, CE> {
     UnknownObject(u32),
     /// A [`FoundInstance`] names an object index the configuration does not have.
     InstanceObject(usize),
+    /// The pose stage needs a surface table ([`PoseStageParams::surface_grid`] > 0) and the
+    /// workspace has none for this object, or one of another grid size.
+    SurfaceTable {
+        /// BOP id of the object.
+        obj_id: u32,
+        /// The configured cells per axis.
+        expected_side: usize,
+        /// The table's cells per axis (`None`: no table).
+        side: Option<usize>,
+    },
     /// The contour stage failed.
     Contour(ContourError),
     /// The mask stage failed.
@@ -639,6 +655,20 @@ impl<SE: fmt::Display, CE: fmt::Display> fmt::Display for EstimatorError<SE, CE>
                     "instance of object index {i}, which the model does not have"
                 )
             }
+            Self::SurfaceTable {
+                obj_id,
+                expected_side,
+                side,
+            } => match side {
+                Some(g) => write!(
+                    f,
+                    "object {obj_id}: surface table of {g} cells per axis, the pose stage needs {expected_side}"
+                ),
+                None => write!(
+                    f,
+                    "object {obj_id}: no surface table, the pose stage needs one of {expected_side} cells per axis"
+                ),
+            },
             Self::Contour(e) => write!(f, "contour stage: {e}"),
             Self::Mask(e) => write!(f, "mask stage: {e}"),
             Self::Crop(e) => write!(f, "crop stage: {e}"),
@@ -1021,6 +1051,21 @@ pub fn estimate_instance<SE, Cc: Network, const N: usize, C: Clock, O: StageObse
         .objects
         .get(instance.object)
         .ok_or(EstimatorError::InstanceObject(instance.object))?;
+    let g = config.pose.surface_grid;
+    let surface = if g == 0 {
+        None
+    } else {
+        match iws.surfaces.get(instance.object).copied().flatten() {
+            Some(t) if t.side() == g => Some(t),
+            other => {
+                return Err(EstimatorError::SurfaceTable {
+                    obj_id: obj.obj_id,
+                    expected_side: g,
+                    side: other.map(|t| t.side()),
+                });
+            }
+        }
+    };
     // 6. Colour-code net (SPEC 5).
     cc.run(iws.cc_input, iws.cc_output)
         .map_err(EstimatorError::ColorCodeNet)?;
@@ -1055,8 +1100,16 @@ pub fn estimate_instance<SE, Cc: Network, const N: usize, C: Clock, O: StageObse
 
     // 8. Decode with each sign convention of the symmetric axes (SPEC 6), RANSAC-EPnP on each
     // (SPEC 8), keep the best.
-    let ransac = config.pose.ransac_for_crop(&config.ransac, transform);
-    let (pose, sign_flips) = best_pose(&obj.colorcode, iws.points, n, camera, &ransac, None);
+    let (pose, sign_flips) = solve_pose(
+        &obj.colorcode,
+        &config.pose,
+        iws.points,
+        n,
+        camera,
+        &config.ransac,
+        transform,
+        surface.as_ref(),
+    );
     timer.mark(timings, Stage::Pose);
     Ok(Detection {
         obj_id: obj.obj_id,
@@ -1392,6 +1445,7 @@ mod tests {
                 crop_contour: &mut self.crop_contour,
                 cc_output: &mut self.cc_output,
                 points: &mut self.points,
+                surfaces: &[],
             }
         }
     }
@@ -1432,6 +1486,179 @@ mod tests {
             }
         }
         (((tr - 1.0) / 2.0).clamp(-1.0, 1.0)).acos().to_degrees()
+    }
+
+    /// A surface table of the test plane (z = 0, |x|, |y| <= 60 mm) over `spec()`'s box.
+    fn plane_table(g: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        let mut pts = Vec::new();
+        for z in 0..g {
+            for y in 0..g {
+                for x in 0..g {
+                    let _ = z;
+                    let c =
+                        |v: usize| (-60.0 + (v as f32 + 0.5) * 120.0 / g as f32).clamp(-60.0, 60.0);
+                    pts.push([c(x), c(y), 0.0]);
+                }
+            }
+        }
+        let normals = vec![[0.0, 0.0, 1.0]; pts.len()];
+        (pts, normals)
+    }
+
+    #[test]
+    fn surface_table_setting_gives_the_pose_stage_functions_pose_and_checks_the_table() {
+        use crate::posestage::{PointSelection, SurfaceTable, sample_codes, solve_pose};
+        let img = image();
+        let rgb = Rgb8View::packed(&img, W, H).unwrap();
+        let mut cfg = config(2);
+        cfg.pose = PoseStageParams {
+            points: PointSelection::ContourAndInterior,
+            interior_margin: 2,
+            code_window_radius: 2,
+            threshold_crop_px: 2.0,
+            rescale_codes: true,
+            surface_grid: 16,
+        };
+        let seg = FakeSeg {
+            k: 2,
+            fail: None,
+            calls: 0,
+            blob: false,
+        };
+        let cc = FakeCc {
+            s: 64,
+            channels: cfg.cc_input_channels(),
+        };
+        let mut est = Estimator::new(seg, cc, cfg.clone()).expect("valid");
+        let (p16, n16) = plane_table(16);
+        let t16 = SurfaceTable::new([-60.0, -60.0, -1.0], [120.0, 120.0, 2.0], 16, &p16, &n16)
+            .expect("table");
+        let tables = [Some(t16), Some(t16)];
+        let mut bufs = Bufs::new(&est.layout());
+        let mut ws = bufs.ws();
+        ws.surfaces = &tables;
+        let whole = est
+            .frame(&rgb, &CAM, None, &mut ws, &mut NullClock)
+            .expect("frame runs");
+        assert_eq!(whole.detections.len(), 1, "{:?}", whole.detections);
+        let d = whole.detections[0];
+        let p = d.pose.expect("a pose");
+        let (_, tt) = pose_truth();
+        let te = (0..3)
+            .map(|i| (p.translation_mm[i] - tt[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(te < 2.0, "translation error {te} mm");
+
+        // The same crop through the pose stage's functions (what pose-bench calls): same bits.
+        let found = est
+            .find_instances(&rgb, None, &mut ws, &mut NullClock, &mut NoObserver)
+            .expect("stages 1-4");
+        let (frame, mut iws) = ws.split();
+        let mut t = StageTimings::default();
+        let inst = found.instances[0];
+        let transform = est
+            .crop_instance(&rgb, &frame, &inst, &mut iws, &mut NullClock, &mut t)
+            .expect("crop");
+        let again = estimate_instance::<(), _, 512, _, _>(
+            &mut FakeCc {
+                s: 64,
+                channels: cfg.cc_input_channels(),
+            },
+            &cfg,
+            &inst,
+            &transform,
+            &mut iws,
+            &CAM,
+            &mut NullClock,
+            &mut NoObserver,
+            &mut t,
+        )
+        .expect("stages 6-8");
+        assert_eq!(again, d);
+        let s = cfg.crop_size;
+        let out = PlanarF32View::packed(iws.cc_output, 6, s, s).unwrap();
+        let contour = crate::image::GrayView::packed(iws.crop_contour, s, s).unwrap();
+        let mut pts = Box::new(PointBuffers::<512>::new());
+        let spec = cfg.objects[0].colorcode;
+        let n = sample_codes(&out, &contour, &transform, &spec, &cfg.pose, &mut pts).unwrap();
+        assert_eq!(n, d.points);
+        let (bench, flips) = solve_pose(
+            &spec,
+            &cfg.pose,
+            &mut pts,
+            n,
+            &CAM,
+            &cfg.ransac,
+            &transform,
+            Some(&t16),
+        );
+        let bench = bench.expect("a pose");
+        assert_eq!(flips, d.sign_flips);
+        for i in 0..3 {
+            assert_eq!(
+                bench.translation_mm[i].to_bits(),
+                p.translation_mm[i].to_bits()
+            );
+            for j in 0..3 {
+                assert_eq!(bench.rotation[i][j].to_bits(), p.rotation[i][j].to_bits());
+            }
+        }
+        // A table of the plane moved by 0.5 mm gives another pose: the table is used.
+        let shifted: Vec<[f32; 3]> = p16.iter().map(|q| [q[0], q[1], 0.5]).collect();
+        let t_shifted = SurfaceTable::new(
+            [-60.0, -60.0, -1.0],
+            [120.0, 120.0, 2.0],
+            16,
+            &shifted,
+            &n16,
+        )
+        .expect("table");
+        let n = sample_codes(&out, &contour, &transform, &spec, &cfg.pose, &mut pts).unwrap();
+        let (moved, _) = solve_pose(
+            &spec,
+            &cfg.pose,
+            &mut pts,
+            n,
+            &CAM,
+            &cfg.ransac,
+            &transform,
+            Some(&t_shifted),
+        );
+        assert_ne!(moved.expect("a pose").translation_mm, p.translation_mm);
+
+        // No table, or one of another size: typed errors before the net runs.
+        let (p8, n8) = plane_table(8);
+        let t8 = SurfaceTable::new([-60.0, -60.0, -1.0], [120.0, 120.0, 2.0], 8, &p8, &n8)
+            .expect("table");
+        for (surfaces, side) in [(&[][..], None), (&[Some(t8), Some(t8)][..], Some(8))] {
+            iws.surfaces = surfaces;
+            let e = estimate_instance::<(), _, 512, _, _>(
+                &mut FakeCc {
+                    s: 64,
+                    channels: cfg.cc_input_channels(),
+                },
+                &cfg,
+                &inst,
+                &transform,
+                &mut iws,
+                &CAM,
+                &mut NullClock,
+                &mut NoObserver,
+                &mut t,
+            );
+            assert!(
+                matches!(
+                    e,
+                    Err(EstimatorError::SurfaceTable {
+                        obj_id: 11,
+                        expected_side: 16,
+                        side: s
+                    }) if s == side
+                ),
+                "{e:?}"
+            );
+        }
     }
 
     #[test]
@@ -1687,6 +1914,7 @@ mod tests {
                 crop_contour: &mut b.1,
                 cc_output: &mut b.2,
                 points: &mut b.3,
+                surfaces: &[],
             };
             transforms.push(
                 est.crop_instance(&rgb, &frame, inst, &mut iws, &mut NullClock, &mut t)
@@ -1701,6 +1929,7 @@ mod tests {
                 crop_contour: &mut b.1,
                 cc_output: &mut b.2,
                 points: &mut b.3,
+                surfaces: &[],
             };
             dets[i] = Some(
                 estimate_instance::<(), _, 512, _, _>(
@@ -1743,6 +1972,7 @@ mod tests {
             crop_contour: &mut b.1,
             cc_output: &mut b.2,
             points: &mut b.3,
+            surfaces: &[],
         };
         let mut bad = found.instances[0];
         bad.object = 7;
@@ -1766,6 +1996,7 @@ mod tests {
             crop_contour: &mut b.1,
             cc_output: &mut short,
             points: &mut b.3,
+            surfaces: &[],
         };
         let e = estimate_instance::<(), _, 512, _, _>(
             &mut other_cc,

@@ -84,10 +84,17 @@ pub struct PoseStageParams {
     /// RANSAC inlier threshold in crop px (> 0), converted to image px per crop; 0 keeps
     /// [`RansacParams::threshold_px`].
     pub threshold_crop_px: f64,
-    /// Scale the codes about their mean to fit the surface (needs a [`SurfaceTable`]; without
-    /// one this does nothing).
+    /// Scale the codes about their mean to fit the surface (needs a [`SurfaceTable`], so
+    /// `surface_grid` > 0).
     pub rescale_codes: bool,
+    /// Cells per axis of the object's [`SurfaceTable`] that the caller provides (each decoded
+    /// own-code point is moved onto the surface); 0: no table, SPEC. At most
+    /// [`MAX_SURFACE_GRID`].
+    pub surface_grid: usize,
 }
+
+/// Largest `surface_grid` (128^3 cells, 24 bytes each: 50 MB per object).
+pub const MAX_SURFACE_GRID: usize = 128;
 
 /// Range of the code scale factor that `rescale_codes` searches.
 pub const RESCALE_RANGE: (f64, f64) = (0.8, 1.25);
@@ -114,6 +121,7 @@ impl PoseStageParams {
             code_window_radius: 0,
             threshold_crop_px: 0.0,
             rescale_codes: false,
+            surface_grid: 0,
         }
     }
 
@@ -130,6 +138,12 @@ impl PoseStageParams {
         }
         if self.points == PointSelection::ContourAndInterior && self.interior_margin == 0 {
             return Err(PoseStageError::InteriorMargin(0));
+        }
+        if self.surface_grid > MAX_SURFACE_GRID {
+            return Err(PoseStageError::SurfaceGrid(self.surface_grid));
+        }
+        if self.rescale_codes && self.surface_grid == 0 {
+            return Err(PoseStageError::RescaleWithoutSurface);
         }
         Ok(())
     }
@@ -163,6 +177,10 @@ pub enum PoseStageError {
     /// A surface table's side is 0, its slices are not `side^3` long, or its box is not finite
     /// and positive.
     SurfaceTable,
+    /// `surface_grid` above [`MAX_SURFACE_GRID`].
+    SurfaceGrid(usize),
+    /// `rescale_codes` without a surface table (`surface_grid` 0).
+    RescaleWithoutSurface,
 }
 
 impl fmt::Display for PoseStageError {
@@ -179,6 +197,18 @@ impl fmt::Display for PoseStageError {
             }
             Self::Threshold => write!(f, "crop-px threshold is negative or not finite"),
             Self::SurfaceTable => write!(f, "surface table: bad side, length or box"),
+            Self::SurfaceGrid(g) => {
+                write!(
+                    f,
+                    "surface grid {g} is above {MAX_SURFACE_GRID} cells per axis"
+                )
+            }
+            Self::RescaleWithoutSurface => {
+                write!(
+                    f,
+                    "the code rescale needs a surface table (surface grid > 0)"
+                )
+            }
         }
     }
 }
@@ -477,6 +507,25 @@ pub fn best_pose_with<const N: usize>(
     }
 }
 
+/// Stage 8 with `params`: [`best_pose_with`] at the RANSAC threshold of
+/// [`PoseStageParams::ransac_for_crop`], with `surface` (the object's table, when
+/// `params.surface_grid` > 0) and `params.rescale_codes`. What the estimator and `pose-bench`
+/// both call.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_pose<const N: usize>(
+    spec: &ColorCodeSpec,
+    params: &PoseStageParams,
+    pts: &mut PointBuffers<N>,
+    n: usize,
+    camera: &CameraIntrinsics,
+    ransac: &RansacParams,
+    transform: &CropTransform,
+    surface: Option<&SurfaceTable<'_>>,
+) -> (Result<PoseEstimate, PnpError>, u8) {
+    let ransac = params.ransac_for_crop(ransac, transform);
+    best_pose_with(spec, pts, n, camera, &ransac, surface, params.rescale_codes)
+}
+
 /// `mean + f (code - mean)`, per channel.
 fn scaled_code(code: [f32; 3], mean: [f64; 3], f: f64) -> [f32; 3] {
     [0, 1, 2].map(|i| (mean[i] + f * (f64::from(code[i]) - mean[i])) as f32)
@@ -749,10 +798,24 @@ mod tests {
                 points: PointSelection::ContourAndInterior,
                 ..ok
             },
+            PoseStageParams {
+                surface_grid: MAX_SURFACE_GRID + 1,
+                ..ok
+            },
+            PoseStageParams {
+                rescale_codes: true,
+                ..ok
+            },
         ];
         for b in bad {
             assert!(b.validate().is_err(), "{b:?}");
         }
+        let surface = PoseStageParams {
+            surface_grid: 64,
+            rescale_codes: true,
+            ..ok
+        };
+        assert!(surface.validate().is_ok());
         let t = transform(); // 64 image px -> 32 crop px: 2 image px per crop px
         let r = RansacParams::default();
         assert_eq!(ok.ransac_for_crop(&r, &t).threshold_px, r.threshold_px);

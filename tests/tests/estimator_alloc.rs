@@ -123,6 +123,46 @@ impl Network for Cc {
 
 #[test]
 fn a_frame_allocates_nothing() {
+    frame_allocations(sccn_core::posestage::PoseStageParams::default(), &[]);
+}
+
+/// A surface table of the sphere of radius 40 mm about the box centre, `g` cells per axis.
+fn sphere_table(g: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    let (mut pts, mut nrm) = (Vec::new(), Vec::new());
+    for z in 0..g {
+        for y in 0..g {
+            for x in 0..g {
+                let c = [x, y, z].map(|v| -50.0 + (v as f32 + 0.5) * 100.0 / g as f32);
+                let l = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+                let u = c.map(|v| v / l);
+                pts.push(u.map(|v| 40.0 * v));
+                nrm.push(u);
+            }
+        }
+    }
+    (pts, nrm)
+}
+
+#[test]
+fn a_frame_with_the_surface_table_and_the_code_rescale_allocates_nothing() {
+    use sccn_core::posestage::{PointSelection, PoseStageParams, SurfaceTable};
+    let (p, n) = sphere_table(16);
+    let t = SurfaceTable::new([-50.0; 3], [100.0; 3], 16, &p, &n).expect("table");
+    let params = PoseStageParams {
+        points: PointSelection::ContourAndInterior,
+        interior_margin: 2,
+        code_window_radius: 2,
+        threshold_crop_px: 2.0,
+        rescale_codes: true,
+        surface_grid: 16,
+    };
+    frame_allocations(params, &[Some(t)]);
+}
+
+fn frame_allocations(
+    pose: sccn_core::posestage::PoseStageParams,
+    surfaces: &[Option<sccn_core::posestage::SurfaceTable<'_>>],
+) {
     let mut rgb = vec![0u8; W * H * 3];
     for y in 0..H {
         for x in 0..W {
@@ -152,7 +192,7 @@ fn a_frame_allocates_nothing() {
         contour: ContourParams::default(),
         mask: MaskParams::default(),
         ransac: RansacParams::default(),
-        pose: sccn_core::posestage::PoseStageParams::default(),
+        pose,
         max_instances_per_object: 0,
         objects,
     };
@@ -183,6 +223,7 @@ fn a_frame_allocates_nothing() {
         crop_contour: &mut crop_contour,
         cc_output: &mut cc_out,
         points: &mut points,
+        surfaces,
     };
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     COUNT_HERE.with(|c| c.set(true));
