@@ -50,23 +50,38 @@ pub fn package_surfaces(package: &ModelPackage) -> Result<Vec<SurfaceGrid>, Surf
     if side == 0 {
         return Ok(Vec::new());
     }
-    package
-        .objects
-        .iter()
-        .map(|o| {
-            let path = package_mesh_path(package, o.obj_id);
-            let mesh = crate::mesh::read_ply(&path).map_err(|source| SurfaceError::Mesh {
-                obj_id: o.obj_id,
-                path: path.clone(),
-                source,
-            })?;
-            SurfaceGrid::from_mesh(&mesh, side).map_err(|what| SurfaceError::Grid {
-                obj_id: o.obj_id,
-                path,
-                what,
-            })
+    let build = |o: &crate::package::PackageObject| {
+        let path = package_mesh_path(package, o.obj_id);
+        let mesh = crate::mesh::read_ply(&path).map_err(|source| SurfaceError::Mesh {
+            obj_id: o.obj_id,
+            path: path.clone(),
+            source,
+        })?;
+        SurfaceGrid::from_mesh(&mesh, side).map_err(|what| SurfaceError::Grid {
+            obj_id: o.obj_id,
+            path,
+            what,
         })
-        .collect()
+    };
+    // One thread per object (the grids are independent; the same grids as one thread).
+    std::thread::scope(|scope| {
+        let jobs: Vec<_> = package
+            .objects
+            .iter()
+            .map(|o| (o, scope.spawn(move || build(o))))
+            .collect();
+        jobs.into_iter()
+            .map(|(o, job)| {
+                job.join().unwrap_or_else(|_| {
+                    Err(SurfaceError::Grid {
+                        obj_id: o.obj_id,
+                        path: package_mesh_path(package, o.obj_id),
+                        what: "the table build panicked".into(),
+                    })
+                })
+            })
+            .collect()
+    })
 }
 
 /// The core's views of `grids` (object order), as the estimator's workspace takes them
