@@ -533,11 +533,11 @@ MARKERS = ("circle", "square", "triangle", "diamond")
 
 
 def nice_max(v: float) -> float:
-    """The axis end: the smallest 1, 2, 2.5, 5 x 10^k at or above v."""
+    """The axis end: the smallest 1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8 x 10^k at or above v."""
     if v <= 0:
         return 1.0
     e = 10 ** math.floor(math.log10(v))
-    for m in (1, 2, 2.5, 5, 10):
+    for m in (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8, 10):
         if v <= m * e:
             return m * e
     return 10 * e

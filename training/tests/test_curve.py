@@ -243,3 +243,8 @@ def test_a_killed_curve_leaves_no_training_and_resumes(tiny_bop, tmp_path, stub_
     assert after[len(before)]["cpu_s"] > before[-1]["cpu_s"]
     assert after[-1]["cpu_s"] >= 0.12 * 60 and all(e["cpu_s"] < 0.12 * 60 for e in after[:-1])
     assert rows and rows[-1]["cpu_minutes"] == pytest.approx(after[-1]["cpu_s"] / 60, abs=1e-3)
+
+
+def test_axis_ends():
+    assert [curve.nice_max(v) for v in (0.0, 1.0, 10.19, 56000, 7.9)] == pytest.approx([1.0, 1.0, 12.0, 60000, 8.0])
+    assert curve.nice_max(0.15) == pytest.approx(0.15)
