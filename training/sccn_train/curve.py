@@ -446,6 +446,9 @@ def run_curve(c, log=print) -> list:
     next_eval = every * (math.floor((rows[-1]["cpu_minutes"] * 60 if rows else 0.0) / every + 1e-9) + 1)
     seen = {n: len(read_log(run_dir, n)) for n in nets}
     env = dict(os.environ, OMP_NUM_THREADS=str(c.threads), MKL_NUM_THREADS=str(c.threads))
+    # the children run `-m sccn_train` from any working directory: the package's parent on their path
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH", "")) if p)
     base = [sys.executable, "-m", "sccn_train"] + training_argv(c, run_dir, pkg_dir)
     os.makedirs(run_dir, exist_ok=True)
     children = {n: Child(n, base + ["--only", n], env, os.path.join(c.out, f"train_{n}.log")) for n in nets}

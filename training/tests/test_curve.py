@@ -190,7 +190,7 @@ def test_both_nets_with_the_real_runner(tmp_path):
     make_tiny_bop(bop)
     write_box_meshes(bop)
     out = str(tmp_path / "c")
-    rows = curve.run_curve(curve_args(bop, out, curve.DEFAULT_SCCN, 0.15, 0.1), log=lambda m: None)
+    rows = curve.run_curve(curve_args(bop, out, curve.DEFAULT_SCCN, 0.5, 0.25), log=lambda m: None)
     assert rows
     for r in rows:
         assert 0 <= r["cc_gt_add_mean"] <= 100 and r["cc_gt_crops"] > 0
