@@ -328,11 +328,18 @@ mod tests {
     /// poses near and far from the truth.
     #[test]
     fn adds_equals_brute_force_on_lmo_meshes() {
-        let dir = std::path::Path::new("/work/shared/data/lmo");
-        if !dir.join("models_eval/obj_000001.ply").is_file() {
-            eprintln!("LM-O meshes not available; skipping");
-            return;
-        }
+        // the project's shared data beside the checkout (`SCCN_SHARED` overrides), as CI lays it
+        let shared = std::env::var_os("SCCN_SHARED")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| {
+                std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared")
+            });
+        let dir = shared.join("data/lmo");
+        assert!(
+            dir.join("models_eval/obj_000001.ply").is_file(),
+            "the LM-O meshes are missing under {} (set SCCN_SHARED)",
+            dir.display()
+        );
         let mut rng = Lcg(3);
         for (sub, id) in [("models_eval", 1), ("models_eval", 10), ("models", 1)] {
             let m = crate::mesh::read_ply_points(&dir.join(sub).join(format!("obj_{id:06}.ply")))

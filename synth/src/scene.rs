@@ -663,8 +663,9 @@ fn quantize(x: f32) -> u8 {
 /// Unit normal noise by table: the 256 quantiles of N(0, 1) at (k + 0.5) / 256, scaled to unit
 /// variance. One 64-bit draw gives eight samples (one byte each), so the sequential generator is
 /// no longer the cost of noise: at sigma <= 7 grey levels the table's steps (<= 0.2 levels near
-/// 0) vanish in the 8-bit rounding, and the tails stop at +-2.9 sigma.
-fn normal_quantiles() -> &'static [f32; 256] {
+/// 0) vanish in the 8-bit rounding, and the tails stop at +-2.9 sigma. (Also the training
+/// sampler's photometric noise.)
+pub fn normal_quantiles() -> &'static [f32; 256] {
     static TABLE: std::sync::LazyLock<[f32; 256]> = std::sync::LazyLock::new(|| {
         let mut z = [0.0f64; 256];
         for (k, zk) in z.iter_mut().enumerate() {

@@ -256,30 +256,11 @@ pub fn warp_rgb(
     true
 }
 
-/// Unit normal noise by table: the 256 quantiles of N(0, 1) at (k + 0.5) / 256, scaled to unit
-/// variance (as sccn-synth's camera noise): one 64-bit draw gives eight samples. At the sigmas
-/// used here (<= 6 grey levels) the table's steps vanish in the 8-bit rounding.
+/// Unit normal noise by table: sccn-synth's 256 quantiles of N(0, 1) (one 64-bit draw gives
+/// eight samples). At the sigmas used here (<= 6 grey levels) the table's steps vanish in the
+/// 8-bit rounding.
 fn normal_quantiles() -> &'static [f32; 256] {
-    static TABLE: std::sync::LazyLock<[f32; 256]> = std::sync::LazyLock::new(|| {
-        let mut z = [0.0f64; 256];
-        for (k, zk) in z.iter_mut().enumerate() {
-            let p = (k as f64 + 0.5) / 256.0;
-            let (mut lo, mut hi) = (-6.0f64, 6.0f64);
-            for _ in 0..64 {
-                let mid = 0.5 * (lo + hi);
-                if 0.5 * libm::erfc(-mid * core::f64::consts::FRAC_1_SQRT_2) < p {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            *zk = 0.5 * (lo + hi);
-        }
-        let var = z.iter().map(|x| x * x).sum::<f64>() / 256.0;
-        let s = 1.0 / var.sqrt();
-        z.map(|x| (x * s) as f32)
-    });
-    &TABLE
+    sccn_synth::scene::normal_quantiles()
 }
 
 /// Adds N(0, sigma^2) noise to every value of `buf` (clipped to 0..255, truncated to u8 as
