@@ -1,6 +1,9 @@
-//! `sccn-synth-masks`: ground-truth masks for an existing BOP scene that has none (the real
-//! LM-O dev frames), rendered from its `scene_gt.json` poses with the renderer: `mask/IM_GT.png`
-//! (the object alone) and `mask_visib/IM_GT.png` (z-buffered among the annotated objects), 0/255.
+//! `sccn-synth-masks`: ground-truth masks and coordinate images for an existing BOP scene that
+//! has none (the real LM-O dev frames), rendered from its `scene_gt.json` poses with the
+//! renderer: `mask/IM_GT.png` (the object alone), `mask_visib/IM_GT.png` (z-buffered among the
+//! annotated objects), 0/255, and `coord/IM_GT.png` (the model point seen at each visible pixel,
+//! 16-bit RGB over the `models_info.json` box, as sccn-synth writes them), so that the tools that
+//! read a rendered split's ground truth (`sccn pose-bench`, `sccn diagnose`) run on real frames.
 //!
 //! What this misses: occluders that are not annotated (the clutter of a real scene, hands,
 //! the table's edge) do not hide anything, so a rendered visible mask can hold pixels the
@@ -13,24 +16,28 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
+use sccn_synth::boximage::BoxImage;
+use sccn_synth::dataset::{ModelInfo, encode_coord_png, read_models_info};
 use sccn_synth::mesh::Mesh;
-use sccn_synth::raster::{Camera, Pose, RenderItem, rasterize};
+use sccn_synth::raster::{Camera, Pose, RenderItem, pixel_rays, rasterize};
 
-/// Render ground-truth masks (mask/, mask_visib/) of an existing BOP scene from its poses.
+/// Render ground-truth masks (mask/, mask_visib/) and coordinate images (coord/) of an existing
+/// BOP scene from its poses.
 #[derive(Parser, Debug)]
 #[command(version, about)]
 struct Args {
     /// BOP scene directory (DATASET/SPLIT/SCENE, with scene_gt.json and scene_camera.json).
     #[arg(long, value_name = "DIR")]
     scene: PathBuf,
-    /// Folder with obj_XXXXXX.ply (default: DATASET/models).
+    /// Folder with obj_XXXXXX.ply and models_info.json (default: DATASET/models).
     #[arg(long, value_name = "DIR")]
     models: Option<PathBuf>,
     /// BOP camera.json for the image size (default: DATASET/camera.json); K comes from
     /// scene_camera.json per image.
     #[arg(long, value_name = "FILE")]
     camera: Option<PathBuf>,
-    /// Replace masks that exist already (a synthetic split's own masks are exact: keep them).
+    /// Replace masks and coordinate images that exist already (a synthetic split's own are
+    /// exact: keep them).
     #[arg(long)]
     force: bool,
 }
@@ -117,7 +124,9 @@ fn write_masks(
         path: gt_path.clone(),
         what: "not an object of images".into(),
     })?;
-    for sub in ["mask", "mask_visib"] {
+    let infos_path = models.join("models_info.json");
+    let infos = read_models_info(&infos_path)?;
+    for sub in ["mask", "mask_visib", "coord"] {
         let d = scene.join(sub);
         if d.is_dir()
             && !force
@@ -127,7 +136,7 @@ fn write_masks(
         {
             return Err(MaskError::Invalid {
                 path: d,
-                what: "holds masks already (--force replaces them)".into(),
+                what: "holds ground truth already (--force replaces it)".into(),
             });
         }
         std::fs::create_dir_all(&d).map_err(|source| MaskError::Io { path: d, source })?;
@@ -190,6 +199,18 @@ fn write_masks(
         }
         let frame = rasterize(&camera, &items);
         let (w, h) = size;
+        let mut boxes = Vec::with_capacity(insts.len());
+        for g in &insts {
+            let info = infos
+                .iter()
+                .find(|m| m.obj_id == g.obj_id)
+                .ok_or_else(|| MaskError::Invalid {
+                    path: infos_path.clone(),
+                    what: format!("no entry for object {}", g.obj_id),
+                })?;
+            boxes.push(info);
+        }
+        let coords = coord_images(&frame, &items, &camera, &boxes);
         let mut counts = ImageMasks {
             visible: Vec::new(),
             annotated: Vec::new(),
@@ -206,6 +227,15 @@ fn write_masks(
             let name = format!("{im_id:06}_{i:06}.png");
             sccn_app::imageio::save_png(&scene.join("mask").join(&name), &full, w, h, 1)?;
             sccn_app::imageio::save_png(&scene.join("mask_visib").join(&name), &visib, w, h, 1)?;
+            let coord_path = scene.join("coord").join(&name);
+            let png = encode_coord_png(&coords[i]).map_err(|e| MaskError::Invalid {
+                path: coord_path.clone(),
+                what: e.to_string(),
+            })?;
+            std::fs::write(&coord_path, png).map_err(|source| MaskError::Io {
+                path: coord_path.clone(),
+                source,
+            })?;
             counts
                 .visible
                 .push(visib.iter().filter(|&&v| v != 0).count() as u64);
@@ -218,6 +248,56 @@ fn write_masks(
         out.insert(im_id, counts);
     }
     Ok(out)
+}
+
+/// Per render item, the 16-bit coordinate image over its silhouette's box: at each pixel where
+/// the item is the nearest surface, `round((p - min) / size * 65535)` per axis of the model point
+/// `p` seen there (perspective-correct vertex weights, as the renderer's own `coord/` images).
+fn coord_images(
+    frame: &sccn_synth::raster::Frame,
+    items: &[RenderItem<'_>],
+    camera: &Camera,
+    boxes: &[&ModelInfo],
+) -> Vec<BoxImage<[u16; 3]>> {
+    let (w, h) = (frame.width, frame.height);
+    let mut coords: Vec<BoxImage<[u16; 3]>> = (0..items.len())
+        .map(|k| {
+            frame.silhouettes[k]
+                .as_ref()
+                .map_or_else(|| BoxImage::empty(w, h), |s| BoxImage::zeros_like(&s.mask))
+        })
+        .collect();
+    let Some([u0, v0, u1, v1]) = frame.covered else {
+        return coords;
+    };
+    let (ray_x, ray_y) = pixel_rays(camera);
+    for v in v0..=v1 {
+        for u in u0..=u1 {
+            let Some(fr) = frame.fragment_on_ray(items, v * w + u, [ray_x[u], ray_y[v], 1.0])
+            else {
+                continue;
+            };
+            let (Some(info), Some(item)) = (boxes.get(fr.item), items.get(fr.item)) else {
+                continue;
+            };
+            let Some(bi) = coords[fr.item].index(u, v) else {
+                continue;
+            };
+            let positions = &item.mesh.positions;
+            let [a, b, c] = fr.face.map(|x| x as usize);
+            let wf = fr.weights_f64;
+            let mut q = [0u16; 3];
+            for (ch, qc) in q.iter_mut().enumerate() {
+                let pm = wf[0] * f64::from(positions[a][ch])
+                    + wf[1] * f64::from(positions[b][ch])
+                    + wf[2] * f64::from(positions[c][ch]);
+                let x = (pm - info.min[ch]) * (65535.0 / info.size[ch]);
+                *qc = (x.clamp(0.0, 65535.0) + 0.5) as u16;
+            }
+            coords[fr.item].data[bi] = q;
+        }
+    }
+    coords
 }
 
 fn main() -> ExitCode {
@@ -247,7 +327,7 @@ fn main() -> ExitCode {
                 }
             }
             println!(
-                "{}: masks of {} instances in {} images -> mask/, mask_visib/",
+                "{}: masks and coordinates of {} instances in {} images -> mask/, mask_visib/, coord/",
                 a.scene.display(),
                 n,
                 images.len()
@@ -284,6 +364,12 @@ mod tests {
         std::fs::write(
             models.join("obj_000001.ply"),
             Mesh::cube(60.0, [1.0, 0.0, 0.0]).to_ascii_ply(),
+        )
+        .unwrap();
+        std::fs::write(
+            models.join("models_info.json"),
+            r#"{"1": {"diameter": 103.9, "min_x": -30, "min_y": -30, "min_z": -30,
+                      "size_x": 60, "size_y": 60, "size_z": 60}}"#,
         )
         .unwrap();
         std::fs::write(
@@ -331,13 +417,36 @@ mod tests {
         let side = (on(&full0) as f64).sqrt();
         assert!((side - 60.0 / 570.0 * 500.0).abs() < 1.5, "{side}");
         assert_eq!(counts[&0].visible, vec![on(&vis0) as u64, on(&vis1) as u64]);
+        // Coordinates: where each cube is visible and nowhere else; at the image centre the
+        // front cube's front face (model z = -30) about its axis.
+        let coord = |k: usize| {
+            image::open(scene.join("coord").join(format!("000000_{k:06}.png")))
+                .unwrap()
+                .into_rgb16()
+        };
+        let (c0, c1) = (coord(0), coord(1));
+        for (i, (p0, p1)) in c0.pixels().zip(c1.pixels()).enumerate() {
+            assert_eq!(p0.0 != [0; 3], vis0[i] == 255, "pixel {i}");
+            assert_eq!(p1.0 != [0; 3], vis1[i] == 255, "pixel {i}");
+        }
+        let mm = |q: u16| f64::from(q) / 65535.0 * 60.0 - 30.0;
+        let centre = c0.get_pixel(160, 120).0.map(mm);
+        assert!(centre[0].abs() < 1.5 && centre[1].abs() < 1.5, "{centre:?}");
+        assert!((centre[2] + 30.0).abs() < 0.01, "{centre:?}");
         // Existing masks are kept unless forced.
         assert!(matches!(
             write_masks(&scene, &models, (320, 240), false),
             Err(MaskError::Invalid { .. })
         ));
         assert!(write_masks(&scene, &models, (320, 240), true).is_ok());
-        // A missing mesh is an error that names the file.
+        // A missing mesh or models_info.json is an error that names the file.
+        let info = std::fs::read(models.join("models_info.json")).unwrap();
+        std::fs::remove_file(models.join("models_info.json")).unwrap();
+        let e = write_masks(&scene, &models, (320, 240), true)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("models_info.json"), "{e}");
+        std::fs::write(models.join("models_info.json"), info).unwrap();
         std::fs::remove_file(models.join("obj_000001.ply")).unwrap();
         let e = write_masks(&scene, &models, (320, 240), true)
             .err()
