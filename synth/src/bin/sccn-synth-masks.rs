@@ -201,13 +201,14 @@ fn write_masks(
         let (w, h) = size;
         let mut boxes = Vec::with_capacity(insts.len());
         for g in &insts {
-            let info = infos
-                .iter()
-                .find(|m| m.obj_id == g.obj_id)
-                .ok_or_else(|| MaskError::Invalid {
-                    path: infos_path.clone(),
-                    what: format!("no entry for object {}", g.obj_id),
-                })?;
+            let info =
+                infos
+                    .iter()
+                    .find(|m| m.obj_id == g.obj_id)
+                    .ok_or_else(|| MaskError::Invalid {
+                        path: infos_path.clone(),
+                        what: format!("no entry for object {}", g.obj_id),
+                    })?;
             boxes.push(info);
         }
         let coords = coord_images(&frame, &items, &camera, &boxes);
