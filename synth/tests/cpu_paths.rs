@@ -10,11 +10,7 @@ use sccn_synth::cpu;
 
 #[test]
 fn avx2_and_baseline_paths_write_the_same_bytes() {
-    let mut cases = vec![("cubes", cube_assets(), 8)];
-    if let Some(lmo) = lmo_assets() {
-        cases.push(("lmo", lmo, 6));
-    }
-    for (name, assets, n) in cases {
+    for (name, assets, n) in [("cubes", cube_assets(), 8), ("lmo", lmo_assets(), 6)] {
         cpu::force_baseline(true);
         assert!(!cpu::avx2());
         let baseline = render_hash(&assets, &all_effects(), n);

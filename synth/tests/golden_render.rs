@@ -2,9 +2,8 @@
 //! path (geometry, shading, backgrounds, camera effects, JPEG model, contour map, PNG writers)
 //! shows here. `scripts/test-all.sh` also runs this test from a build with AVX2 code
 //! generation, which must give the same bytes (Rust neither fuses nor reorders float
-//! operations, so vectorised code computes the same IEEE results); re-bless only with a reason.
-//! Re-blessed 2026-12-18: noise from a quantile table (8 samples per draw), one division per
-//! normalisation in shading, coord levels by a precomputed scale.
+//! operations, so vectorised code computes the same IEEE results); re-bless only with a reason
+//! (what changed each time: benches/LOG.md, "Golden re-blessings").
 #![allow(clippy::expect_used)]
 
 mod common;
@@ -21,11 +20,8 @@ fn golden_renders_of_cubes_on_a_generated_photo() {
 
 #[test]
 fn golden_renders_of_the_lmo_objects_with_distractors_and_photos() {
-    let Some(assets) = lmo_assets() else {
-        return;
-    };
     assert_eq!(
-        render_hash(&assets, &all_effects(), 4),
+        render_hash(&lmo_assets(), &all_effects(), 4),
         0x28ef_7641_2147_5af5
     );
 }

@@ -1,7 +1,7 @@
 //! Mirror-symmetry fit (SPEC 6, core::colorcode::symmetry) on the LM-O meshes in the shared data.
 //!
 //! Reads `$SCCN_SHARED/data/lmo/models/obj_*.ply` (default `SCCN_SHARED` = `../shared` next to the
-//! repository root). Skipped, with a note, when the meshes are not there.
+//! repository root), as CI lays it out; the test fails when the meshes are not there.
 #![allow(clippy::expect_used)]
 
 use std::path::PathBuf;
@@ -86,13 +86,11 @@ fn vertex_spacing(pts: &[[f32; 3]]) -> f64 {
 #[test]
 fn lmo_mirror_symmetry() {
     let dir = shared_dir().join("data/lmo/models");
-    if !dir.is_dir() {
-        println!(
-            "note: {} not found, skipping the LM-O symmetry test",
-            dir.display()
-        );
-        return;
-    }
+    assert!(
+        dir.is_dir(),
+        "the LM-O meshes are missing under {} (set SCCN_SHARED)",
+        dir.display()
+    );
     // The documented expectation, as the data gave it (default MirrorFitParams, tol 2 mm):
     // (id, name, mirror normal's main model axis (None: not symmetric), fitted RMS mm).
     // The decisions match the paper's list (ape and cat asymmetric, the others symmetric about

@@ -93,27 +93,30 @@ pub fn cube_assets() -> SceneAssets {
 }
 
 /// The 8 LM-O objects, the distractors and the background photos of `../shared/data`
-/// (`SCCN_SHARED` overrides), or `None` (with a note) when they are not all there.
-pub fn lmo_assets() -> Option<SceneAssets> {
+/// (`SCCN_SHARED` overrides), as CI lays them out; panics (fails the test) when they are not all
+/// there.
+pub fn lmo_assets() -> SceneAssets {
     let data = std::env::var_os("SCCN_SHARED")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared"))
         .join("data");
     let inputs = ["lmo/models", "extra-objects", "backgrounds"];
-    if inputs.iter().any(|d| !data.join(d).is_dir()) {
-        eprintln!(
-            "note: {inputs:?} not all found under {}, skipping",
-            data.display()
-        );
-        return None;
-    }
+    let missing: Vec<&str> = inputs
+        .into_iter()
+        .filter(|d| !data.join(d).is_dir())
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "{missing:?} missing under {} (set SCCN_SHARED)",
+        data.display()
+    );
     let (_, objects) = load_objects(&data.join("lmo/models"), None).expect("LM-O models");
-    Some(SceneAssets {
+    SceneAssets {
         objects,
         distractors: load_distractors(&data.join("extra-objects"))
             .map(|d| d.0)
             .expect("distractors"),
         photos: load_photos(&data.join("backgrounds")).expect("photos"),
         table: sccn_synth::table::TableAssets::default(),
-    })
+    }
 }
