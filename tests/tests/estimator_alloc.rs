@@ -1,12 +1,7 @@
 //! The core's part of a frame allocates nothing: a counting global allocator sees zero
 //! allocations (on this thread) while `Estimator::frame` runs every stage (contours, seg input,
 //! mask, crop, sampling, decode, RANSAC-EPnP) with two allocation-free stand-in nets.
-#![allow(unsafe_code)] // a global allocator is unsafe by definition
 #![allow(clippy::expect_used, clippy::unwrap_used)]
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec, IDENTITY};
 use sccn_core::contour::ContourParams;
@@ -17,41 +12,10 @@ use sccn_core::image::Rgb8View;
 use sccn_core::mask::MaskParams;
 use sccn_core::network::{Network, NetworkError, NetworkErrorKind, TensorShape};
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
+use sccn_tests::counting_alloc::{CountingAllocator, count};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-thread_local! {
-    static COUNT_HERE: Cell<bool> = const { Cell::new(false) };
-}
-fn note() {
-    if COUNT_HERE.try_with(|c| c.get()).unwrap_or(false) {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-    }
-}
-// SAFETY: forwards every call to the system allocator unchanged; it only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 const W: usize = 128;
 const H: usize = 96;
@@ -225,11 +189,10 @@ fn frame_allocations(
         points: &mut points,
         surfaces,
     };
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    COUNT_HERE.with(|c| c.set(true));
-    let r = est.frame(&view, &camera, None, &mut ws, &mut NullClock);
-    COUNT_HERE.with(|c| c.set(false));
-    let allocations = ALLOCATIONS.load(Ordering::SeqCst) - before;
+    // The counter works: a Vec allocation is seen.
+    let (_v, n) = count(|| vec![1u8; 10]);
+    assert!(n >= 1, "counting allocator not active");
+    let (r, allocations) = count(|| est.frame(&view, &camera, None, &mut ws, &mut NullClock));
     let r = r.expect("frame runs");
     // The stages really ran: one detection with sampled points went to the pose stage.
     assert_eq!(r.detections.len(), 1, "{r:?}");
