@@ -1,10 +1,11 @@
-//! Golden hashes of the crop stage (core::crop, SPEC 4) on a synthetic image, contour map and
-//! probability planes (full and half resolution), after checking every output value against a
-//! slow reference written from the formulas of the module doc. Hashes cover the f32 tensor bits
-//! (little-endian), the contour crop and the RGB8 crop.
+//! The crop stage (core::crop, SPEC 4) on a synthetic image, contour map and probability planes
+//! (full and half resolution): known features land where expected, bad inputs are errors, and
+//! golden hashes after checking every output value against a slow reference written from the
+//! formulas of the module doc. Hashes cover the f32 tensor bits (little-endian), the contour crop
+//! and the RGB8 crop.
 #![allow(clippy::expect_used)]
 
-use sccn_core::crop::{CropParams, CropSources, CropTransform, crop_for_colorcode};
+use sccn_core::crop::{CropError, CropParams, CropSources, CropTransform, crop_for_colorcode};
 use sccn_core::image::{GrayView, GrayViewMut, PlanarF32View, PlanarF32ViewMut, Rgb8View};
 use sccn_core::mask::ObjectBox;
 use sha2::{Digest, Sha256};
@@ -225,3 +226,156 @@ const GOLDEN_WIDE: &str = "4c54083c8b73ea53db5c58bace1f74b1c129057472a1cc123fba5
 const GOLDEN_TALL: &str = "2e99d7244ac0b4f795d553331cd4a7ecd44cebf739961c6e0291672387f6c017";
 const GOLDEN_TINY: &str = "1f618d495156f306ab81f7105d6061d202722f5ffb1df3a2fc493e281afe0edb";
 const GOLDEN_HALF: &str = "01bdcf375598e11c3a7ac8a01225b5556b2dfc71a5d8c8ad06662fb957d5eeb4";
+
+#[test]
+fn known_features_land_where_expected() {
+    // R = x, G = y: bilinear reproduces a linear ramp exactly away from the clamp, so the
+    // crop's R at pixel (i, j) is the image x of its centre minus 0.5.
+    let sc = scene(200, 150, 1);
+    let bbox = ObjectBox {
+        x0: 40,
+        y0: 20,
+        x1: 140,
+        y1: 70,
+    };
+    let o = do_crop(&sc, bbox, 100, &[]);
+    assert_eq!(o.t.pasted, [100, 50]);
+    assert_eq!(o.t.offset, [0.0, 25.0]);
+    for j in 25..75 {
+        for i in 0..100 {
+            let p = o.t.pixel_centre_to_image(i, j);
+            let r = (f64::from(o.tensor[j * 100 + i]) + 1.0) * 127.5;
+            let g = (f64::from(o.tensor[10_000 + j * 100 + i]) + 1.0) * 127.5;
+            assert!((r - (p[0] - 0.5)).abs() < 1e-4, "{r} {p:?}");
+            assert!((g - (p[1] - 0.5)).abs() < 1e-4);
+            // The RGB8 picture crop holds the same sample, rounded.
+            let r8 = f64::from(o.rgb[(j * 100 + i) * 3]);
+            assert!((r8 - (p[0] - 0.5)).abs() <= 0.5 + 1e-9, "{r8} {p:?}");
+        }
+    }
+    // Padding rows are zero in every channel.
+    for c in 0..5 {
+        assert!(
+            o.tensor[c * 10_000..c * 10_000 + 2500]
+                .iter()
+                .all(|&v| v == 0.0)
+        );
+    }
+    // A single contour pixel at image (90, 45) lands at crop pixel image_to_crop(90.5, 45.5)
+    // = (50.5, 50.5): crop pixel (50, 50) only.
+    let mut one = sc;
+    one.contour.fill(0);
+    one.contour[45 * 200 + 90] = 1;
+    let o = do_crop(&one, bbox, 100, &[]);
+    let on: Vec<usize> = (0..10_000).filter(|&k| o.contour[k] != 0).collect();
+    assert_eq!(on, vec![50 * 100 + 50]);
+    assert_eq!(o.tensor[3 * 10_000 + 50 * 100 + 50], 1.0);
+}
+
+#[test]
+fn bad_input_is_an_error() {
+    let sc = scene(32, 24, 2);
+    let src = CropSources {
+        rgb: Rgb8View::packed(&sc.rgb, 32, 24).expect("rgb"),
+        contour: GrayView::packed(&sc.contour, 32, 24).expect("c"),
+        probabilities: PlanarF32View::packed(&sc.prob, 3, 16, 12).expect("p"),
+        prob_downscale: 2,
+        target: 1,
+        objects: &[],
+    };
+    let mut buf = vec![0f32; 5 * 16 * 16];
+    let mut tv = PlanarF32ViewMut::packed(&mut buf, 5, 16, 16).expect("t");
+    let good = ObjectBox {
+        x0: 0,
+        y0: 0,
+        x1: 8,
+        y1: 8,
+    };
+    let p = CropParams { size: 16 };
+    assert!(crop_for_colorcode(&src, &good, &p, &mut tv, None, None).is_ok());
+    let e = |b: ObjectBox, p: CropParams, s: &CropSources<'_>, tv: &mut PlanarF32ViewMut<'_>| {
+        crop_for_colorcode(s, &b, &p, tv, None, None).err()
+    };
+    assert!(matches!(
+        e(
+            ObjectBox {
+                x0: 4,
+                y0: 0,
+                x1: 4,
+                y1: 8
+            },
+            p,
+            &src,
+            &mut tv
+        ),
+        Some(CropError::EmptyBox(_))
+    ));
+    assert!(matches!(
+        e(
+            ObjectBox {
+                x0: 30,
+                y0: 0,
+                x1: 33,
+                y1: 8
+            },
+            p,
+            &src,
+            &mut tv
+        ),
+        Some(CropError::BoxOutsideImage { .. })
+    ));
+    assert!(matches!(
+        e(good, CropParams { size: 0 }, &src, &mut tv),
+        Some(CropError::ZeroCropSize)
+    ));
+    assert!(matches!(
+        e(good, CropParams { size: 8 }, &src, &mut tv),
+        Some(CropError::Image(_))
+    ));
+    let wrong_planes = CropSources {
+        prob_downscale: 1,
+        ..src
+    };
+    assert!(matches!(
+        e(good, p, &wrong_planes, &mut tv),
+        Some(CropError::Image(_))
+    ));
+    let zero = CropSources {
+        prob_downscale: 0,
+        ..src
+    };
+    assert!(matches!(
+        e(good, p, &zero, &mut tv),
+        Some(CropError::ZeroDownscale)
+    ));
+    let extra = CropSources {
+        objects: &[0],
+        ..src
+    };
+    assert!(matches!(
+        e(good, p, &extra, &mut tv),
+        Some(CropError::ChannelCount { .. })
+    ));
+    let bad = CropSources { target: 3, ..src };
+    assert!(matches!(
+        e(good, p, &bad, &mut tv),
+        Some(CropError::ChannelOutOfRange { .. })
+    ));
+    let mut small = vec![0u8; 10];
+    assert!(matches!(
+        crop_for_colorcode(&src, &good, &p, &mut tv, None, Some(&mut small)),
+        Err(CropError::OutputTooSmall {
+            len: 10,
+            needed: 768
+        })
+    ));
+    let wrong_contour = vec![0u8; 10 * 10];
+    let bad_c = CropSources {
+        contour: GrayView::packed(&wrong_contour, 10, 10).expect("c"),
+        ..src
+    };
+    assert!(matches!(
+        e(good, p, &bad_c, &mut tv),
+        Some(CropError::Image(_))
+    ));
+}
