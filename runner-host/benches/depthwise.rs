@@ -1,4 +1,4 @@
-//! sccn's depthwise op on the geometries of the shipped nets (models/lmo, 2026-12-17): the
+//! sccn's depthwise op on the geometries of the shipped nets (models/lmo): the
 //! colour-code net's 11 depthwise convs (64 x 64 input) and the segmentation net's 8 (160 x 120).
 //! `cargo bench -p sccn-host --bench depthwise`; one criterion group per net, one bench per conv
 //! named channels x h x w, kernel, stride.

@@ -3,7 +3,7 @@
 //!
 //! Why: the segmentation net's stem (4 -> 16 channels, 3x3, 160 x 120) became tract's
 //! `DirectSpatialConv`, 0.75 ms of the net's 5.8 (ONNX Runtime: 0.41 ms); the same sums on the
-//! kernels of [`crate::depthwise`] took 0.40 ms alone (benches/README.md).
+//! kernels of [`crate::depthwise`] took 0.40 ms alone (benches/LOG.md).
 //!
 //! How: [`DepthwiseConv2d::run_dense`]: the input channels' padded planes lie one after another,
 //! and each output is one sum over a virtual kernel of `cin x kh` rows: its bias, then channel

@@ -2,7 +2,7 @@
 //!
 //! Why: tract 0.23.10 has a hand-vectorised depthwise kernel only for wasm; on x86_64 and aarch64
 //! its generic loops ran the shipped UNets' 11 depthwise convolutions 2.5-3.8x slower than ONNX
-//! Runtime (per-op profile in `benches/README.md`), and they were a third of each net's time.
+//! Runtime (per-op profile in `benches/LOG.md`), and they were a third of each net's time.
 //!
 //! How: each channel plane is copied once into zero-padded "phase" planes (one per stride phase,
 //! so a stride-2 conv reads contiguous memory like a stride-1 one), then each output row is
@@ -556,7 +556,7 @@ fn lanes_body(
                 // the add latency at every tap; blocks of 8 measured slower, the cc net's convs
                 // 1.71-1.88 ms against 1.59-1.60, `examples/depthwise_min`); each pixel still sums
                 // in the same order. The shipped nets' kernels go through `lane_row_fixed`
-                // (taps known at compile time: 1.1-1.2x faster, benches/README.md), the rest and
+                // (taps known at compile time: 1.1-1.2x faster, benches/LOG.md), the rest and
                 // any remainder through `lane_block`.
                 let o0 = ob + oy * wo;
                 let fixed = match (kh, kw, sx) {
@@ -847,7 +847,7 @@ fn rows_fixed<const T: usize, const KW: usize, const SX: usize>(
 /// `kx % SX` at `kx / SX`. Each slice is checked once, so the taps are loads at constant offsets
 /// from one base (indexing every tap through its offset into the window, each with its own
 /// bounds check, kept an address register per tap and took up to 1.8x the time on the 32- and
-/// 40-wide 3x3 convs, benches/README.md).
+/// 40-wide 3x3 convs, benches/LOG.md).
 #[inline(always)]
 fn kernel_row<'a, const B: usize, const T: usize, const KW: usize, const SX: usize>(
     win: &'a [f32],
@@ -1161,7 +1161,7 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Depthw
         return None;
     }
     let op = conv_geometry(model, node, conv, true)?;
-    // Where tract's own op measured faster (benches/README.md): stride 1 on wide planes (rows of
+    // Where tract's own op measured faster (benches/LOG.md): stride 1 on wide planes (rows of
     // 256 outputs or more: the first levels of a segmentation net at 320 x 240), which it runs
     // without copying the input. On 160-px rows (the 160 x 120 segmentation net's full-resolution
     // upsampler, 16 channels) sccn's took 1.15-1.34 ms against tract's 0.89-2.55 ms (median 1.25

@@ -5,7 +5,7 @@
 //! packed into panels (`OptMatMulPack`). On the shipped UNets the products are short (16 to 384
 //! input channels) and wide (up to 19,200 pixels), so packing and panel overhead take a large
 //! part of the time: the dense convs were the rest of tract's gap to ONNX Runtime once the
-//! depthwise ones ran on sccn's op (per-op profile in `benches/README.md`).
+//! depthwise ones ran on sccn's op (per-op profile in `benches/LOG.md`).
 //!
 //! How: NCHW planes are already the layout a 1x1 convolution wants (each input channel a
 //! contiguous run of pixels), so the op reads them in place: blocks of 4 output channels x 16
@@ -417,7 +417,7 @@ fn supported(model: &TypedModel, node: &TypedNode, conv: &Conv) -> Option<Pointw
     if kernel.shape() != [cout, cin, 1, 1] {
         return None;
     }
-    // Where this op measured faster than tract's product (benches/README.md, per node, the
+    // Where this op measured faster than tract's product (benches/LOG.md, per node, the
     // shipped nets): wide planes and few output channels, where tract's packing of the input is
     // most of its time (0.50-0.73x of tract's time on the 19,200- and 4,800-pixel convs of the
     // segmentation net and the colour-code head). With fewer pixels or more output channels

@@ -105,7 +105,7 @@ impl NetworkError for TractBackendError {
 pub enum Precision {
     /// The precision measured faster for tract on this kind of CPU: fp32 on x86_64 (tract's
     /// int8 QDQ path ran the shipped nets about 2x slower than fp32 even with AVX-512 VNNI,
-    /// benches/README.md), int8 on aarch64 with dotprod when the package has int8 files
+    /// benches/LOG.md), int8 on aarch64 with dotprod when the package has int8 files
     /// (not measured yet), else fp32.
     Auto,
     /// The fp32 ONNX files.
@@ -157,7 +157,7 @@ pub enum DepthwiseImpl {
     /// sccn's op ([`crate::depthwise`], the default for f32 nets): phase-split padded planes,
     /// register-blocked rows, AVX2 where the CPU has it, one fixed summation order and no FMA,
     /// so the same bits on every CPU. Measured 1.5-1.7x faster than tract's on the colour-code
-    /// net and on par on the segmentation net (benches/README.md). In int8 QDQ nets the
+    /// net and on par on the segmentation net (benches/LOG.md). In int8 QDQ nets the
     /// depthwise convs are f32 convs on dequantized values after declutter, and run on it too.
     /// Also runs a net's stem of 2-4 input channels ([`crate::dense`]).
     Sccn,
@@ -171,7 +171,7 @@ pub enum PointwiseImpl {
     Tract,
     /// sccn's op ([`crate::pointwise`], the default for f32 nets): NCHW planes read in place,
     /// 4 output channels x 16 pixels per register block, AVX2 where the CPU has it, one fixed
-    /// summation order and no FMA, so the same bits on every CPU (benches/README.md has the
+    /// summation order and no FMA, so the same bits on every CPU (benches/LOG.md has the
     /// measurements). int8 nets keep tract's.
     Sccn,
 }
@@ -183,7 +183,7 @@ pub enum QuantizeImpl {
     #[default]
     Tract,
     /// sccn's op ([`crate::quantize`], the default): the same bytes, branch-free so that it
-    /// vectorises (the int8 segmentation net 20.4 -> 11.2 ms, benches/README.md). Only zero
+    /// vectorises (the int8 segmentation net 20.4 -> 11.2 ms, benches/LOG.md). Only zero
     /// point 0; other nodes keep tract's op.
     Sccn,
 }

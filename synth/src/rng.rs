@@ -17,9 +17,9 @@ pub fn splitmix64(state: &mut u64) -> u64 {
 /// Mixes several 64-bit words into one seed (order matters), e.g. (seed, split, scene, image).
 ///
 /// Each word is folded into the previous *hash* (h = mix(h ^ w)), never into SplitMix64's
-/// counter: the counter only moves by additions and xors, so folding words into it made
-/// different (scene, image) pairs land on the same counter and the same image (before
-/// 2026-12-17, 4000 rendered training frames held only 216 distinct images).
+/// counter: the counter only moves by additions and xors, so folding words into it makes
+/// different (scene, image) pairs land on the same counter and the same image (synth/README.md,
+/// "Determinism").
 pub fn mix_seed(words: &[u64]) -> u64 {
     let mut h = 0x5CC0_5EED_0000_0001_u64;
     for &w in words {

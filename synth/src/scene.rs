@@ -1323,7 +1323,7 @@ pub fn render_image(
 
     // 6. Shading and ground truth of visible pixels.
     // How far ahead the faces and the vertex data are asked for, in pixels (16 / 6 measured
-    // 4-7 % faster than none, 32 / 10 no faster; one thread, synth/README.md).
+    // 4-7 % faster than none, 32 / 10 no faster; one thread; benches/LOG.md, renderer).
     const FACE_AHEAD: usize = 16;
     const VERTICES_AHEAD: usize = 6;
     let n_gt = gt_items.len();
@@ -1362,8 +1362,9 @@ pub fn render_image(
     };
     // The shading reads each pixel's face and its vertices' data from meshes of megabytes, at
     // places that jump about from pixel to pixel: the loads missed the caches (about a fifth of
-    // `render_image`'s samples, synth/README.md). Faces are asked for a few pixels ahead, then the vertex data of the pixels
-    // nearer by (whose faces have arrived); hints only, results unchanged.
+    // `render_image`'s samples; benches/LOG.md, renderer). Faces are asked for a few pixels
+    // ahead, then the vertex data of the pixels nearer by (whose faces have arrived); hints only,
+    // results unchanged.
     let prefetch_face = |j: usize| {
         if let (Some(&it), Some(&f)) = (frame.item.get(j), frame.face.get(j))
             && let Some(item) = items.get(usize::from(it))

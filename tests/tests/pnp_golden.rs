@@ -78,13 +78,9 @@ fn bits(e: &PoseEstimate) -> [u64; 12] {
     b
 }
 
-/// R row-major then t, seed 7, P3P samples (27 iterations). Re-blessed when the LM's cost and
-/// normal equations became one pass (one last-bit change in t_y), and on 2026-12-18 when the LM
-/// moved to gathered point subsets with one final Gauss-Newton step over all points (pose moved
-/// by 2e-4 in R and 0.08 mm in t at 898 mm; P3P and EPnP still agree within 3e-5 mm), and in
-/// session 11 when the subsets came to be collected by the scoring passes (a power-of-two
-/// stride over more than 256 points) and the final one from within twice the cutoff (moved by
-/// 3e-4 in R and 0.16 mm in t; P3P and EPnP agree within 2e-6 mm).
+/// R row-major then t, seed 7, P3P samples (27 iterations); P3P and EPnP samples agree within
+/// 2e-6 mm here. Re-bless only with a reason (what changed each time: benches/LOG.md, "Golden
+/// re-blessings").
 const GOLDEN_P3P: [u64; 12] = [
     0xbfe55ac4da3b3ebf,
     0x3fc15b8bd88e95fb,
@@ -99,9 +95,7 @@ const GOLDEN_P3P: [u64; 12] = [
     0xc033e51b304df8e0,
     0x408c12b9ea1f86f3,
 ];
-/// Same with EPnP samples (98 iterations). Re-blessed when EPnP moved from Jacobi to
-/// tridiagonal QL for the 12x12 eigen problem (last-bit differences of the refined optimum), and
-/// with the P3P golden on 2026-12-18 and in session 11.
+/// Same with EPnP samples (98 iterations).
 const GOLDEN_EPNP: [u64; 12] = [
     0xbfe55ac4d87b4769,
     0x3fc15b8bd953b451,

@@ -191,7 +191,7 @@ pub struct RansacParams {
     /// the points within `stop_band_factor × threshold_px` (>= 1; 1 is the textbook rule).
     /// With noise of the order of the threshold, the textbook count treats a third of the true
     /// inliers as outliers and runs 3-7x the iterations for no gain in accuracy: that was the
-    /// whole p99 tail (benches/README.md).
+    /// whole p99 tail (benches/LOG.md, PnP).
     pub stop_band_factor: f64,
     /// Upper bound on the points each LM step of the local optimisation and of the final
     /// refinement looks at (0: all; at most 256, larger values count as 256). With more points
@@ -200,24 +200,23 @@ pub struct RansacParams {
     /// collected during a scoring pass, and LM runs on them; the final
     /// refinement then takes one Gauss-Newton step over all points. The hypotheses are still
     /// scored, and the final inliers counted, over all points. Pose precision grows only as √N
-    /// while LM time grows as N (benches/README.md: the trade measured on the cases).
+    /// while LM time grows as N (benches/LOG.md, PnP: the trade measured on the cases).
     pub refine_max_points: usize,
     /// Fewest inliers (error under `threshold_px`) a returned pose explains; fewer give
     /// [`PnpError::NoConsensus`] (values under the minimal solver's 4 points count as 4; with
     /// fewer points than this, all of them must be explained). It also caps the search: it
     /// ends once the adaptive stop says that a pose explaining this many points would have been
-    /// sampled (at `confidence`; with 16 points, 5 caps it at 149 samples). Of the 1440
-    /// reference cases, the 16 poses that ended with 4 or 5 inliers were all wrong (ADD over
-    /// 0.1 x the diameter), and the ones with 4 of 16 ran 293 samples, 3.4x the usual 86
-    /// (benches/README.md, session 14).
+    /// sampled (at `confidence`; with 16 points, 5 caps it at 149 samples). Why 5: on the
+    /// reference cases the poses with 4 or 5 inliers were wrong, and the searches that ended on
+    /// 4 of 16 ran the longest (benches/LOG.md, PnP, "`min_inliers`").
     pub min_inliers: usize,
     /// Whether a sample whose pose does not beat the best cost is optimised anyway (with
     /// `local_optimization_iterations` > 0) when it explains more points in the stop band
     /// (`stop_band_factor × threshold_px`) than the best pose, by at least 2, counted over the
-    /// points its scoring pass looked at before it stopped. With noise of the order of the threshold, a minimal pose of the right basin
-    /// often costs more than an optimised wrong pose, so the search stayed in the wrong one and
-    /// the adaptive stop, fed by the wrong pose's few inliers, ran on (one reference case: 331
-    /// samples against its cell's median of 67; benches/README.md, session 14).
+    /// points its scoring pass looked at before it stopped. Why: with noise of the order of the
+    /// threshold, a minimal pose of the right basin often costs more than an optimised wrong
+    /// pose, so without it the search stays in the wrong basin and the adaptive stop, fed by the
+    /// wrong pose's few inliers, runs on (benches/LOG.md, PnP, "`support_lo`").
     pub support_lo: bool,
 }
 

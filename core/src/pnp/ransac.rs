@@ -28,11 +28,10 @@ use super::{
 /// The final refinement's LM subset is gathered from the points within this multiple of its
 /// loss cutoff (3x the threshold), as the local optimisation's (loss truncated at the
 /// threshold) is gathered from within that cutoff: slack for the points that the refined pose
-/// comes to explain. Gathered only under the cutoff, a start pose off by a few px at 2 px of
-/// noise kept out the points it explained worst and converged to the subset's biased optimum
-/// (one case of the N=500 / 0 % cell, ADD 0.18 of the diameter); at 2x, the reference cases
-/// gained two such cases and lost two that sit at the 0.1-diameter line (benches/README.md,
-/// session 11).
+/// comes to explain. Gathered only under the cutoff, a start pose off by a few px keeps out the
+/// points it explains worst and converges to the subset's biased optimum; of 1x, 1.5x and 2x on
+/// the reference cases, 2x left no cell below the ADD bound (benches/LOG.md, PnP: the final
+/// refinement's subset).
 const GATHER_FACTOR: f64 = 2.0;
 
 /// [`RansacParams::support_lo`]: the stop-band count a sample's pose must exceed the best
@@ -215,7 +214,7 @@ pub fn solve_pnp_ransac(
         // Only the best of the sample's poses (P3P gives up to 4) is locally optimised, and only
         // when its own cost beats the best (locally optimised) pose so far, PoseLib's rule; the
         // scoring passes stop at that cost. Optimising every root that beat the best minimal
-        // cost had been most of a call's time (benches/README.md, sessions 7 and 10).
+        // cost had been most of a call's time (benches/LOG.md, PnP).
         let best_cost = match &best {
             Some((_, c, _)) => *c,
             None => f64::INFINITY,
@@ -400,7 +399,7 @@ pub fn solve_pnp_ransac(
     if p.refine_iterations > 0 {
         // A soft loss over a wider band than the threshold: the truncated quadratic keeps only
         // the points the current pose already explains and so is biased toward it when σ is a
-        // large fraction of the threshold (measured in benches/README.md).
+        // large fraction of the threshold (benches/LOG.md, PnP, "Final refinement loss").
         let loss = refine::Loss {
             cutoff2: cut2,
             cauchy_c2: if cauchy > 0.0 {

@@ -533,8 +533,8 @@ impl Loss {
 /// The Cauchy cost Σ c²·ln(1 + rᵢ²/c²) is taken as c²·ln Π(1 + rᵢ²/c²): the factors are
 /// multiplied and the product's binary exponent is moved into an integer whenever it passes
 /// 2^RENORM_EXP (an exact scaling by a power of two), so a pass takes one `log` at the end instead
-/// of one `log1p` per point (that was 15 % of a RANSAC call at N = 1000) or one `log` per 16
-/// points (5-7 % at N = 1000, session 12). A factor is at most 1 + cutoff²/c²; where that could
+/// of one `log1p` per point or one `log` per 16 points, which were a measurable share of a RANSAC
+/// call at N = 1000 (benches/LOG.md, PnP). A factor is at most 1 + cutoff²/c²; where that could
 /// pass 2^MAX_FACTOR_EXP (c far below the cutoff) each point takes its own `log1p`.
 const RENORM_EXP: i64 = 512;
 /// Largest binary exponent of one factor for the product form (see [`RENORM_EXP`]): a product

@@ -1,4 +1,4 @@
-//! The depthwise convolutions of the shipped nets (models/lmo, 2026-12-17), in graph order, as
+//! The depthwise convolutions of the shipped nets (models/lmo), in graph order, as
 //! (channels, h, w, kernel, stride): shared by `benches/depthwise.rs` and
 //! `examples/depthwise_min.rs` (included with `#[path]`).
 

@@ -7,14 +7,15 @@
 //! in the same order per lane (no fused multiply-add), so the bits are the same on every machine
 //! (tested below on each, and the committed goldens pass on x86_64 and, under qemu, aarch64). A point behind
 //! the camera or at or beyond the cutoff has its inputs masked to zero, never multiplied by
-//! zero, so no inf or NaN of its reaches a sum. This pass was 35-55% of a RANSAC call; on SSE2
-//! it takes ~15 ns per point instead of ~25 (`cargo run --release -p sccn-benches --example
-//! lm_min`). The scoring passes' residual loop (`for_each_residual`) lives here too.
+//! zero, so no inf or NaN of its reaches a sum. Why vectorised: this pass is a large share of a
+//! RANSAC call (time per point: `cargo run --release -p sccn-benches --example lm_min`;
+//! measurements in benches/LOG.md, PnP). The scoring passes' residual loop
+//! (`for_each_residual`) lives here too.
 //!
 //! On x86_64 CPUs with AVX2 (run-time detection, [`crate::pnp::cpu`]) the passes do their
 //! per-point work four points wide and add into the same two lane sums in the same order, so
-//! they give the SSE2 bits (tested): a RANSAC call is 1.13-1.74x faster than on SSE2 at N = 200
-//! and 1000 (pnp-cases with and without `--no-avx2`, benches/README.md, session 12).
+//! they give the SSE2 bits (tested); `pnp-cases --no-avx2` runs the SSE2 passes for comparison
+//! (benches/README.md, PnP; the measured gain: benches/LOG.md).
 
 use super::{CostSum, Evaluation, Loss, MIN_DEPTH_MM};
 use crate::pnp::{CameraIntrinsics, Pose};
