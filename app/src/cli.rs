@@ -264,20 +264,32 @@ pub fn report<T>(result: anyhow::Result<T>) -> ExitCode {
     match result {
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
-            // Many errors put their source in their own message ("cannot read X: {source}");
-            // print a cause only when the message above does not already say it.
-            let mut shown = e.to_string();
-            for cause in e.chain().skip(1) {
-                let text = cause.to_string();
-                if !shown.contains(&text) {
-                    eprintln!("  caused by: {text}");
-                }
-                shown = text;
+            let mut lines = error_lines(&e).into_iter();
+            if let Some(first) = lines.next() {
+                eprintln!("error: {first}");
+            }
+            for cause in lines {
+                eprintln!("  caused by: {cause}");
             }
             ExitCode::from(1)
         }
     }
+}
+
+/// The lines [`report`] prints for an error: its message, then each cause that the line before
+/// does not already say (many errors put their source in their own message, "cannot read X:
+/// {source}"). The language bindings join them with ": ".
+pub fn error_lines(e: &anyhow::Error) -> Vec<String> {
+    let mut lines = vec![e.to_string()];
+    let mut shown = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !shown.contains(&text) {
+            lines.push(text.clone());
+        }
+        shown = text;
+    }
+    lines
 }
 
 /// The contour map of `image` at `threshold` as a 0/1 buffer (width x height).
