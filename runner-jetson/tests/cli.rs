@@ -1,6 +1,7 @@
 //! The `sccn-jetson` binary on the CPU provider: the fallback is reported in the output, a
 //! required missing provider is an error naming it, and stream mode writes one JSON line per
-//! frame. Needs ORT_DYLIB_PATH (prints SKIP and passes without it).
+//! frame. The tests that run the library need ORT_DYLIB_PATH at build and run time; a build
+//! without it marks them ignored (`build.rs`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::Write;
@@ -9,17 +10,6 @@ use std::process::{Command, Output, Stdio};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn have_ort(test: &str) -> bool {
-    if std::env::var_os("ORT_DYLIB_PATH").is_none_or(|v| v.is_empty()) {
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIP {test}: ORT_DYLIB_PATH is unset; run `export ORT_DYLIB_PATH=$(runner-jetson/setup_ort.sh)`"
-        );
-        return false;
-    }
-    true
 }
 
 fn sccn_jetson(args: &[&str], stdin: Option<&str>) -> Output {
@@ -51,10 +41,11 @@ const IMAGE: &str = "fixtures/lmo-sample/rgb/000038.png";
 const CAMERA: &str = "fixtures/lmo-sample/camera.json";
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn estimate_reports_the_cpu_fallback_in_its_json() {
-    if !have_ort("estimate_reports_the_cpu_fallback_in_its_json") {
-        return;
-    }
     let out = sccn_jetson(
         &[
             "estimate", "--model", PACKAGE, "--image", IMAGE, "--camera", CAMERA, "--json", "-",
@@ -79,10 +70,11 @@ fn estimate_reports_the_cpu_fallback_in_its_json() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn required_tensorrt_on_a_cpu_library_fails_naming_it() {
-    if !have_ort("required_tensorrt_on_a_cpu_library_fails_naming_it") {
-        return;
-    }
     for provider in ["tensorrt", "cuda"] {
         let out = sccn_jetson(
             &[
@@ -147,10 +139,11 @@ fn stream_stdin(extra: &[&str], input: &str) -> Output {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn stream_from_stdin_writes_one_line_per_frame() {
-    if !have_ort("stream_from_stdin_writes_one_line_per_frame") {
-        return;
-    }
     let input = format!("{IMAGE}\nfixtures/lmo-sample/missing.png\n{IMAGE}\n");
     let out = stream_stdin(&["--warm-up", "1"], &input);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -228,10 +221,11 @@ fn stream_dir(tag: &str, names: &[&str], extra: &[&str]) -> Vec<serde_json::Valu
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn stream_from_a_directory_reads_images_in_name_order() {
-    if !have_ort("stream_from_a_directory_reads_images_in_name_order") {
-        return;
-    }
     let lines = stream_dir("stream", &["b.png", "a.png"], &[]);
     let images: Vec<String> = lines
         .iter()
@@ -245,10 +239,11 @@ fn stream_from_a_directory_reads_images_in_name_order() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn stream_latest_runs_the_newest_image_and_reports_the_older_ones_skipped() {
-    if !have_ort("stream_latest_runs_the_newest_image_and_reports_the_older_ones_skipped") {
-        return;
-    }
     let lines = stream_dir("latest", &["c.png", "a.png", "b.png"], &["--latest"]);
     assert_eq!(lines.len(), 3, "{lines:?}");
     for (line, name) in lines[..2].iter().zip(["a.png", "b.png"]) {

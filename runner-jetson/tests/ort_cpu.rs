@@ -1,11 +1,11 @@
 //! OrtBackend on ONNX Runtime's CPU provider, with the tiny nets of tests/fixtures/.
 //!
 //! Needs ONNX Runtime: set ORT_DYLIB_PATH to libonnxruntime.so.1.x (runner-jetson/setup_ort.sh
-//! installs the PyPI wheel and prints the path). Without it every test here prints SKIP and
-//! passes, so `cargo test --workspace` works on a machine without ONNX Runtime; CI sets it.
+//! installs the PyPI wheel and prints the path) when building and running. A build without it
+//! marks every test here ignored (`build.rs`), so `cargo test --workspace` works on a machine
+//! without ONNX Runtime and shows them as skipped; `scripts/test-all.sh` sets it.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use sccn_core::network::{Network, NetworkError, NetworkErrorKind, TensorShape};
@@ -20,22 +20,9 @@ fn fixture(name: &str) -> PathBuf {
         .join(name)
 }
 
-/// The runtime from ORT_DYLIB_PATH, or None (with a SKIP line) when it is unset.
-fn runtime(test: &str) -> Option<OrtRuntime> {
-    if std::env::var_os("ORT_DYLIB_PATH").is_none_or(|v| v.is_empty()) {
-        // Once per test binary, straight to stderr: the harness captures eprintln! of passing
-        // tests, and a skip must be seen.
-        static NOTED: std::sync::Once = std::sync::Once::new();
-        NOTED.call_once(|| {
-            let _ = writeln!(
-                std::io::stderr(),
-                "SKIP ort_cpu ({test} and the rest): ORT_DYLIB_PATH is unset; run \
-                 `export ORT_DYLIB_PATH=$(runner-jetson/setup_ort.sh)` to run them"
-            );
-        });
-        return None;
-    }
-    Some(OrtRuntime::load(None).expect("ORT_DYLIB_PATH is set but ONNX Runtime does not load"))
+/// The runtime from ORT_DYLIB_PATH (set at build time, so it must be set now too).
+fn runtime() -> OrtRuntime {
+    OrtRuntime::load(None).expect("ONNX Runtime does not load from ORT_DYLIB_PATH")
 }
 
 /// CPU-only params with a throw-away engine cache (TensorRT is never reached on a CPU build, but
@@ -68,10 +55,12 @@ fn conv_expected(x: &[f32]) -> Vec<f32> {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn conv_net_equals_hand_computed_output() {
-    let Some(rt) = runtime("conv_net_equals_hand_computed_output") else {
-        return;
-    };
+    let rt = runtime();
     let mut net = OrtBackend::load(&rt, &fixture("conv1x1_relu.onnx"), &params()).unwrap();
     assert_eq!(net.input_shape(), TensorShape::nchw(1, 2, 3, 4));
     assert_eq!(net.output_shape(), TensorShape::nchw(1, 3, 3, 4));
@@ -85,10 +74,12 @@ fn conv_net_equals_hand_computed_output() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn cpu_only_library_reports_the_fallback() {
-    let Some(rt) = runtime("cpu_only_library_reports_the_fallback") else {
-        return;
-    };
+    let rt = runtime();
     let net = OrtBackend::load(&rt, &fixture("conv1x1_relu.onnx"), &params()).unwrap();
     let report = net.provider_report();
     assert_eq!(
@@ -116,10 +107,12 @@ fn cpu_only_library_reports_the_fallback() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn required_gpu_provider_on_cpu_library_is_an_error_naming_it() {
-    let Some(rt) = runtime("required_gpu_provider_on_cpu_library_is_an_error_naming_it") else {
-        return;
-    };
+    let rt = runtime();
     for provider in [ExecutionProviderKind::TensorRt, ExecutionProviderKind::Cuda] {
         let mut p = params();
         p.require = Some(provider);
@@ -144,10 +137,12 @@ fn required_gpu_provider_on_cpu_library_is_an_error_naming_it() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn required_cpu_runs_without_fallback() {
-    let Some(rt) = runtime("required_cpu_runs_without_fallback") else {
-        return;
-    };
+    let rt = runtime();
     let mut p = params();
     p.providers = vec![ExecutionProviderKind::Cpu];
     p.require = Some(ExecutionProviderKind::Cpu);
@@ -159,10 +154,12 @@ fn required_cpu_runs_without_fallback() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn required_provider_must_be_requested() {
-    let Some(rt) = runtime("required_provider_must_be_requested") else {
-        return;
-    };
+    let rt = runtime();
     let mut p = params();
     p.providers = vec![ExecutionProviderKind::Cpu];
     p.require = Some(ExecutionProviderKind::TensorRt);
@@ -171,10 +168,12 @@ fn required_provider_must_be_requested() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn without_warm_up_the_placement_is_unknown() {
-    let Some(rt) = runtime("without_warm_up_the_placement_is_unknown") else {
-        return;
-    };
+    let rt = runtime();
     let mut p = params();
     p.warm_up_runs = 0;
     let mut net = OrtBackend::load(&rt, &fixture("conv1x1_relu.onnx"), &p).unwrap();
@@ -189,10 +188,12 @@ fn without_warm_up_the_placement_is_unknown() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn nets_that_are_not_sccn_nets_are_refused() {
-    let Some(rt) = runtime("nets_that_are_not_sccn_nets_are_refused") else {
-        return;
-    };
+    let rt = runtime();
     for (file, needle) in [
         ("two_outputs.onnx", "1 inputs and 2 outputs"),
         ("dynamic_batch.onnx", "dynamic or zero dimension"),
@@ -213,10 +214,12 @@ fn nets_that_are_not_sccn_nets_are_refused() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn bad_slices_and_non_finite_outputs_are_errors() {
-    let Some(rt) = runtime("bad_slices_and_non_finite_outputs_are_errors") else {
-        return;
-    };
+    let rt = runtime();
     let mut net = OrtBackend::load(&rt, &fixture("sqrt.onnx"), &params()).unwrap();
     let mut y = [0.0f32; 4];
     net.run(&[1.0, 4.0, 9.0, 16.0], &mut y).unwrap();
@@ -234,10 +237,12 @@ fn bad_slices_and_non_finite_outputs_are_errors() {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn mini_unet_is_deterministic_and_in_range() {
-    let Some(rt) = runtime("mini_unet_is_deterministic_and_in_range") else {
-        return;
-    };
+    let rt = runtime();
     let mut p = params();
     p.intra_threads = Some(2);
     let mut net = OrtBackend::load(&rt, &fixture("mini_unet.onnx"), &p).unwrap();

@@ -2,8 +2,8 @@
 //! frames: net outputs within 1e-4 (fp32), and on the shipped sample frame the same detections
 //! and boxes, poses within 0.1 mm and 0.01 degree.
 //!
-//! Needs ORT_DYLIB_PATH (see tests/ort_cpu.rs); prints SKIP and passes without it. The shipped
-//! package models/lmo is checked when it exists, the test package fixtures/test-package always.
+//! Needs ORT_DYLIB_PATH at build and run time (see tests/ort_cpu.rs); a build without it marks
+//! the tests ignored. Checks the test package fixtures/test-package and the shipped models/lmo.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::Write;
@@ -29,14 +29,8 @@ fn note(line: &str) {
     let _ = writeln!(std::io::stderr(), "{line}");
 }
 
-fn runtime(test: &str) -> Option<OrtRuntime> {
-    if std::env::var_os("ORT_DYLIB_PATH").is_none_or(|v| v.is_empty()) {
-        note(&format!(
-            "SKIP {test}: ORT_DYLIB_PATH is unset; run `export ORT_DYLIB_PATH=$(runner-jetson/setup_ort.sh)`"
-        ));
-        return None;
-    }
-    Some(OrtRuntime::load(None).expect("ORT_DYLIB_PATH is set but ONNX Runtime does not load"))
+fn runtime() -> OrtRuntime {
+    OrtRuntime::load(None).expect("ONNX Runtime does not load from ORT_DYLIB_PATH")
 }
 
 fn cpu_params() -> OrtParams {
@@ -64,29 +58,24 @@ fn inputs(n: usize, seed: u64) -> Vec<f32> {
         .collect()
 }
 
-/// Nets to compare: the fixture UNet, the test package's nets, the shipped ones if present.
+/// Nets to compare: the fixture UNet, the test package's nets and the shipped ones.
 fn nets() -> Vec<PathBuf> {
-    let mut out = vec![
+    vec![
         root().join("runner-jetson/tests/fixtures/mini_unet.onnx"),
         root().join("fixtures/test-package/seg.onnx"),
         root().join("fixtures/test-package/cc.onnx"),
-    ];
-    for name in ["seg.onnx", "cc.onnx"] {
-        let p = root().join("models/lmo").join(name);
-        if p.is_file() {
-            out.push(p);
-        } else {
-            note(&format!("note: {} not present, not compared", p.display()));
-        }
-    }
-    out
+        root().join("models/lmo/seg.onnx"),
+        root().join("models/lmo/cc.onnx"),
+    ]
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn net_outputs_equal_tract_within_1e4() {
-    let Some(rt) = runtime("net_outputs_equal_tract_within_1e4") else {
-        return;
-    };
+    let rt = runtime();
     for (i, path) in nets().into_iter().enumerate() {
         let mut ort = OrtBackend::load(&rt, &path, &cpu_params()).unwrap();
         let mut tract =
@@ -131,10 +120,12 @@ fn angle_deg(r1: &[f64; 9], r2: &[f64; 9]) -> f64 {
 }
 
 #[test]
+#[cfg_attr(
+    not(have_ort),
+    ignore = "needs ONNX Runtime: ORT_DYLIB_PATH was unset at build time"
+)]
 fn sample_frame_gives_the_same_detections_and_poses() {
-    let Some(rt) = runtime("sample_frame_gives_the_same_detections_and_poses") else {
-        return;
-    };
+    let rt = runtime();
     let sample = root().join("fixtures/lmo-sample");
     let image = sample.join("rgb/000038.png");
     let camera = Camera::from_file(&sample.join("camera.json")).unwrap();
@@ -145,14 +136,10 @@ fn sample_frame_gives_the_same_detections_and_poses() {
         kernels: KernelSet::Native,
         ..TractOptions::default()
     });
-    let mut packages = vec![root().join("fixtures/test-package")];
-    let shipped = root().join("models/lmo");
-    if shipped.join("manifest.json").is_file() {
-        packages.push(shipped);
-    } else {
-        note("note: models/lmo not present, only the test package is compared");
-    }
-    for package in packages {
+    for package in [
+        root().join("fixtures/test-package"),
+        root().join("models/lmo"),
+    ] {
         let a = frame(&ort, &package, &image, &camera);
         let b = frame(&tract, &package, &image, &camera);
         assert_eq!(a.objects.len(), b.objects.len());
