@@ -595,19 +595,27 @@ fn dataset(tag: &str, extra_broken: &[u32]) -> PathBuf {
     d
 }
 
+/// The ape's LM-O evaluation mesh from the project's shared data beside the checkout
+/// (`SCCN_SHARED` overrides), as CI lays it out; a missing file fails the test.
+fn lmo_eval_mesh() -> PathBuf {
+    let shared = std::env::var_os("SCCN_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared"));
+    let mesh = shared.join("data/lmo/models_eval/obj_000001.ply");
+    assert!(
+        mesh.is_file(),
+        "the LM-O mesh {} is missing (set SCCN_SHARED)",
+        mesh.display()
+    );
+    mesh
+}
+
 #[test]
 fn eval_skips_and_counts_a_bad_frame() {
-    if !Path::new("/work/shared/data/lmo/models_eval/obj_000001.ply").is_file() {
-        eprintln!("LM-O meshes not available; skipping");
-        return;
-    }
+    let mesh = lmo_eval_mesh();
     let d = dataset("eval", &[40]);
     std::fs::create_dir_all(d.join("models_eval")).unwrap();
-    std::fs::copy(
-        "/work/shared/data/lmo/models_eval/obj_000001.ply",
-        d.join("models_eval/obj_000001.ply"),
-    )
-    .unwrap();
+    std::fs::copy(mesh, d.join("models_eval/obj_000001.ply")).unwrap();
     let csv = d.join("res.csv");
     let o = sccn(&[
         "eval",
@@ -761,27 +769,15 @@ fn golden_pose_bits(tag: &str, model: &str, extra: &[&str]) -> (u64, usize) {
 /// generic kernels (the same bits on any x86_64), fp32. Computed once by this code; checked for
 /// plausibility by hand (4 detections of the "ape", proper rotations, the same boxes and inlier
 /// counts as with the native kernels, translations within 1e-5 mm of the native run). Any change
-/// of bits anywhere in the pipeline shows here; re-bless only with a reason.
+/// of bits anywhere in the pipeline shows here; re-bless only with a reason (what changed each
+/// time: benches/LOG.md, "Golden re-blessings").
 #[test]
+#[cfg_attr(
+    not(target_arch = "x86_64"),
+    ignore = "the golden bits are those of tract's generic kernels on x86_64"
+)]
 fn golden_pose_bits_with_generic_kernels() {
-    if !cfg!(target_arch = "x86_64") {
-        return;
-    }
-    // Re-blessed 2026-12-17: EPnP eigen solver (QL) and the banded RANSAC stop changed the last bits.
-    // Re-blessed 2026-12-17 (session 7): the LM's one-pass cost + normal equations and LO on the
-    // best root of each sample only; poses within 1e-12 of the previous bits, same inliers.
-    // Re-blessed 2026-12-18: PnP LM on gathered subsets (80 points) + one Gauss-Newton step on
-    // all points, LO only when a sample beats the best pose (PoseLib's rule), 3 LO / 5 final LM
-    // steps: the random test nets' correspondences give the same 4 detections, inliers within
-    // 2 (161/284/267/6 -> 160/284/269/6), the three well-supported poses within 0.85 mm.
-    // Re-blessed 2026-12-18 (later): the normal equations summed in two lanes (SSE2): poses
-    // within 6e-13 of the bits above, same inliers.
-    // Re-blessed in session 11: the LM subsets collected by the scoring passes (a power-of-two
-    // stride beyond 256 points), the final one from within twice the cutoff: same 4 detections,
-    // inliers 160/284/267/6 (was 160/284/269/6), poses within 0.014 in R and 0.33 mm in t.
-    // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 detections, poses
-    // 1 and 3 bit-identical, pose 2 inliers 284 -> 269 (0.52 in R, 4.8 mm), pose 4 (6 inliers)
-    // 1.5 in R, 29 mm: the random test nets' correspondences have several basins.
+    // Pins the hash of the R and t bits of the test package's 4 poses (48 values).
     assert_eq!(
         golden_pose_bits("golden", PACKAGE, &[]),
         (0x6f41_0dac_2b69_2c1c, 48)
@@ -789,31 +785,17 @@ fn golden_pose_bits_with_generic_kernels() {
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
-/// generic kernels, fp32 -> pose bits. Checked by hand when blessed (2026-12-18 00:30 UTC, the
-/// colour-code net trained on to epoch 319): 4 poses, the same boxes, point and inlier counts as
-/// with the native kernels, every pose field within 0.00017 of the native run. Retraining the
-/// package changes these bits: re-bless with the new package.
+/// generic kernels, fp32 -> pose bits. Checked by hand when blessed: 4 poses, the same boxes,
+/// point and inlier counts as with the native kernels, every pose field within 0.00017 of the
+/// native run. Retraining the package changes these bits: re-bless with the new package (what
+/// changed each time: benches/LOG.md, "Golden re-blessings").
 #[test]
+#[cfg_attr(
+    not(target_arch = "x86_64"),
+    ignore = "the golden bits are those of tract's generic kernels on x86_64"
+)]
 fn golden_pose_bits_of_the_shipped_package() {
-    if !cfg!(target_arch = "x86_64") {
-        return;
-    }
-    // Re-blessed 2026-12-18 00:30 UTC: models/lmo's colour-code net trained on to epoch 319 (model
-    // card; seg net unchanged): 4 poses on the sample frame, the same boxes, point and inlier
-    // counts with generic and native kernels, every pose field within 0.00017 of the native run.
-    // Re-blessed 2026-12-18: the PnP changes above (same 4 objects; this package's
-    // correspondences are poor, so RANSAC picks other hypotheses: inliers 131/165/113/126 ->
-    // 117/166/119/125).
-    // Re-blessed 2026-12-18 (later): two-lane (SSE2) normal equations, poses within 1.3e-12 of
-    // the bits above, same inliers; generic vs native kernels still the same inliers, poses
-    // within 0.0003.
-    // Re-blessed in session 11 with the PnP change above: same 4 objects, inliers
-    // 117/166/119/125 -> 118/167/118/127 (poor correspondences: other hypotheses win).
-    // Re-blessed in session 14 (RANSAC: `support_lo`, `min_inliers`): same 4 objects, three
-    // poses bit-identical, obj 5 inliers 167 -> 190 (another hypothesis: 439 mm away).
-    // Re-blessed in session 15: the segmentation net's stem runs on sccn's dense op (bias first,
-    // then the taps channel by channel; tract's generic im2col product adds the bias last): same
-    // 4 objects, points and inliers, poses within 6e-7 in R and 0.0002 mm in t.
+    // Pins the hash of the R and t bits of models/lmo's 4 poses (48 values).
     assert_eq!(
         golden_pose_bits(
             "golden-lmo",
@@ -839,10 +821,11 @@ fn first_allowed_cpu() -> String {
 /// test package with the frame thread and its instance thread pinned; with SCHED_FIFO and locked
 /// memory too where the process may use them, else a refusal that says what is missing.
 #[test]
+#[cfg_attr(
+    not(all(target_os = "linux", target_arch = "x86_64")),
+    ignore = "thread placement is Linux-only and the golden bits are x86_64's"
+)]
 fn placed_frame_threads_give_the_golden_pose_bits() {
-    if !cfg!(target_os = "linux") || !cfg!(target_arch = "x86_64") {
-        return;
-    }
     let golden = (0x6f41_0dac_2b69_2c1c, 48);
     let cpu = first_allowed_cpu();
     assert_eq!(
@@ -867,10 +850,11 @@ fn placed_frame_threads_give_the_golden_pose_bits() {
 }
 
 #[test]
+#[cfg_attr(
+    not(target_os = "linux"),
+    ignore = "thread placement is Linux-only (elsewhere every placement is refused as unsupported)"
+)]
 fn a_placement_the_system_cannot_give_is_refused_before_the_first_frame() {
-    if !cfg!(target_os = "linux") {
-        return;
-    }
     let json = tmp("placed-bad").join("p.json");
     for (flags, says) in [
         (
