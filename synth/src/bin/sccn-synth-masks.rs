@@ -272,10 +272,9 @@ fn coord_images(
         return coords;
     };
     let (ray_x, ray_y) = pixel_rays(camera);
-    for v in v0..=v1 {
-        for u in u0..=u1 {
-            let Some(fr) = frame.fragment_on_ray(items, v * w + u, [ray_x[u], ray_y[v], 1.0])
-            else {
+    for (v, &ry) in (v0..=v1).zip(&ray_y[v0..=v1]) {
+        for (u, &rx) in (u0..=u1).zip(&ray_x[u0..=u1]) {
+            let Some(fr) = frame.fragment_on_ray(items, v * w + u, [rx, ry, 1.0]) else {
                 continue;
             };
             let (Some(info), Some(item)) = (boxes.get(fr.item), items.get(fr.item)) else {
