@@ -23,6 +23,14 @@ pub enum CameraError {
         /// Parser error.
         source: serde_json::Error,
     },
+    /// The file is larger than [`crate::limits::JSON_BYTES`].
+    #[error("{path}: {source}")]
+    TooLarge {
+        /// File.
+        path: PathBuf,
+        /// The limit.
+        source: crate::limits::LimitError,
+    },
     /// A value is unusable (non-finite or non-positive focal length, K not pinhole).
     #[error("{path}: {what}")]
     Invalid {
@@ -102,10 +110,17 @@ impl Camera {
     /// Reads a BOP `camera.json` (`fx`, `fy`, `cx`, `cy`, `width`, `height`), or a file with a
     /// `cam_K` entry (one entry of `scene_camera.json`).
     pub fn from_file(path: &Path) -> Result<Self, CameraError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CameraError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text =
+            crate::limits::read_text(path, crate::limits::JSON_BYTES).map_err(|e| match e {
+                crate::limits::ReadError::Io(source) => CameraError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                },
+                crate::limits::ReadError::TooLarge(source) => CameraError::TooLarge {
+                    path: path.to_path_buf(),
+                    source,
+                },
+            })?;
         Self::from_json(path, &text)
     }
 
@@ -174,6 +189,19 @@ mod tests {
         )
         .expect_err("skew");
         assert!(e.to_string().contains("c.json"));
+    }
+
+    #[test]
+    fn an_oversized_camera_file_is_refused_naming_the_limit() {
+        let p = std::env::temp_dir().join(format!("sccn-cam-{}-huge.json", std::process::id()));
+        // Sparse: no disk is used for the claimed size.
+        let f = std::fs::File::create(&p).expect("create");
+        f.set_len(crate::limits::JSON_BYTES.value + 1)
+            .expect("size");
+        let e = Camera::from_file(&p).expect_err("too large");
+        assert!(matches!(e, CameraError::TooLarge { .. }), "{e}");
+        assert!(e.to_string().contains("JSON_BYTES"), "{e}");
+        std::fs::remove_file(&p).expect("remove");
     }
 
     #[test]

@@ -32,6 +32,16 @@ pub enum ImageIoError {
         /// Height, px.
         height: u32,
     },
+    /// The file, or the image its header describes, is over a limit of [`crate::limits`]
+    /// ([`IMAGE_FILE_BYTES`](crate::limits::IMAGE_FILE_BYTES),
+    /// [`IMAGE_SIDE`](crate::limits::IMAGE_SIDE), [`IMAGE_PIXELS`](crate::limits::IMAGE_PIXELS)).
+    #[error("image {path}: {source}")]
+    TooLarge {
+        /// File.
+        path: PathBuf,
+        /// The limit.
+        source: crate::limits::LimitError,
+    },
     /// Writing failed.
     #[error("cannot write image {path}: {source}")]
     Write {
@@ -108,27 +118,59 @@ impl RgbImage {
 }
 
 /// Reads a PNG, JPEG or PPM / PGM (format from the content) as packed RGB8; grey, alpha and
-/// 16-bit images are converted.
+/// 16-bit images are converted. A file over [`IMAGE_FILE_BYTES`](crate::limits::IMAGE_FILE_BYTES)
+/// is refused unread, an image over [`IMAGE_SIDE`](crate::limits::IMAGE_SIDE) or
+/// [`IMAGE_PIXELS`](crate::limits::IMAGE_PIXELS) before its pixels are decoded.
 pub fn load_rgb(path: &Path) -> Result<RgbImage, ImageIoError> {
-    let bytes = std::fs::read(path).map_err(|source| ImageIoError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes =
+        crate::limits::read_file(path, crate::limits::IMAGE_FILE_BYTES).map_err(|e| match e {
+            crate::limits::ReadError::Io(source) => ImageIoError::Io {
+                path: path.to_path_buf(),
+                source,
+            },
+            crate::limits::ReadError::TooLarge(source) => ImageIoError::TooLarge {
+                path: path.to_path_buf(),
+                source,
+            },
+        })?;
     decode_rgb(path, &bytes)
 }
 
+/// Checks an image size against [`IMAGE_SIDE`](crate::limits::IMAGE_SIDE) and
+/// [`IMAGE_PIXELS`](crate::limits::IMAGE_PIXELS).
+pub fn check_size(width: u64, height: u64) -> Result<(), crate::limits::LimitError> {
+    use crate::limits::{IMAGE_PIXELS, IMAGE_SIDE};
+    IMAGE_SIDE.check(width.max(height))?;
+    IMAGE_PIXELS.check(width.saturating_mul(height))
+}
+
 /// Decodes image bytes (PNG, JPEG or PPM / PGM, told apart by their first bytes); `path` names
-/// the source in errors.
+/// the source in errors. The size in the header is checked ([`check_size`]) before any pixel
+/// buffer is made.
 pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageIoError> {
     let decode = |source| ImageIoError::Decode {
         path: path.to_path_buf(),
         source,
     };
-    let img = image::ImageReader::new(std::io::Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| decode(image::ImageError::IoError(e)))?
-        .decode()
-        .map_err(decode)?;
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| decode(image::ImageError::IoError(e)))
+    };
+    let (w, h) = reader()?.into_dimensions().map_err(decode)?;
+    check_size(u64::from(w), u64::from(h)).map_err(|source| ImageIoError::TooLarge {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut reader = reader()?;
+    // The decoder's own bounds too (its default allocation cap stays), in case a format's
+    // header and data disagree.
+    let mut limits = image::Limits::default();
+    let side = u32::try_from(crate::limits::IMAGE_SIDE.value).unwrap_or(u32::MAX);
+    limits.max_image_width = Some(side);
+    limits.max_image_height = Some(side);
+    reader.limits(limits);
+    let img = reader.decode().map_err(decode)?;
     // An RGB8 image (PNG, JPEG, PPM) is moved out, not copied.
     let rgb = img.into_rgb8();
     let (w, h) = rgb.dimensions();
@@ -146,8 +188,9 @@ pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageIoError> {
     })
 }
 
-/// Largest side of a frame in a PNM stream, px (a bad header must not ask for gigabytes).
-pub const PNM_STREAM_MAX_SIDE: usize = 16384;
+/// Largest side of a frame in a PNM stream, px ([`crate::limits::IMAGE_SIDE`]; a frame is also
+/// held to [`crate::limits::IMAGE_PIXELS`]).
+pub const PNM_STREAM_MAX_SIDE: usize = crate::limits::IMAGE_SIDE.value as usize;
 
 /// Why a frame of a PNM stream ([`read_pnm_frame`]) could not be read. The stream cannot be
 /// resynchronised after any of these (the next frame's start is unknown).
@@ -206,11 +249,15 @@ pub fn read_pnm_frame<R: std::io::BufRead>(r: &mut R) -> Result<Option<RgbImage>
             "maxval {maxval} (only 255, 8-bit)"
         )));
     }
-    if width == 0 || height == 0 || width > PNM_STREAM_MAX_SIDE || height > PNM_STREAM_MAX_SIDE {
+    if width == 0 || height == 0 {
         return Err(PnmStreamError::Header(format!(
-            "size {width}x{height} (1 to {PNM_STREAM_MAX_SIDE} px a side)"
+            "size {width}x{height} (at least 1 px a side)"
         )));
     }
+    check_size(width, height)
+        .map_err(|e| PnmStreamError::Header(format!("size {width}x{height}: {e}")))?;
+    // Within the limits checked above: no overflow, and a few hundred MB at most.
+    let (width, height) = (width as usize, height as usize);
     let expected = width * height * channels;
     // Grown as the bytes come (up to a 640 x 480 RGB frame reserved at once), so that a
     // corrupt header announcing a huge frame costs no more memory than the bytes really sent.
@@ -236,8 +283,9 @@ pub fn read_pnm_frame<R: std::io::BufRead>(r: &mut R) -> Result<Option<RgbImage>
 }
 
 /// One decimal header field of a PNM header: whitespace and `#` comments before it, one
-/// whitespace byte after it (after maxval that byte is the last of the header).
-fn pnm_header_number<R: std::io::BufRead>(r: &mut R, what: &str) -> Result<usize, PnmStreamError> {
+/// whitespace byte after it (after maxval that byte is the last of the header). A value past
+/// `u64` saturates (the caller's limits refuse it).
+fn pnm_header_number<R: std::io::BufRead>(r: &mut R, what: &str) -> Result<u64, PnmStreamError> {
     let ended = || PnmStreamError::Header(format!("the stream ended before the {what}"));
     let mut byte = [0u8; 1];
     let mut next = |r: &mut R| -> Result<u8, PnmStreamError> {
@@ -255,14 +303,10 @@ fn pnm_header_number<R: std::io::BufRead>(r: &mut R, what: &str) -> Result<usize
         }
         b = next(r)?;
     }
-    let mut value: usize = 0;
+    let mut value: u64 = 0;
     let mut digits = 0;
     while b.is_ascii_digit() {
-        value = value
-            .checked_mul(10)
-            .and_then(|v| v.checked_add(usize::from(b - b'0')))
-            .filter(|&v| v <= 1 << 20)
-            .ok_or_else(|| PnmStreamError::Header(format!("{what} too large")))?;
+        value = value.saturating_mul(10).saturating_add(u64::from(b - b'0'));
         digits += 1;
         b = next(r)?;
     }
@@ -423,6 +467,18 @@ mod tests {
             (&b"P6\n1 1\n65535\n"[..], "maxval 65535"),
             (&b"P6\n0 4\n255\n"[..], "size 0x4"),
             (&b"P6\n99999 99999\n255\n"[..], "size 99999x99999"),
+            (
+                &b"P6\n99999 99999\n255\n"[..],
+                "sccn_app::limits::IMAGE_SIDE",
+            ),
+            (
+                &b"P6\n16384 16384\n255\n"[..],
+                "sccn_app::limits::IMAGE_PIXELS",
+            ),
+            (
+                &b"P5\n99999999999999999999999 1\n255\n"[..],
+                "sccn_app::limits::IMAGE_SIDE",
+            ),
             (&b"P6\n12x 4\n255\n"[..], "width: byte 'x'"),
             (&b"P6\n12 "[..], "ended before the height"),
             (&b"P"[..], "magic number"),
@@ -475,6 +531,64 @@ mod tests {
         assert!(e.to_string().contains("cut.png"));
         let e = decode_rgb(Path::new("junk.png"), b"not an image at all").expect_err("junk");
         assert!(matches!(e, ImageIoError::Decode { .. }));
+    }
+
+    #[test]
+    fn an_image_over_the_limits_is_refused_before_its_pixels_are_decoded() {
+        // A PNG header claiming 100000 x 100000 px (and nothing else): refused by its size.
+        let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\x0dIHDR".to_vec();
+        let ihdr = [
+            &100_000u32.to_be_bytes()[..],
+            &100_000u32.to_be_bytes(),
+            &[8, 2, 0, 0, 0],
+        ]
+        .concat();
+        png.extend_from_slice(&ihdr);
+        let crc = crc_png(&[b"IHDR".as_slice(), &ihdr].concat());
+        png.extend_from_slice(&crc.to_be_bytes());
+        // The start of a compressed stream, then the end: the decoder reads the header up to
+        // the first IDAT chunk.
+        for (kind, data) in [(&b"IDAT"[..], &[0x78u8, 0x9c][..]), (b"IEND", &[])] {
+            png.extend_from_slice(&(data.len() as u32).to_be_bytes());
+            png.extend_from_slice(kind);
+            png.extend_from_slice(data);
+            png.extend_from_slice(&crc_png(&[kind, data].concat()).to_be_bytes());
+        }
+        let e = decode_rgb(Path::new("huge.png"), &png).expect_err("too large");
+        assert!(matches!(e, ImageIoError::TooLarge { .. }), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("huge.png") && msg.contains("IMAGE_SIDE"),
+            "{msg}"
+        );
+        // 8192 x 8192: each side within the limit, the pixel count not.
+        let e = decode_rgb(Path::new("p.ppm"), b"P6\n8192 8192\n255\n").expect_err("too many");
+        assert!(e.to_string().contains("IMAGE_PIXELS"), "{e}");
+        // A file over the byte limit is not read (sparse: no disk used).
+        let p = std::env::temp_dir().join(format!("sccn-io-{}-big.png", std::process::id()));
+        std::fs::File::create(&p)
+            .unwrap()
+            .set_len(crate::limits::IMAGE_FILE_BYTES.value + 1)
+            .unwrap();
+        let e = load_rgb(&p).expect_err("file too large");
+        assert!(e.to_string().contains("IMAGE_FILE_BYTES"), "{e}");
+        std::fs::remove_file(&p).unwrap();
+    }
+
+    /// CRC-32 of a PNG chunk (type and data).
+    fn crc_png(bytes: &[u8]) -> u32 {
+        let mut c = 0xffff_ffffu32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xedb8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
     }
 
     #[test]

@@ -26,6 +26,18 @@ pub enum MeshError {
         /// What is wrong (with the line number for ASCII files).
         what: String,
     },
+    /// The file, or what its header claims, is over a limit of [`crate::limits`]
+    /// ([`PLY_FILE_BYTES`](crate::limits::PLY_FILE_BYTES),
+    /// [`PLY_ELEMENT_COUNT`](crate::limits::PLY_ELEMENT_COUNT),
+    /// [`PLY_LIST_LEN`](crate::limits::PLY_LIST_LEN),
+    /// [`PLY_TRIANGLES`](crate::limits::PLY_TRIANGLES)).
+    #[error("{path}: {source}")]
+    TooLarge {
+        /// File.
+        path: PathBuf,
+        /// The limit.
+        source: crate::limits::LimitError,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -167,9 +179,15 @@ pub fn read_ply(path: &Path) -> Result<PlyMesh, MeshError> {
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, MeshError> {
-    std::fs::read(path).map_err(|source| MeshError::Io {
-        path: path.to_path_buf(),
-        source,
+    crate::limits::read_file(path, crate::limits::PLY_FILE_BYTES).map_err(|e| match e {
+        crate::limits::ReadError::Io(source) => MeshError::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+        crate::limits::ReadError::TooLarge(source) => MeshError::TooLarge {
+            path: path.to_path_buf(),
+            source,
+        },
     })
 }
 
@@ -299,13 +317,23 @@ fn parse_header(
                     other => return Err(err(line_no, format!("unknown format {other}"))),
                 })
             }
-            ["element", name, count] => elements.push(Element {
-                name: (*name).to_string(),
-                count: count
+            ["element", name, count] => {
+                let count: u64 = count
                     .parse()
-                    .map_err(|_| err(line_no, format!("bad element count '{count}'")))?,
-                props: Vec::new(),
-            }),
+                    .map_err(|_| err(line_no, format!("bad element count '{count}'")))?;
+                crate::limits::PLY_ELEMENT_COUNT
+                    .check(count)
+                    .map_err(|source| MeshError::TooLarge {
+                        path: path.to_path_buf(),
+                        source,
+                    })?;
+                elements.push(Element {
+                    name: (*name).to_string(),
+                    // Within the limit just checked.
+                    count: count as usize,
+                    props: Vec::new(),
+                });
+            }
             ["property", rest @ ..] => {
                 let prop = match rest {
                     ["list", c, i, name] => {
@@ -377,7 +405,9 @@ pub fn parse_ply(path: &Path, bytes: &[u8]) -> Result<PlyMesh, MeshError> {
         tok: 0,
         line,
     };
-    let cap = n_vertices.min(1 << 24);
+    // Reserved for no more vertices than the body can hold (x, y, z take 3 bytes at least), so
+    // that a header's count costs no memory the file does not back.
+    let cap = n_vertices.min(bytes.len().saturating_sub(pos) / 3);
     let mut out = PlyMesh {
         positions: Vec::with_capacity(cap),
         normals: has_normals.then(|| Vec::with_capacity(cap)),
@@ -422,9 +452,16 @@ pub fn parse_ply(path: &Path, bytes: &[u8]) -> Result<PlyMesh, MeshError> {
                     }
                     Property::List { name, count, item } => {
                         let len = body.value(*count)?;
-                        if !(0.0..=1.0e6).contains(&len) {
+                        if !(len >= 0.0 && len.fract() == 0.0) {
                             return Err(body.err(format!("bad list length {len}")));
                         }
+                        // Whole and >= 0 here; a float count past u64 saturates and is refused.
+                        crate::limits::PLY_LIST_LEN
+                            .check(len as u64)
+                            .map_err(|source| MeshError::TooLarge {
+                                path: path.to_path_buf(),
+                                source,
+                            })?;
                         let len = len as usize;
                         idx.clear();
                         for _ in 0..len {
@@ -440,6 +477,12 @@ pub fn parse_ply(path: &Path, bytes: &[u8]) -> Result<PlyMesh, MeshError> {
                                 }
                                 Ok(v as u32)
                             };
+                            crate::limits::PLY_TRIANGLES
+                                .check_usize(out.faces.len() + len.saturating_sub(2))
+                                .map_err(|source| MeshError::TooLarge {
+                                    path: path.to_path_buf(),
+                                    source,
+                                })?;
                             for k in 1..len.saturating_sub(1) {
                                 out.faces.push([
                                     vertex_index(idx[0])?,
@@ -497,6 +540,44 @@ mod tests {
         // Truncated body is an error naming the file, not a panic.
         let e = parse_ply_points(Path::new("b.ply"), &b[..b.len() - 3]).expect_err("short");
         assert!(e.to_string().contains("b.ply"));
+    }
+
+    #[test]
+    fn counts_over_the_limits_are_refused_naming_the_limit() {
+        let head = "ply\nformat binary_little_endian 1.0\n";
+        let xyz = "property float x\nproperty float y\nproperty float z\n";
+        // A header that claims 4 billion vertices, with no body.
+        let huge = format!("{head}element vertex 4294967295\n{xyz}end_header\n");
+        let e = parse_ply(Path::new("h.ply"), huge.as_bytes()).expect_err("too many");
+        assert!(matches!(e, MeshError::TooLarge { .. }), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("h.ply") && msg.contains("PLY_ELEMENT_COUNT"),
+            "{msg}"
+        );
+        // Within the limit but not backed by the file: a short-body error, no huge reservation.
+        let claimed = format!("{head}element vertex 16777216\n{xyz}end_header\n");
+        let e = parse_ply(Path::new("c.ply"), claimed.as_bytes()).expect_err("short");
+        assert!(e.to_string().contains("ends early"), "{e}");
+        // One face of 70000 vertices (count type uint).
+        let mut face = format!(
+            "{head}element vertex 3\n{xyz}element face 1\n\
+             property list uint int vertex_indices\nend_header\n"
+        )
+        .into_bytes();
+        face.extend_from_slice(&[0; 36]);
+        face.extend_from_slice(&70_000u32.to_le_bytes());
+        let e = parse_ply(Path::new("f.ply"), &face).expect_err("long list");
+        assert!(e.to_string().contains("PLY_LIST_LEN"), "{e}");
+        // A file over the byte limit is not read (sparse: no disk used).
+        let p = std::env::temp_dir().join(format!("sccn-mesh-{}-big.ply", std::process::id()));
+        std::fs::File::create(&p)
+            .unwrap()
+            .set_len(crate::limits::PLY_FILE_BYTES.value + 1)
+            .unwrap();
+        let e = read_ply(&p).expect_err("file too large");
+        assert!(e.to_string().contains("PLY_FILE_BYTES"), "{e}");
+        std::fs::remove_file(&p).unwrap();
     }
 
     #[test]

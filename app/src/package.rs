@@ -38,6 +38,14 @@ pub enum PackageError {
         /// What is wrong, naming the field.
         what: String,
     },
+    /// The manifest is larger than [`crate::limits::JSON_BYTES`].
+    #[error("{path}: {source}")]
+    TooLarge {
+        /// Manifest path.
+        path: PathBuf,
+        /// The limit.
+        source: crate::limits::LimitError,
+    },
     /// A file the manifest names does not exist.
     #[error("{manifest}: field {field} names {file}, which does not exist")]
     MissingFile {
@@ -295,10 +303,17 @@ impl ModelPackage {
     /// Reads and validates `dir/manifest.json`.
     pub fn load(dir: &Path) -> Result<Self, PackageError> {
         let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path).map_err(|source| PackageError::Io {
-            path: path.clone(),
-            source,
-        })?;
+        let text =
+            crate::limits::read_text(&path, crate::limits::JSON_BYTES).map_err(|e| match e {
+                crate::limits::ReadError::Io(source) => PackageError::Io {
+                    path: path.clone(),
+                    source,
+                },
+                crate::limits::ReadError::TooLarge(source) => PackageError::TooLarge {
+                    path: path.clone(),
+                    source,
+                },
+            })?;
         Self::from_json(dir, &path, &text)
     }
 
@@ -783,6 +798,23 @@ mod tests {
         let e = ModelPackage::load(&d).expect_err("no manifest");
         assert!(matches!(e, PackageError::Io { .. }));
         assert!(e.to_string().contains("manifest.json"));
+    }
+
+    #[test]
+    fn an_oversized_manifest_is_refused_naming_the_limit() {
+        let d = tmpdir("huge");
+        // Sparse: no disk is used for the claimed size.
+        let f = std::fs::File::create(d.join("manifest.json")).expect("create");
+        f.set_len(crate::limits::JSON_BYTES.value + 1)
+            .expect("size");
+        let e = ModelPackage::load(&d).expect_err("too large");
+        assert!(matches!(e, PackageError::TooLarge { .. }), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("manifest.json") && msg.contains("JSON_BYTES"),
+            "{msg}"
+        );
+        std::fs::remove_file(d.join("manifest.json")).expect("remove");
     }
 
     #[test]

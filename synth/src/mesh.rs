@@ -6,7 +6,6 @@
 //! textures present. Non-manifold meshes are accepted (the renderer does not need manifoldness).
 
 use std::collections::BTreeMap;
-use std::fs;
 use std::path::{Path, PathBuf};
 
 /// Why a mesh could not be loaded. Every variant names the file.
@@ -60,7 +59,16 @@ pub enum MeshError {
         /// Number of vertices.
         count: usize,
     },
-    /// A material names a texture image that is missing or unreadable.
+    /// The file is over a limit of `sccn_app::limits` (`OBJ_FILE_BYTES`, `MTL_FILE_BYTES`).
+    #[error("{path}: {source}")]
+    TooLarge {
+        /// The mesh (or material) file.
+        path: PathBuf,
+        /// The limit.
+        source: sccn_app::limits::LimitError,
+    },
+    /// A material names a texture image that is missing or unreadable (or over the image limits
+    /// of `sccn_app::limits`).
     #[error("{path}: texture {texture} is missing or unreadable: {message}")]
     MissingTexture {
         /// The mesh file.
@@ -466,11 +474,22 @@ struct Material {
     map_kd: Option<PathBuf>,
 }
 
+/// Reads a text file of at most `limit` bytes.
+fn read_text(path: &Path, limit: sccn_app::limits::Limit) -> Result<String, MeshError> {
+    sccn_app::limits::read_text(path, limit).map_err(|e| match e {
+        sccn_app::limits::ReadError::Io(source) => MeshError::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+        sccn_app::limits::ReadError::TooLarge(source) => MeshError::TooLarge {
+            path: path.to_path_buf(),
+            source,
+        },
+    })
+}
+
 fn parse_mtl(obj_path: &Path, mtl_path: &Path) -> Result<BTreeMap<String, Material>, MeshError> {
-    let text = fs::read_to_string(mtl_path).map_err(|source| MeshError::Io {
-        path: mtl_path.to_path_buf(),
-        source,
-    })?;
+    let text = read_text(mtl_path, sccn_app::limits::MTL_FILE_BYTES)?;
     let dir = mtl_path.parent().unwrap_or(Path::new("."));
     let mut out = BTreeMap::new();
     let mut current: Option<String> = None;
@@ -512,33 +531,22 @@ fn parse_mtl(obj_path: &Path, mtl_path: &Path) -> Result<BTreeMap<String, Materi
     Ok(out)
 }
 
+/// A texture through the app's image loader (its size limits, its RGB8 conversion).
 fn load_texture(obj_path: &Path, tex: &Path) -> Result<Texture, MeshError> {
-    let img = image::open(tex).map_err(|e| MeshError::MissingTexture {
+    let rgb = sccn_app::imageio::load_rgb(tex).map_err(|e| MeshError::MissingTexture {
         path: obj_path.to_path_buf(),
         texture: tex.to_path_buf(),
         message: e.to_string(),
     })?;
-    let rgb = img.to_rgb8();
-    let (w, h) = rgb.dimensions();
-    if w == 0 || h == 0 {
-        return Err(MeshError::MissingTexture {
-            path: obj_path.to_path_buf(),
-            texture: tex.to_path_buf(),
-            message: "empty image".into(),
-        });
-    }
     Ok(Texture {
-        width: w as usize,
-        height: h as usize,
-        data: rgb.into_raw(),
+        width: rgb.width,
+        height: rgb.height,
+        data: rgb.data,
     })
 }
 
 fn load_obj(path: &Path) -> Result<Mesh, MeshError> {
-    let text = fs::read_to_string(path).map_err(|source| MeshError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let text = read_text(path, sccn_app::limits::OBJ_FILE_BYTES)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let perr = |line: usize, message: String| MeshError::Parse {
         path: path.to_path_buf(),
@@ -680,6 +688,7 @@ fn load_obj(path: &Path) -> Result<Mesh, MeshError> {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use std::fs;
 
     fn tmp(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("sccn-synth-mesh-{}", std::process::id()));
@@ -792,6 +801,46 @@ mod tests {
             matches!(e, Some(MeshError::IndexOutOfRange { .. })),
             "{e:?}"
         );
+    }
+
+    #[test]
+    fn obj_mtl_and_texture_over_the_limits_are_refused_naming_the_limit() {
+        // Sparse files: no disk is used for the claimed sizes.
+        let big = |name: &str, limit: sccn_app::limits::Limit| {
+            let p = tmp(name);
+            fs::File::create(&p)
+                .unwrap()
+                .set_len(limit.value + 1)
+                .unwrap();
+            p
+        };
+        let obj = big("huge.obj", sccn_app::limits::OBJ_FILE_BYTES);
+        let e = Mesh::load(&obj, [1.0; 3]).err().unwrap();
+        assert!(matches!(e, MeshError::TooLarge { .. }), "{e:?}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("huge.obj") && msg.contains("OBJ_FILE_BYTES"),
+            "{msg}"
+        );
+        fs::remove_file(&obj).unwrap();
+        let mtl = big("huge.mtl", sccn_app::limits::MTL_FILE_BYTES);
+        let p = tmp("hugemtl.obj");
+        fs::write(&p, "mtllib huge.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+        let e = Mesh::load(&p, [1.0; 3]).err().unwrap();
+        assert!(e.to_string().contains("MTL_FILE_BYTES"), "{e}");
+        fs::remove_file(&mtl).unwrap();
+        // A texture whose header claims 8192 x 8192 px (and holds no pixel).
+        fs::write(tmp("hugetex.ppm"), b"P6\n8192 8192\n255\n").unwrap();
+        fs::write(tmp("hugetex.mtl"), "newmtl m\nmap_Kd hugetex.ppm\n").unwrap();
+        let p = tmp("hugetex.obj");
+        fs::write(
+            &p,
+            "mtllib hugetex.mtl\nusemtl m\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\n",
+        )
+        .unwrap();
+        let e = Mesh::load(&p, [1.0; 3]).err().unwrap();
+        assert!(matches!(e, MeshError::MissingTexture { .. }), "{e:?}");
+        assert!(e.to_string().contains("IMAGE_PIXELS"), "{e}");
     }
 
     #[test]
