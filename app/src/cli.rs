@@ -124,9 +124,16 @@ pub struct EvalArgs {
     /// BOP'19 targets file (default: every ground-truth object of every image of the scene).
     #[arg(long, value_name = "FILE")]
     pub targets: Option<PathBuf>,
-    /// Write the BOP results CSV here.
+    /// Write the BOP results CSV here, frame by frame, with a journal beside it
+    /// (OUT.csv.progress, removed when the run ends): a run that is killed leaves a CSV valid up
+    /// to its last complete frame, and `--resume` continues it.
     #[arg(long, value_name = "OUT.csv")]
     pub results: Option<PathBuf>,
+    /// Continue the interrupted run that writes --results: the frames its journal records are
+    /// kept (and re-scored from their rows), the others run. The CSV and the table are those of
+    /// an uninterrupted run, bar the measured times. Without a journal or CSV it starts anew.
+    #[arg(long)]
+    pub resume: bool,
     /// Stop after this many images (0 = all).
     #[arg(long, default_value_t = 0)]
     pub limit: usize,

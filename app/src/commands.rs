@@ -724,7 +724,76 @@ fn print_probe_split(rows: &[FrameRow]) {
     );
 }
 
-/// `eval`.
+/// What scoring an estimate needs: the package's objects, the BOP model infos and points, the
+/// scene's ground truth.
+struct ScoreInputs<'a> {
+    package: &'a crate::package::ModelPackage,
+    infos: &'a BTreeMap<u32, bop::ModelInfo>,
+    models: &'a BTreeMap<u32, Vec<[f64; 3]>>,
+    gt: &'a BTreeMap<u32, Vec<bop::GtPose>>,
+}
+
+impl ScoreInputs<'_> {
+    /// Scores the estimates of object `obj_id` in image `im_id` (best score first) against every
+    /// ground-truth instance of it, as BOP matches several instances of one object, into the
+    /// object's tally.
+    fn object(
+        &self,
+        tallies: &mut BTreeMap<u32, ObjectTally>,
+        im_id: u32,
+        obj_id: u32,
+        ests: &[Pose],
+    ) -> anyhow::Result<()> {
+        let Some(obj) = self.package.object(obj_id) else {
+            return Ok(());
+        };
+        let (Some(info), Some(model)) = (self.infos.get(&obj_id), self.models.get(&obj_id)) else {
+            bail!("models_info or model missing for object {obj_id}");
+        };
+        let gts = self.gt.get(&im_id).map(Vec::as_slice).unwrap_or(&[]);
+        let inst: Vec<_> = gts.iter().filter(|g| g.obj_id == obj_id).collect();
+        let tally = tallies.entry(obj_id).or_default();
+        let matched = metrics::match_instances(ests.len(), inst.len(), |e, g| {
+            metrics::score_pose(
+                &ests[e],
+                &Pose {
+                    r: inst[g].r,
+                    t: inst[g].t,
+                },
+                model,
+                info,
+                obj,
+            )
+        })
+        .with_context(|| format!("scoring object {obj_id} in image {im_id}"))?;
+        for scores in &matched {
+            tally.add(scores.as_ref());
+        }
+        Ok(())
+    }
+}
+
+/// FNV-1a of the target frames and their objects: a resumed run must have the same targets.
+fn targets_digest(targets: &BTreeMap<u32, Vec<u32>>) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for (im, objs) in targets {
+        for v in std::iter::once(*im)
+            .chain(objs.iter().copied())
+            .chain(std::iter::once(u32::MAX))
+        {
+            for b in v.to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
+/// `eval`: with `--results`, the BOP CSV is written frame by frame with a journal beside it
+/// ([`bop::ResultsFile`]); `--resume` continues a killed run, re-scoring the rows of the frames
+/// already done, so the CSV and the table are those of an uninterrupted run (bar the measured
+/// times).
 pub fn eval<P>(provider: &P, a: &EvalArgs) -> anyhow::Result<()>
 where
     P: BackendProvider,
@@ -804,11 +873,96 @@ where
             models.insert(*id, pts);
         }
     }
+    // The results file is made (or its interrupted run read back) before the first frame: an
+    // unwritable path or a full disk fails here.
+    let run = format!(
+        "split {} scene {} package {} frames {} targets {:016x}",
+        a.split,
+        a.scene,
+        session.package().name,
+        targets.len(),
+        targets_digest(&targets)
+    );
+    let (mut results, resumed) = match &a.results {
+        Some(out) => {
+            ensure_parent(out)?;
+            let (file, resumed) = if a.resume {
+                bop::ResultsFile::resume(out, &run)?
+            } else {
+                if bop::ResultsFile::journal_path(out).exists() {
+                    eprintln!(
+                        "note: starting {} over; the journal of its interrupted run is \
+                         replaced (--resume continues such a run)",
+                        out.display()
+                    );
+                }
+                (
+                    bop::ResultsFile::create(out, &run)?,
+                    bop::ResumedRun::default(),
+                )
+            };
+            (Some(file), resumed)
+        }
+        None if a.resume => bail!("--resume continues the run that writes --results: give it"),
+        None => (None, bop::ResumedRun::default()),
+    };
     let mut tallies: BTreeMap<u32, ObjectTally> = BTreeMap::new();
-    let mut rows = Vec::new();
+    let mut rows_written = 0usize;
     let mut bad_frames = Vec::new();
     let mut frames = 0usize;
     let mut busy_s = 0.0f64;
+    let package = session.package().clone();
+    let score = ScoreInputs {
+        package: &package,
+        infos: &infos,
+        models: &models,
+        gt: &scene.gt,
+    };
+    // The frames the journal records: the first ones of the targets, their rows re-scored in the
+    // order they were written (the order the live run scores them in, so the tallies agree).
+    if resumed.frames.len() > targets.len() {
+        bail!(
+            "the journal of {} records {} frames, this run has {}",
+            a.results.as_deref().unwrap_or(Path::new("?")).display(),
+            resumed.frames.len(),
+            targets.len()
+        );
+    }
+    let mut kept = resumed.rows.iter();
+    for ((im_id, outcome), (t_im, objs)) in resumed.frames.iter().zip(&targets) {
+        if im_id != t_im {
+            bail!(
+                "the journal of {} records image {im_id} where this run's next frame is \
+                 image {t_im}: run without --resume to start over",
+                a.results.as_deref().unwrap_or(Path::new("?")).display()
+            );
+        }
+        match *outcome {
+            bop::FrameOutcome::Skipped => bad_frames.push(*im_id),
+            bop::FrameOutcome::Done { rows: n, secs } => {
+                let frame_rows: Vec<&ResultRow> = kept.by_ref().take(n).collect();
+                for obj_id in objs {
+                    let ests: Vec<Pose> = frame_rows
+                        .iter()
+                        .filter(|r| r.obj_id == *obj_id)
+                        .map(|r| Pose { r: r.r, t: r.t })
+                        .collect();
+                    score.object(&mut tallies, *im_id, *obj_id, &ests)?;
+                }
+                frames += 1;
+                busy_s += secs;
+                rows_written += n;
+            }
+        }
+    }
+    let done = resumed.frames.len();
+    if done > 0 {
+        eprintln!(
+            "resuming: {done} of {} frames done ({} skipped)",
+            targets.len(),
+            bad_frames.len()
+        );
+    }
     let bar = indicatif::ProgressBar::new(targets.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -816,7 +970,8 @@ where
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    for (im_id, objs) in &targets {
+    bar.set_position(done as u64);
+    for (im_id, objs) in targets.iter().skip(done) {
         bar.inc(1);
         let path = scene.rgb_path(*im_id);
         let frame = (|| -> anyhow::Result<(FrameReport, f64)> {
@@ -831,48 +986,28 @@ where
             Err(e) => {
                 bar.println(format!("skipping image {im_id}: {e:#}"));
                 bad_frames.push(*im_id);
+                if let Some(r) = results.as_mut() {
+                    r.write_frame(*im_id, &[], bop::FrameOutcome::Skipped)?;
+                }
                 continue;
             }
         };
         frames += 1;
         busy_s += secs;
-        let gts = scene.gt.get(im_id).map(Vec::as_slice).unwrap_or(&[]);
+        let mut rows = Vec::new();
         for obj_id in objs {
-            let Some(obj) = session.package().object(*obj_id) else {
+            if package.object(*obj_id).is_none() {
                 continue;
-            };
-            let (Some(info), Some(model)) = (infos.get(obj_id), models.get(obj_id)) else {
-                bail!("models_info or model missing for object {obj_id}");
-            };
-            // Every estimate of the object (best score first) against every ground-truth
-            // instance of it: several instances of one object are matched, as BOP does.
+            }
+            // Every estimate of the object, best score first.
             let ests: Vec<_> = report
                 .objects
                 .iter()
                 .filter(|o| o.obj_id == *obj_id)
                 .flat_map(|o| o.poses.iter())
                 .collect();
-            let inst: Vec<_> = gts.iter().filter(|g| g.obj_id == *obj_id).collect();
-            let tally = tallies.entry(*obj_id).or_default();
-            let matched = metrics::match_instances(ests.len(), inst.len(), |e, g| {
-                metrics::score_pose(
-                    &Pose {
-                        r: ests[e].r,
-                        t: ests[e].t,
-                    },
-                    &Pose {
-                        r: inst[g].r,
-                        t: inst[g].t,
-                    },
-                    model,
-                    info,
-                    obj,
-                )
-            })
-            .with_context(|| format!("scoring object {obj_id} in image {im_id}"))?;
-            for scores in &matched {
-                tally.add(scores.as_ref());
-            }
+            let poses: Vec<Pose> = ests.iter().map(|p| Pose { r: p.r, t: p.t }).collect();
+            score.object(&mut tallies, *im_id, *obj_id, &poses)?;
             for p in &ests {
                 rows.push(ResultRow {
                     scene_id: a.scene,
@@ -885,18 +1020,22 @@ where
                 });
             }
         }
+        if let Some(r) = results.as_mut() {
+            r.write_frame(
+                *im_id,
+                &rows,
+                bop::FrameOutcome::Done {
+                    rows: rows.len(),
+                    secs,
+                },
+            )?;
+        }
+        rows_written += rows.len();
         bar.set_message(format!("{:.1} FPS", frames as f64 / busy_s.max(1e-9)));
     }
     bar.finish_and_clear();
     let mut stdout = std::io::stdout().lock();
-    metrics::write_table(
-        &mut stdout,
-        session.package(),
-        &infos,
-        &tallies,
-        frames,
-        busy_s,
-    )?;
+    metrics::write_table(&mut stdout, &package, &infos, &tallies, frames, busy_s)?;
     if !bad_frames.is_empty() {
         writeln!(
             stdout,
@@ -905,10 +1044,10 @@ where
             bad_frames
         )?;
     }
-    if let Some(out) = &a.results {
-        ensure_parent(out)?;
-        bop::write_results(out, &rows)?;
-        writeln!(stdout, "results ({} rows) -> {}", rows.len(), out.display())?;
+    // The journal goes last: a run killed before this point can still be resumed.
+    if let (Some(out), Some(r)) = (&a.results, results.take()) {
+        r.finish()?;
+        writeln!(stdout, "results ({rows_written} rows) -> {}", out.display())?;
     }
     if frames == 0 {
         bail!("every frame failed");

@@ -12,8 +12,13 @@
 //!
 //! Each line is the shared [`FrameReport`](crate::session::FrameReport) (its `backend` field
 //! says which execution provider ran each net), `{"image": ..., "error": ...}` for a frame
-//! that could not be run (a bad frame never ends the stream), or, with `--latest`,
-//! `{"image": ..., "skipped": ...}` for a frame passed over because a newer one was waiting.
+//! that could not be run (a bad frame never ends the stream: a file that vanished before it was
+//! read, an undecodable one, a path line over [`crate::limits::PATH_LINE_BYTES`]), or, with
+//! `--latest`, `{"image": ..., "skipped": ...}` for a frame passed over because a newer one was
+//! waiting.
+//!
+//! When the output is closed (the consumer went away: a closed pipe), the stream ends at the
+//! next line it writes, with a note on stderr and exit status 0.
 
 use std::collections::BTreeSet;
 use std::io::{BufRead, Write};
@@ -264,8 +269,62 @@ impl PnmMailbox {
     }
 }
 
+/// The stream's output was closed (a write failed with a broken pipe): the consumer is gone.
+#[derive(Debug, thiserror::Error)]
+#[error("the output was closed")]
+pub struct OutputClosed;
+
+/// Writes one line and flushes it; a broken pipe is [`OutputClosed`].
+fn put<W: Write>(out: &mut W, line: &str) -> anyhow::Result<()> {
+    let closed = |e: std::io::Error| -> anyhow::Error {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            OutputClosed.into()
+        } else {
+            anyhow::Error::new(e).context("writing to stdout")
+        }
+    };
+    writeln!(out, "{line}").map_err(closed)?;
+    out.flush().map_err(closed)
+}
+
+/// One line of `stream --stdin`: `None` at the end of input, else the line without its line
+/// break, or the [`PATH_LINE_BYTES`](crate::limits::PATH_LINE_BYTES) error of a longer line
+/// (which is then read to its end and dropped, so that the next line is read as a line).
+pub fn read_path_line<R: BufRead>(
+    input: &mut R,
+) -> std::io::Result<Option<Result<String, String>>> {
+    let limit = crate::limits::PATH_LINE_BYTES;
+    let mut buf = Vec::new();
+    let n = std::io::Read::take(&mut *input, limit.value + 1).read_until(b'\n', &mut buf)?;
+    if n == 0 {
+        return Ok(None);
+    }
+    if buf.last() == Some(&b'\n') {
+        buf.pop();
+    } else if buf.len() as u64 > limit.value {
+        let mut rest = Vec::new();
+        loop {
+            rest.clear();
+            let m = std::io::Read::take(&mut *input, limit.value).read_until(b'\n', &mut rest)?;
+            if m == 0 || rest.last() == Some(&b'\n') {
+                break;
+            }
+        }
+        let e = crate::limits::LimitError {
+            limit,
+            found: limit.value + 1,
+            at_least: true,
+        };
+        return Ok(Some(Err(e.to_string())));
+    }
+    Ok(Some(
+        String::from_utf8(buf).map_err(|_| "the path line is not UTF-8".to_string()),
+    ))
+}
+
 /// Runs the stream: opens the package, warms up, then writes one line per frame to `out`.
-/// Returns the number of frames (good, bad and skipped) written.
+/// Returns the number of frames (good, bad and skipped) written; a closed output ends the
+/// stream early, which is no error (a note goes to stderr).
 pub fn run<P, W: Write>(provider: &P, args: &StreamArgs, out: &mut W) -> anyhow::Result<usize>
 where
     P: BackendProvider,
@@ -293,13 +352,36 @@ where
         start.elapsed().as_secs_f64() * 1e3,
         session.backend()
     );
-    let objects = args.objects.as_deref();
     let mut frames = 0usize;
+    match stream_frames(&mut session, args, &camera, out, &mut frames) {
+        Err(e) if e.is::<OutputClosed>() => {
+            // stderr may be gone too: nothing to do about that.
+            let _ = writeln!(
+                std::io::stderr(),
+                "stream: the output was closed after {frames} frames: stopping"
+            );
+            Ok(frames)
+        }
+        Err(e) => Err(e),
+        Ok(()) => Ok(frames),
+    }
+}
+
+/// The frames of a stream after the warm-up; `frames` counts the lines written.
+fn stream_frames<P, W: Write>(
+    session: &mut Session<P>,
+    args: &StreamArgs,
+    camera: &Camera,
+    out: &mut W,
+    frames: &mut usize,
+) -> anyhow::Result<()>
+where
+    P: BackendProvider,
+    P::Net: Send + 'static,
+{
+    let objects = args.objects.as_deref();
     let emit = |session: &mut Session<P>, image: &Path, out: &mut W| -> anyhow::Result<()> {
-        let line = frame_line(session, image, &camera, objects);
-        writeln!(out, "{line}").context("writing to stdout")?;
-        out.flush().context("writing to stdout")?;
-        Ok(())
+        put(out, &frame_line(session, image, camera, objects))
     };
     if let Some(dir) = &args.dir {
         // Set up before the first look, so that no image renamed in after it is missed.
@@ -322,15 +404,13 @@ where
             };
             for (k, image) in batch.iter().enumerate() {
                 if k < first_run {
-                    writeln!(out, "{}", skipped_line(&image.display().to_string()))
-                        .context("writing to stdout")?;
+                    put(out, &skipped_line(&image.display().to_string()))?;
                 } else {
-                    emit(&mut session, image, out)?;
+                    emit(session, image, out)?;
                 }
-                frames += 1;
+                *frames += 1;
                 seen.insert(image.clone());
             }
-            out.flush().context("writing to stdout")?;
             if !args.follow {
                 break;
             }
@@ -348,21 +428,19 @@ where
         let mailbox = PnmMailbox::spawn(input);
         while let Some((skipped, newest)) = mailbox.take() {
             for i in skipped {
-                writeln!(out, "{}", skipped_line(&format!("stdin:{i}")))
-                    .context("writing to stdout")?;
-                frames += 1;
+                put(out, &skipped_line(&format!("stdin:{i}")))?;
+                *frames += 1;
             }
             if let Some((i, loaded)) = newest {
                 let stop = loaded.is_err();
                 let loaded = loaded.map_err(anyhow::Error::from);
-                let line = line_for(&mut session, format!("stdin:{i}"), loaded, &camera, objects);
-                writeln!(out, "{line}").context("writing to stdout")?;
-                frames += 1;
+                let line = line_for(session, format!("stdin:{i}"), loaded, camera, objects);
+                put(out, &line)?;
+                *frames += 1;
                 if stop {
                     break;
                 }
             }
-            out.flush().context("writing to stdout")?;
         }
     } else if args.ppm_stdin {
         let stdin = std::io::stdin();
@@ -380,27 +458,33 @@ where
             };
             let stop = loaded.is_err();
             let loaded = loaded.map_err(anyhow::Error::from);
-            let line = line_for(&mut session, name, loaded, &camera, objects);
-            writeln!(out, "{line}").context("writing to stdout")?;
-            out.flush().context("writing to stdout")?;
-            frames += 1;
+            put(out, &line_for(session, name, loaded, camera, objects))?;
+            *frames += 1;
             if stop {
                 break;
             }
         }
     } else {
         let stdin = std::io::stdin();
-        for line in stdin.lock().lines() {
-            let line = line.context("reading stdin")?;
-            let path = line.trim();
-            if path.is_empty() {
-                break;
+        let mut input = stdin.lock();
+        while let Some(line) = read_path_line(&mut input).context("reading stdin")? {
+            match line {
+                Ok(line) => {
+                    let path = line.trim();
+                    if path.is_empty() {
+                        break;
+                    }
+                    emit(session, Path::new(path), out)?;
+                }
+                Err(e) => {
+                    let line = serde_json::json!({ "image": "stdin", "error": e }).to_string();
+                    put(out, &line)?;
+                }
             }
-            emit(&mut session, Path::new(path), out)?;
-            frames += 1;
+            *frames += 1;
         }
     }
-    Ok(frames)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -461,6 +545,42 @@ mod tests {
         assert_eq!(seen.len(), 2, "{seen:?}");
         assert_eq!(seen[0].0, 0);
         assert_eq!(seen[1], (1, "error"));
+    }
+
+    #[test]
+    fn a_path_line_over_the_limit_is_an_error_and_the_next_line_is_read() {
+        let long = "x".repeat(crate::limits::PATH_LINE_BYTES.value as usize * 3);
+        let text = format!("a.png\n{long}\nb.png\nlast");
+        let mut r = std::io::Cursor::new(text.into_bytes());
+        assert_eq!(read_path_line(&mut r).unwrap(), Some(Ok("a.png".into())));
+        let e = read_path_line(&mut r)
+            .unwrap()
+            .expect("a line")
+            .expect_err("too long");
+        assert!(e.contains("PATH_LINE_BYTES"), "{e}");
+        assert_eq!(read_path_line(&mut r).unwrap(), Some(Ok("b.png".into())));
+        assert_eq!(read_path_line(&mut r).unwrap(), Some(Ok("last".into())));
+        assert_eq!(read_path_line(&mut r).unwrap(), None);
+        let mut r = std::io::Cursor::new(b"\xff\xfe\n".to_vec());
+        assert!(read_path_line(&mut r).unwrap().expect("a line").is_err());
+    }
+
+    #[test]
+    fn a_broken_pipe_is_output_closed_and_other_errors_are_not() {
+        struct Failing(std::io::ErrorKind);
+        impl Write for Failing {
+            fn write(&mut self, _: &[u8]) -> std::io::Result<usize> {
+                Err(self.0.into())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let e = put(&mut Failing(std::io::ErrorKind::BrokenPipe), "x").expect_err("fails");
+        assert!(e.is::<OutputClosed>());
+        let e = put(&mut Failing(std::io::ErrorKind::StorageFull), "x").expect_err("fails");
+        assert!(!e.is::<OutputClosed>());
+        assert!(e.to_string().contains("writing to stdout"), "{e}");
     }
 
     #[test]
