@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every test of the project: format, lints, the no_std canary, the Rust tests (with the
-# ONNX Runtime CPU library for the Jetson runner's tests), the core and golden tests once more
-# built for aarch64 and run under qemu-user, and the Python training tests.
+# ONNX Runtime CPU library for the Jetson runner's tests; the C ABI's example compiled with cc),
+# the core and golden tests once more built for aarch64 and run under qemu-user, the Python module
+# sccn against the CLI, and the Python training tests.
 # Installs what it needs on a fresh machine (a Python venv with torch, onnxruntime, ...; about
 # 3 GB of downloads the first time, reused afterwards). `.ci/run` calls exactly this.
 set -euo pipefail
@@ -19,9 +20,13 @@ export ORT_DYLIB_PATH
 
 echo "== rustfmt"
 cargo fmt --all -- --check
+cargo fmt --manifest-path bindings/python/Cargo.toml -- --check
 
 echo "== clippy"
 cargo clippy --workspace --all-targets --locked -- -D warnings
+# The Python module's own workspace (pyo3's build script runs the venv's python).
+PYO3_PYTHON="$SCCN_VENV/bin/python" CARGO_TARGET_DIR="$PWD/target" \
+  cargo clippy --manifest-path bindings/python/Cargo.toml --all-targets --locked -- -D warnings
 
 echo "== no_std canary: sccn-core linked without std and alloc"
 cargo rustc -p sccn-nostd-check --features canary --profile nostd-check --crate-type staticlib --locked
@@ -47,6 +52,11 @@ if scripts/setup_aarch64.sh; then
 else
   echo "SKIPPED: the aarch64 toolchain (rustup target, cross gcc, qemu-user) could not be installed here"
 fi
+
+echo "== Python module sccn (bindings/python): wheel built with maturin, installed into the venv; pytest"
+echo "   against the CLI (the sample frame's pose bits, the error messages, the GIL released)"
+bindings/python/build.sh
+SCCN_BIN="$PWD/target/debug/sccn" "$SCCN_VENV/bin/python" -m pytest bindings/python/tests -q
 
 echo "== disk used by the build: $(du -sh target 2>/dev/null | cut -f1) (free: $(df -h . | awk 'NR==2 {print $4}'))"
 
