@@ -34,6 +34,7 @@ macro_rules! avx2_dispatch {
 
 pub mod dense;
 pub mod depthwise;
+pub mod int8;
 pub mod memory;
 pub mod pointwise;
 pub mod quantize;
