@@ -182,7 +182,7 @@ fn test_input(n: usize) -> Vec<f32> {
         .collect()
 }
 
-/// The shipped segmentation net's input and output shapes.
+/// The segmentation nets' input and output shapes (the shipped net's and the UNet fixture's).
 fn seg_shapes() -> (TensorShape, TensorShape) {
     (
         TensorShape::nchw(1, 4, 120, 160),
@@ -198,6 +198,14 @@ fn shipped(
 ) -> TractBackend {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/lmo");
     TractBackend::load_with(&dir.join(file), si, so, 1, ops).unwrap()
+}
+
+/// The paper's depthwise-separable UNet segmentation net (`tests/fixtures/unet-lmo`, the seg
+/// net of an earlier LM-O package: 160 x 120, a 4 -> 16 channel 3x3 stem, wide 1x1 convs, one
+/// of them over a concatenation with the input), fp32 or int8, loaded with `ops`.
+fn unet_seg(file: &str, ops: sccn_host::OpChoice) -> TractBackend {
+    let (si, so) = seg_shapes();
+    TractBackend::load_with(&fixture("unet-lmo").join(file), si, so, 1, ops).unwrap()
 }
 
 /// Both segmentation nets' outputs on one test input.
@@ -255,7 +263,7 @@ fn sccn_depthwise_op_agrees_with_tracts() {
     assert!(worst < 1e-5, "max abs diff {worst}");
 }
 
-/// sccn's dense op for the shipped segmentation net's stem (4 -> 16 channels, 3x3), switched on
+/// sccn's dense op for the UNet segmentation net's stem (4 -> 16 channels, 3x3), switched on
 /// with the depthwise op: the rewrite takes the stem, also of the int8 net (whose stem, like its
 /// depthwise convs, is an f32 conv on dequantized values after declutter), and nothing of the
 /// colour-code net (13 input channels); the outputs agree with tract's to float rounding.
@@ -266,8 +274,8 @@ fn sccn_dense_op_takes_the_stem_and_agrees_with_tracts() {
         depthwise,
         ..OpChoice::default()
     };
-    let mut tract = shipped("seg.onnx", seg_shapes(), ops(DepthwiseImpl::Tract));
-    let mut sccn = shipped("seg.onnx", seg_shapes(), ops(DepthwiseImpl::Sccn));
+    let mut tract = unet_seg("seg.onnx", ops(DepthwiseImpl::Tract));
+    let mut sccn = unet_seg("seg.onnx", ops(DepthwiseImpl::Sccn));
     assert_eq!(tract.sccn_dense_ops(), 0);
     assert_eq!(sccn.sccn_dense_ops(), 1);
     let cc = (
@@ -278,13 +286,13 @@ fn sccn_dense_op_takes_the_stem_and_agrees_with_tracts() {
         shipped("cc.onnx", cc, ops(DepthwiseImpl::Sccn)).sccn_dense_ops(),
         0
     );
-    let int8 = shipped("seg.int8.onnx", seg_shapes(), ops(DepthwiseImpl::Sccn));
+    let int8 = unet_seg("seg.int8.onnx", ops(DepthwiseImpl::Sccn));
     assert_eq!(int8.sccn_dense_ops(), 1);
     let (a, b) = seg_outputs(&mut tract, &mut sccn);
     assert_logits_agree(&a, &b);
 }
 
-/// sccn's 1x1 conv op in place of tract's matrix product, on the shipped segmentation net (its
+/// sccn's 1x1 conv op in place of tract's matrix product, on the UNet segmentation net (its
 /// wide 1x1 convs, one of a concatenation with the net's input): the rewrite takes 4 of them,
 /// the outputs agree with tract's to float rounding, and int8 nets are left alone.
 #[test]
@@ -296,7 +304,7 @@ fn sccn_pointwise_op_agrees_with_tracts() {
             pointwise,
             ..OpChoice::default()
         };
-        shipped(file, seg_shapes(), ops)
+        unet_seg(file, ops)
     };
     let mut tract = load("seg.onnx", PointwiseImpl::Tract);
     let mut sccn = load("seg.onnx", PointwiseImpl::Sccn);
@@ -314,4 +322,49 @@ fn sccn_pointwise_op_agrees_with_tracts() {
         0,
         "an int8 net's 1x1 convs went to the f32 op"
     );
+}
+
+/// The shipped package's nets (EfficientNet-Lite0 encoders, light decoders) on sccn's ops: the
+/// rewrite takes every depthwise conv (15 per net), the segmentation net's 4-channel stem and
+/// the 1x1 convs it can (the others stay on tract's matrix product), and the outputs agree with
+/// tract's own ops to float rounding.
+#[test]
+fn shipped_nets_run_on_sccns_ops_and_agree_with_tracts() {
+    use sccn_host::{DepthwiseImpl, OpChoice, PointwiseImpl};
+    let ops = |depthwise, pointwise| OpChoice {
+        depthwise,
+        pointwise,
+        ..OpChoice::default()
+    };
+    let cc = (
+        TensorShape::nchw(1, 13, 64, 64),
+        TensorShape::nchw(1, 6, 64, 64),
+    );
+    for (file, shapes, dense, pointwise) in
+        [("seg.onnx", seg_shapes(), 1, 5), ("cc.onnx", cc, 0, 2)]
+    {
+        let mut tract = shipped(
+            file,
+            shapes,
+            ops(DepthwiseImpl::Tract, PointwiseImpl::Tract),
+        );
+        let mut sccn = shipped(file, shapes, ops(DepthwiseImpl::Sccn, PointwiseImpl::Sccn));
+        assert_eq!(tract.sccn_depthwise_ops(), 0, "{file}");
+        assert_eq!(sccn.sccn_depthwise_ops(), 15, "{file}");
+        assert_eq!(sccn.sccn_dense_ops(), dense, "{file}");
+        assert_eq!(sccn.sccn_pointwise_ops(), pointwise, "{file}");
+        let input = test_input(shapes.0.len().unwrap());
+        let n = shapes.1.len().unwrap();
+        let (mut a, mut b) = (vec![0.0; n], vec![0.0; n]);
+        tract.run(&input, &mut a).unwrap();
+        sccn.run(&input, &mut b).unwrap();
+        if file == "seg.onnx" {
+            assert_logits_agree(&a, &b);
+        } else {
+            // sigmoid / tanh outputs in [-1, 1]
+            let worst = max_abs_diff(&a, &b);
+            assert!(worst < 1e-4, "{file}: max abs diff {worst}");
+            assert!(a.iter().any(|&v| v != a[0]), "{file}: constant output");
+        }
+    }
 }
