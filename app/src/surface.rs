@@ -111,16 +111,21 @@ pub struct SurfaceGrid {
 }
 
 impl SurfaceGrid {
-    /// The grid of `mesh` (finite positions and normals needed) with `side` cells per axis
-    /// (1..=128) over the vertices' bounding box.
+    /// The grid of `mesh` (finite positions needed) with `side` cells per axis (1..=128) over
+    /// the vertices' bounding box. Vertex normals are the file's, or where it has none (the
+    /// BOP LM-O meshes) the area-weighted normals of the faces around each vertex.
     pub fn from_mesh(mesh: &PlyMesh, side: usize) -> Result<Self, String> {
         if !(1..=128).contains(&side) {
             return Err(format!("surface grid side {side} is outside 1..=128"));
         }
-        let normals = mesh
-            .normals
-            .as_ref()
-            .ok_or("the mesh has no vertex normals (nx ny nz)")?;
+        let computed;
+        let normals = match mesh.normals.as_ref() {
+            Some(n) => n,
+            None => {
+                computed = face_normals(mesh)?;
+                &computed
+            }
+        };
         let pos = &mesh.positions;
         if pos.is_empty() || normals.len() != pos.len() {
             return Err("the mesh has no vertices, or not one normal per vertex".into());
@@ -234,6 +239,40 @@ fn for_shell(b: [usize; 3], shell: isize, side: usize, mut f: impl FnMut(usize))
     }
 }
 
+/// Per vertex, the sum of the (area-weighted, by the winding's orientation) normals of the
+/// faces that hold it; an error when the mesh has no faces or a face index is out of range.
+fn face_normals(mesh: &PlyMesh) -> Result<Vec<[f32; 3]>, String> {
+    if mesh.faces.is_empty() {
+        return Err(
+            "the mesh has neither vertex normals (nx ny nz) nor faces to compute them".into(),
+        );
+    }
+    let pos = &mesh.positions;
+    let mut acc = vec![[0.0f64; 3]; pos.len()];
+    for f in &mesh.faces {
+        let [a, b, c] = f.map(|i| i as usize);
+        let (Some(pa), Some(pb), Some(pc)) = (pos.get(a), pos.get(b), pos.get(c)) else {
+            return Err(format!(
+                "a face refers to a vertex beyond the {} of the mesh",
+                pos.len()
+            ));
+        };
+        let u = [0, 1, 2].map(|i| f64::from(pb[i]) - f64::from(pa[i]));
+        let v = [0, 1, 2].map(|i| f64::from(pc[i]) - f64::from(pa[i]));
+        let n = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        for k in [a, b, c] {
+            for i in 0..3 {
+                acc[k][i] += n[i];
+            }
+        }
+    }
+    Ok(acc.into_iter().map(|n| n.map(|v| v as f32)).collect())
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
@@ -297,12 +336,49 @@ mod tests {
         }
     }
 
+    /// A cube of side 40 mm (12 outward-wound triangles) without stored normals: the normals
+    /// come from its faces and point out of the cube.
+    #[test]
+    fn normals_come_from_the_faces_when_the_mesh_has_none() {
+        let positions: Vec<[f32; 3]> = (0..8)
+            .map(|k| [0, 1, 2].map(|i| if k >> i & 1 == 1 { 20.0 } else { -20.0 }))
+            .collect();
+        // two triangles per face, counter-clockwise seen from outside
+        let quads = [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
+        let faces = quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+            .collect();
+        let mesh = PlyMesh {
+            positions,
+            normals: None,
+            colors: None,
+            faces,
+        };
+        let g = SurfaceGrid::from_mesh(&mesh, 4).unwrap();
+        for (p, n) in g.points.iter().zip(&g.normals) {
+            // a corner's normal points out of the cube: along each axis, away from the centre
+            assert!((0..3).all(|i| n[i] * p[i] > 0.0), "{p:?} {n:?}");
+        }
+        let mut bad = mesh.clone();
+        bad.faces.push([0, 1, 8]);
+        assert!(SurfaceGrid::from_mesh(&bad, 4).is_err());
+    }
+
     #[test]
     fn bad_meshes_and_sides_are_errors() {
         let mut m = sphere();
         assert!(SurfaceGrid::from_mesh(&m, 0).is_err());
         assert!(SurfaceGrid::from_mesh(&m, 129).is_err());
         m.normals = None;
+        // no normals and no faces to compute them from
         assert!(SurfaceGrid::from_mesh(&m, 8).is_err());
         let empty = PlyMesh::default();
         assert!(SurfaceGrid::from_mesh(&empty, 8).is_err());
