@@ -87,6 +87,25 @@ pub fn det3(a: &Mat3) -> f64 {
     dot(a[0], cross(a[1], a[2]))
 }
 
+/// Largest deviation of an entry of RᵀR from the identity that a matrix taken for a rotation
+/// may have (P3P solutions, the start of a refinement).
+pub const ROTATION_TOLERANCE: f64 = 1e-7;
+
+/// True when `r` is a rotation: RᵀR within [`ROTATION_TOLERANCE`] of I entry by entry, and
+/// det > 0 (false for NaN).
+pub fn is_rotation(r: &Mat3) -> bool {
+    let rtr = mat_mul(&transpose(r), r);
+    for (i, row) in rtr.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            let want = if i == j { 1.0 } else { 0.0 };
+            if !(libm::fabs(v - want) <= ROTATION_TOLERANCE) {
+                return false;
+            }
+        }
+    }
+    dot(r[0], cross(r[1], r[2])) > 0.0
+}
+
 /// Inverse of a 3x3 matrix by the adjugate; `None` when |det| is below `tiny`.
 pub fn inv3(a: &Mat3, tiny: f64) -> Option<Mat3> {
     let c0 = cross(a[1], a[2]);

@@ -312,7 +312,8 @@ pub enum PnpError {
     /// Intrinsics not finite or a focal length <= 0.
     InvalidIntrinsics,
     /// A parameter is out of range (threshold <= 0, confidence outside (0, 1), zero iterations,
-    /// EPnP sample size outside 4..=8, refinement factors negative or not finite).
+    /// EPnP sample size outside 4..=8, refinement factors negative or not finite), or the start
+    /// of [`refine_pose`] is not a rotation.
     InvalidParams,
     /// The model points are collinear (or coincide), or the solve was singular.
     Degenerate,
@@ -337,7 +338,10 @@ impl fmt::Display for PnpError {
             PnpError::InvalidIntrinsics => {
                 write!(f, "camera intrinsics not finite or focal length <= 0")
             }
-            PnpError::InvalidParams => write!(f, "RANSAC parameter out of range"),
+            PnpError::InvalidParams => write!(
+                f,
+                "parameter out of range (a RANSAC setting, or a refinement start that is not a rotation)"
+            ),
             PnpError::Degenerate => write!(f, "degenerate configuration (collinear points)"),
             PnpError::NoConsensus => write!(f, "no pose hypothesis found enough inliers"),
         }
@@ -483,7 +487,9 @@ pub(crate) fn bearing(k: &CameraIntrinsics, u: [f64; 2]) -> [f64; 3] {
 /// Levenberg-Marquardt refinement of `start` on the truncated reprojection cost
 /// Σ min(r², threshold_px²) over all points (so points beyond the threshold do not pull), at most
 /// `max_iterations` steps. The result reports the inliers (error < `threshold_px`) and their RMS
-/// error (px); `iterations` is 0.
+/// error (px); `iterations` is 0. A start whose rotation is not one (to 1e-7 in RᵀR, det > 0)
+/// is `InvalidParams`: the steps keep what the start's matrix is, so the result would not be a
+/// rotation either.
 pub fn refine_pose(
     model_mm: &[[f64; 3]],
     image_px: &[[f64; 2]],
@@ -504,6 +510,9 @@ pub fn refine_pose(
         .all(|x| x.is_finite());
     if !start_ok {
         return Err(PnpError::NonFinite);
+    }
+    if !linalg::is_rotation(&start.rotation) {
+        return Err(PnpError::InvalidParams);
     }
     let thr2 = threshold_px * threshold_px;
     let r = refine::lm_truncated(model_mm, image_px, camera, start, thr2, max_iterations);

@@ -262,7 +262,8 @@ fn refine_depths(lam: &mut Vec3, a: [f64; 3], b: [f64; 3]) {
     }
 }
 
-/// R and t from three model points and their camera-frame positions λᵢ yᵢ.
+/// R and t from three model points and their camera-frame positions λᵢ yᵢ (`None` when they
+/// give no rotation).
 fn pose_from_depths(xw: &[Vec3; 3], y: &[Vec3; 3], lam: Vec3) -> Option<Pose> {
     let yc = [
         linalg::scale(y[0], lam[0]),
@@ -290,6 +291,12 @@ fn pose_from_depths(xw: &[Vec3; 3], y: &[Vec3; 3], lam: Vec3) -> Option<Pose> {
     let tiny = 1e-12 * linalg::norm_sq(dx1) * linalg::norm_sq(dx2);
     let mxi = linalg::inv3(&mx, tiny)?;
     let r = linalg::mat_mul(&my, &mxi);
+    // R is a rotation only where the depths make the camera-frame triangle congruent to the
+    // model's; on a near-degenerate triple whose depths did not settle it is not, and that is no
+    // solution (found by fuzzing: a rank-1 "rotation").
+    if !linalg::is_rotation(&r) {
+        return None;
+    }
     let t = linalg::sub(yc[0], linalg::mat_vec(&r, xw[0]));
     if r.iter().flatten().chain(t.iter()).all(|x| x.is_finite()) {
         Some(Pose {

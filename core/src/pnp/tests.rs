@@ -653,6 +653,21 @@ fn refine_pose_improves_a_perturbed_pose() {
     assert!(est.rms_px < 1.0);
 }
 
+#[test]
+fn refine_pose_refuses_a_start_that_is_not_a_rotation() {
+    let s = scene(16, 100, 0.5, 0.2, false);
+    let scaled = s.pose.rotation.map(|row| row.map(|v| v * 0.9998));
+    let start = Pose {
+        rotation: scaled,
+        translation_mm: s.pose.translation_mm,
+    };
+    assert_eq!(
+        refine_pose(&s.model, &s.image, &K, &start, 3.0, 30),
+        Err(PnpError::InvalidParams)
+    );
+    assert!(refine_pose(&s.model, &s.image, &K, &s.pose, 3.0, 30).is_ok());
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 
