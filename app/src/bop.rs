@@ -67,7 +67,11 @@ fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, BopError> {
             source,
         },
     })?;
-    serde_json::from_str(&text).map_err(|source| BopError::Json {
+    parse_json(path, &text)
+}
+
+fn parse_json<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, BopError> {
+    serde_json::from_str(text).map_err(|source| BopError::Json {
         path: path.to_path_buf(),
         source,
     })
@@ -199,6 +203,34 @@ pub fn read_targets(path: &Path) -> Result<Vec<Target>, BopError> {
 /// Reads `models_info.json`: object id -> info.
 pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, ModelInfo>, BopError> {
     parse_keys(path, read_json(path)?)
+}
+
+/// Parses the text of a `scene_gt.json` (`path` names it in errors).
+pub fn parse_scene_gt(path: &Path, text: &str) -> Result<BTreeMap<u32, Vec<GtPose>>, BopError> {
+    parse_keys(path, parse_json(path, text)?)
+}
+
+/// Parses the text of a `scene_camera.json`.
+pub fn parse_scene_camera(path: &Path, text: &str) -> Result<BTreeMap<u32, SceneCamera>, BopError> {
+    parse_keys(path, parse_json(path, text)?)
+}
+
+/// Parses the text of a `scene_gt_info.json`.
+pub fn parse_scene_gt_info(
+    path: &Path,
+    text: &str,
+) -> Result<BTreeMap<u32, Vec<GtInfo>>, BopError> {
+    parse_keys(path, parse_json(path, text)?)
+}
+
+/// Parses the text of a BOP'19 targets file.
+pub fn parse_targets(path: &Path, text: &str) -> Result<Vec<Target>, BopError> {
+    parse_json(path, text)
+}
+
+/// Parses the text of a `models_info.json`.
+pub fn parse_models_info(path: &Path, text: &str) -> Result<BTreeMap<u32, ModelInfo>, BopError> {
+    parse_keys(path, parse_json(path, text)?)
 }
 
 /// A BOP dataset directory (`DATASET/{camera.json, models, SPLIT/SCENE/...}`).

@@ -293,7 +293,7 @@ fn pose_from_depths(xw: &[Vec3; 3], y: &[Vec3; 3], lam: Vec3) -> Option<Pose> {
     let r = linalg::mat_mul(&my, &mxi);
     // R is a rotation only where the depths make the camera-frame triangle congruent to the
     // model's; on a near-degenerate triple whose depths did not settle it is not, and that is no
-    // solution (found by fuzzing: a rank-1 "rotation").
+    // solution (such a matrix can even be of rank 1).
     if !linalg::is_rotation(&r) {
         return None;
     }
