@@ -32,7 +32,10 @@ echo "== no_std canary: sccn-core linked without std and alloc"
 cargo rustc -p sccn-nostd-check --features canary --profile nostd-check --crate-type staticlib --locked
 
 echo "== cargo test"
-cargo test --workspace --locked
+# Without the no_std canary crate: it turns on sccn-core's `defmt` feature, whose symbol names
+# (JSON) break the linker version script of the C ABI's cdylib when features unify; the canary
+# has no tests and is built on its own above.
+cargo test --workspace --locked --exclude sccn-nostd-check
 
 echo "== sccn-synth golden renders from an AVX2 build (must be the same bytes as the default build)"
 if grep -qw avx2 /proc/cpuinfo 2>/dev/null; then
