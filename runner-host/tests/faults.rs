@@ -422,11 +422,9 @@ fn eval_killed_at_random_points_and_resumed_gives_the_uninterrupted_results() {
 /// error naming the file, exit code 1, before the first frame when the header cannot be
 /// written and mid-run otherwise; the run then resumes to the uninterrupted results.
 #[test]
+#[cfg_attr(not(unix), ignore = "needs /bin/sh for ulimit -f")]
 fn eval_results_that_cannot_be_written_fail_clearly_and_resume() {
-    if !cfg!(unix) || !Path::new("/bin/sh").exists() {
-        eprintln!("skipped: needs /bin/sh for ulimit -f");
-        return;
-    }
+    assert!(Path::new("/bin/sh").exists(), "needs /bin/sh for ulimit -f");
     let data = eval_dataset("eval-full");
     let reference = data.join("reference.csv");
     let o = eval_cmd(&data, &reference, false).output().unwrap();
