@@ -7,7 +7,7 @@
 //! The modules follow the pipeline of `SPEC.md`, in order:
 //! [`image`] (borrowed views) → [`contour`] (SPEC 1) → [`mask`] (SPEC 3) → [`crop`] (SPEC 4) →
 //! [`colorcode`] (SPEC 6) → [`sampling`] (SPEC 7) → [`pnp`] (SPEC 8) → [`metrics`] (SPEC 9);
-//! [`posestage`] runs SPEC 6-8 on one detection's crop.
+//! [`posestage`] runs SPEC 6-8 on one detection's crop; [`estimator`] runs a whole frame.
 #![cfg_attr(not(test), no_std)]
 #![deny(missing_docs)]
 
