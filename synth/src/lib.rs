@@ -1,6 +1,6 @@
 //! Software renderer writing BOP datasets with colour-code ground truth for sccn training.
 //!
-//! - [`mesh`]: PLY (via `sccn_app::mesh`, the workspace's PLY reader) and OBJ + MTL (UV textures).
+//! - [`mesh`]: PLY (via `sccn_readers::mesh`, the workspace's PLY reader) and OBJ + MTL (UV textures).
 //! - [`boximage`]: full-size masks and coord images stored over the object's box only.
 //! - [`cpu`]: AVX2 or baseline code for the vector-friendly stages, chosen at run time.
 //! - [`raster`]: projection with the BOP K, z-buffer, exact fixed-point coverage, silhouettes.

@@ -1,5 +1,5 @@
 //! Triangle meshes: PLY (ASCII and binary, vertex colours, the BOP object models; read with
-//! `sccn_app::mesh`, the workspace's one PLY reader) and OBJ + MTL (UV textures, the extra
+//! `sccn_readers::mesh`, the workspace's one PLY reader) and OBJ + MTL (UV textures, the extra
 //! distractor objects).
 //!
 //! Every mesh is checked on load: finite vertices, at least one face, face indices in range,
@@ -30,9 +30,9 @@ pub enum MeshError {
         /// What is wrong.
         message: String,
     },
-    /// A PLY file could not be read or parsed (`sccn_app::mesh`, the workspace's PLY reader).
+    /// A PLY file could not be read or parsed (`sccn_readers::mesh`, the workspace's PLY reader).
     #[error(transparent)]
-    Ply(#[from] sccn_app::mesh::MeshError),
+    Ply(#[from] sccn_readers::mesh::MeshError),
     /// A vertex coordinate (or normal, or scale) is NaN or infinite.
     #[error("{path}: vertex {index} is not finite (NaN or infinity)")]
     NonFiniteVertex {
@@ -59,16 +59,16 @@ pub enum MeshError {
         /// Number of vertices.
         count: usize,
     },
-    /// The file is over a limit of `sccn_app::limits` (`OBJ_FILE_BYTES`, `MTL_FILE_BYTES`).
+    /// The file is over a limit of `sccn_readers::limits` (`OBJ_FILE_BYTES`, `MTL_FILE_BYTES`).
     #[error("{path}: {source}")]
     TooLarge {
         /// The mesh (or material) file.
         path: PathBuf,
         /// The limit.
-        source: sccn_app::limits::LimitError,
+        source: sccn_readers::limits::LimitError,
     },
     /// A material names a texture image that is missing or unreadable (or over the image limits
-    /// of `sccn_app::limits`).
+    /// of `sccn_readers::limits`).
     #[error("{path}: texture {texture} is missing or unreadable: {message}")]
     MissingTexture {
         /// The mesh file.
@@ -432,10 +432,10 @@ fn orient_faces_to_normals(positions: &[[f32; 3]], normals: &[[f32; 3]], faces: 
 }
 
 // ---------------------------------------------------------------------------------------------
-// PLY (the workspace's one PLY reader, `sccn_app::mesh`)
+// PLY (the workspace's one PLY reader, `sccn_readers::mesh`)
 
 fn load_ply(path: &Path) -> Result<Mesh, MeshError> {
-    let ply = sccn_app::mesh::read_ply(path)?;
+    let ply = sccn_readers::mesh::read_ply(path)?;
     let (positions, mut faces) = (ply.positions, ply.faces);
     validate(path, &positions, &faces)?;
     if let Some(normals) = &ply.normals {
@@ -475,13 +475,13 @@ struct Material {
 }
 
 /// Reads a text file of at most `limit` bytes.
-fn read_text(path: &Path, limit: sccn_app::limits::Limit) -> Result<String, MeshError> {
-    sccn_app::limits::read_text(path, limit).map_err(|e| match e {
-        sccn_app::limits::ReadError::Io(source) => MeshError::Io {
+fn read_text(path: &Path, limit: sccn_readers::limits::Limit) -> Result<String, MeshError> {
+    sccn_readers::limits::read_text(path, limit).map_err(|e| match e {
+        sccn_readers::limits::ReadError::Io(source) => MeshError::Io {
             path: path.to_path_buf(),
             source,
         },
-        sccn_app::limits::ReadError::TooLarge(source) => MeshError::TooLarge {
+        sccn_readers::limits::ReadError::TooLarge(source) => MeshError::TooLarge {
             path: path.to_path_buf(),
             source,
         },
@@ -489,7 +489,7 @@ fn read_text(path: &Path, limit: sccn_app::limits::Limit) -> Result<String, Mesh
 }
 
 fn parse_mtl(obj_path: &Path, mtl_path: &Path) -> Result<BTreeMap<String, Material>, MeshError> {
-    let text = read_text(mtl_path, sccn_app::limits::MTL_FILE_BYTES)?;
+    let text = read_text(mtl_path, sccn_readers::limits::MTL_FILE_BYTES)?;
     let dir = mtl_path.parent().unwrap_or(Path::new("."));
     let mut out = BTreeMap::new();
     let mut current: Option<String> = None;
@@ -533,7 +533,7 @@ fn parse_mtl(obj_path: &Path, mtl_path: &Path) -> Result<BTreeMap<String, Materi
 
 /// A texture through the app's image loader (its size limits, its RGB8 conversion).
 fn load_texture(obj_path: &Path, tex: &Path) -> Result<Texture, MeshError> {
-    let rgb = sccn_app::imageio::load_rgb(tex).map_err(|e| MeshError::MissingTexture {
+    let rgb = sccn_readers::imageio::load_rgb(tex).map_err(|e| MeshError::MissingTexture {
         path: obj_path.to_path_buf(),
         texture: tex.to_path_buf(),
         message: e.to_string(),
@@ -546,7 +546,7 @@ fn load_texture(obj_path: &Path, tex: &Path) -> Result<Texture, MeshError> {
 }
 
 fn load_obj(path: &Path) -> Result<Mesh, MeshError> {
-    let text = read_text(path, sccn_app::limits::OBJ_FILE_BYTES)?;
+    let text = read_text(path, sccn_readers::limits::OBJ_FILE_BYTES)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let perr = |line: usize, message: String| MeshError::Parse {
         path: path.to_path_buf(),
@@ -806,7 +806,7 @@ mod tests {
     #[test]
     fn obj_mtl_and_texture_over_the_limits_are_refused_naming_the_limit() {
         // Sparse files: no disk is used for the claimed sizes.
-        let big = |name: &str, limit: sccn_app::limits::Limit| {
+        let big = |name: &str, limit: sccn_readers::limits::Limit| {
             let p = tmp(name);
             fs::File::create(&p)
                 .unwrap()
@@ -814,7 +814,7 @@ mod tests {
                 .unwrap();
             p
         };
-        let obj = big("huge.obj", sccn_app::limits::OBJ_FILE_BYTES);
+        let obj = big("huge.obj", sccn_readers::limits::OBJ_FILE_BYTES);
         let e = Mesh::load(&obj, [1.0; 3]).err().unwrap();
         assert!(matches!(e, MeshError::TooLarge { .. }), "{e:?}");
         let msg = e.to_string();
@@ -823,7 +823,7 @@ mod tests {
             "{msg}"
         );
         fs::remove_file(&obj).unwrap();
-        let mtl = big("huge.mtl", sccn_app::limits::MTL_FILE_BYTES);
+        let mtl = big("huge.mtl", sccn_readers::limits::MTL_FILE_BYTES);
         let p = tmp("hugemtl.obj");
         fs::write(&p, "mtllib huge.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
         let e = Mesh::load(&p, [1.0; 3]).err().unwrap();

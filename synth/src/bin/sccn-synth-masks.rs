@@ -57,7 +57,7 @@ enum MaskError {
     #[error(transparent)]
     Mesh(#[from] sccn_synth::mesh::MeshError),
     #[error(transparent)]
-    Image(#[from] sccn_app::imageio::ImageIoError),
+    Image(#[from] sccn_readers::imageio::ImageIoError),
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value, MaskError> {
@@ -226,8 +226,14 @@ fn write_masks(
                 .as_ref()
                 .map_or_else(|| vec![0u8; w * h], |s| s.mask.to_full());
             let name = format!("{im_id:06}_{i:06}.png");
-            sccn_app::imageio::save_png(&scene.join("mask").join(&name), &full, w, h, 1)?;
-            sccn_app::imageio::save_png(&scene.join("mask_visib").join(&name), &visib, w, h, 1)?;
+            sccn_readers::imageio::save_png(&scene.join("mask").join(&name), &full, w, h, 1)?;
+            sccn_readers::imageio::save_png(
+                &scene.join("mask_visib").join(&name),
+                &visib,
+                w,
+                h,
+                1,
+            )?;
             let coord_path = scene.join("coord").join(&name);
             let png = encode_coord_png(&coords[i]).map_err(|e| MaskError::Invalid {
                 path: coord_path.clone(),

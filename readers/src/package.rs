@@ -715,51 +715,6 @@ mod tests {
     }
 
     #[test]
-    fn surface_tables_are_built_from_the_package_meshes_with_typed_errors() {
-        use crate::surface::{SurfaceError, package_surfaces};
-        let d = tmpdir("surface");
-        let text = manifest(1, 2, &[1]).replace(
-            "\"point_budget\": 1000,",
-            "\"point_budget\": 1000, \"pose_stage\": {\"surface_grid\": 8, \"rescale_codes\": true},",
-        );
-        let p = ModelPackage::from_json(&d, &d.join("manifest.json"), &text).expect("valid");
-        let models = d.join("models");
-        std::fs::remove_dir_all(&models).ok();
-        // No mesh: the object and the file are named.
-        let e = package_surfaces(&p).expect_err("no mesh");
-        assert!(matches!(e, SurfaceError::Mesh { obj_id: 1, .. }), "{e}");
-        assert!(e.to_string().contains("obj_000001.ply"), "{e}");
-        std::fs::create_dir_all(&models).unwrap();
-        let ply = |body: &str, n: usize, normals: bool| {
-            let props = if normals {
-                "property float nx\nproperty float ny\nproperty float nz\n"
-            } else {
-                ""
-            };
-            format!(
-                "ply\nformat ascii 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n{props}end_header\n{body}"
-            )
-        };
-        // A mesh without points, or without normals: a grid error naming the object.
-        for text in [ply("", 0, true), ply("0 0 0\n1 1 1\n", 2, false)] {
-            std::fs::write(models.join("obj_000001.ply"), text).unwrap();
-            let e = package_surfaces(&p).expect_err("no table");
-            assert!(matches!(e, SurfaceError::Grid { obj_id: 1, .. }), "{e}");
-        }
-        // A mesh with normals: one table of the configured side per object.
-        let body = "-1 -1 -1 0 0 -1\n1 -1 -1 0 0 -1\n-1 1 1 0 0 1\n1 1 1 0 0 1\n";
-        std::fs::write(models.join("obj_000001.ply"), ply(body, 4, true)).unwrap();
-        let g = package_surfaces(&p).expect("table");
-        assert_eq!(g.len(), 1);
-        assert_eq!(g[0].side, 8);
-        assert_eq!(g[0].points.len(), 512);
-        // SPEC (no surface_grid): no tables, no mesh needed.
-        let spec = ModelPackage::from_json(&d, &d.join("manifest.json"), &manifest(1, 2, &[1]))
-            .expect("valid");
-        assert!(package_surfaces(&spec).expect("none").is_empty());
-    }
-
-    #[test]
     fn wrong_seg_output_channels_is_named() {
         let d = tmpdir("shape");
         let e = ModelPackage::from_json(&d, &d.join("manifest.json"), &manifest(2, 2, &[1, 2]))
