@@ -222,7 +222,7 @@ pub struct CropSources<'a> {
     pub rgb: Rgb8View<'a>,
     /// Contour map, same size as `rgb`; nonzero = contour.
     pub contour: GrayView<'a>,
-    /// Probability planes (e.g. from [`crate::mask::softmax_probabilities`]), at
+    /// Probability planes (e.g. from [`crate::seg::softmax_probabilities`]), at
     /// `ceil(image / prob_downscale)`.
     pub probabilities: PlanarF32View<'a>,
     /// Image px per probability px (1 or the segmentation net's downscale, >= 1).

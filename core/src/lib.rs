@@ -5,7 +5,7 @@
 //! for f64), so the same input gives the same bits on every machine.
 //!
 //! The modules follow the pipeline of `SPEC.md`, in order:
-//! [`image`] (borrowed views) → [`contour`] (SPEC 1) → [`mask`] (SPEC 3) → [`crop`] (SPEC 4) →
+//! [`image`] (borrowed views) → [`contour`] (SPEC 1) → [`seg`] (SPEC 2) → [`mask`] (SPEC 3) → [`crop`] (SPEC 4) →
 //! [`colorcode`] (SPEC 6) → [`sampling`] (SPEC 7) → [`pnp`] (SPEC 8) → [`metrics`] (SPEC 9);
 //! [`posestage`] runs SPEC 6-8 on one detection's crop; [`estimator`] runs a whole frame.
 #![cfg_attr(not(test), no_std)]
@@ -22,3 +22,4 @@ pub mod network;
 pub mod pnp;
 pub mod posestage;
 pub mod sampling;
+pub mod seg;

@@ -27,7 +27,7 @@
 
 use core::fmt;
 
-use crate::image::{ImageError, PlanarF32View, PlanarF32ViewMut};
+use crate::image::{ImageError, PlanarF32View};
 
 /// Size of a cell in image px (SPEC 3: 8 x 8 image pixels).
 pub const CELL_IMAGE_PX: usize = 8;
@@ -104,7 +104,7 @@ pub enum MaskError {
         /// Bytes needed.
         needed: usize,
     },
-    /// An image view error (output planes of [`softmax_probabilities`]).
+    /// An image view error (output planes of [`crate::seg::softmax_probabilities`]).
     Image(ImageError),
 }
 
@@ -642,42 +642,6 @@ fn threshold_cells(
     Ok(())
 }
 
-/// e^x for the x <= 0 of a softmax with its maximum subtracted, f32: Cody-Waite range reduction
-/// (x = n ln2 + r) and the Cephes degree-6 polynomial for e^r, separate multiplies and adds (no
-/// FMA), so the same bits on every target; within 2 ulp of `libm::expf` (tested). 0 below
-/// -87.3 (where e^x leaves the normal range), NaN stays NaN. About 4x faster than `libm::expf`
-/// and branch-free, so the softmax loop vectorises; the softmax was most of the mask stage.
-#[inline]
-pub(crate) fn exp_nonpositive(x: f32) -> f32 {
-    const LOG2E: f32 = core::f32::consts::LOG2_E;
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    const LOWEST: f32 = -87.33;
-    let xc = if x > LOWEST { x } else { LOWEST }; // NaN compares false: clamped here, restored below
-    let xc = if xc < 0.0 { xc } else { 0.0 };
-    // round(xc log2 e) for xc <= 0: truncation of t - 0.5 (as-casts truncate toward zero)
-    let n = (xc * LOG2E - 0.5) as i32;
-    let nf = n as f32;
-    let r = (xc - nf * LN2_HI) - nf * LN2_LO;
-    let mut p = 1.987_569_2e-4_f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 0.5;
-    let y = p * (r * r) + r + 1.0;
-    // n in [-126, 0]: 2^n is a normal f32
-    let scale = f32::from_bits(((n + 127) as u32) << 23);
-    let e = y * scale;
-    if x.is_nan() {
-        x
-    } else if x > LOWEST {
-        e
-    } else {
-        0.0
-    }
-}
-
 /// Sets `dst` on every cell whose 3x3 neighbourhood (zero-padded) has `src`, and that has all
 /// bits of `and` (0: no condition).
 fn dilate_and(flags: &mut [u8], cols: usize, rows: usize, src: u8, and: u8, dst: u8) {
@@ -759,62 +723,13 @@ fn flood_fill(
     comp
 }
 
-/// Softmax probabilities of K + 1 >= 1 logit planes into `out` (same size and channels), per
-/// pixel with the maximum subtracted first (stable; `exp_nonpositive`, channel order fixed), for the
-/// crop stage, which samples probabilities. NaN logits give NaN probabilities at that pixel.
-pub fn softmax_probabilities(
-    logits: &PlanarF32View<'_>,
-    out: &mut PlanarF32ViewMut<'_>,
-) -> Result<(), MaskError> {
-    crate::image::ensure_same_size(logits.size(), out.size())?;
-    if logits.channels() != out.channels() {
-        return Err(MaskError::ClassOutOfRange {
-            class: out.channels(),
-            channels: logits.channels(),
-        });
-    }
-    let k = logits.channels();
-    let w = logits.width();
-    // Row by row in chunks of 64 px (stack buffers for the per-pixel max and sum), so that
-    // every plane row is read as a slice.
-    const CHUNK: usize = 64;
-    for y in 0..logits.height() {
-        let mut x0 = 0;
-        while x0 < w {
-            let x1 = (x0 + CHUNK).min(w);
-            let mut m = [f32::NEG_INFINITY; CHUNK];
-            let mut sum = [0f32; CHUNK];
-            for c in 0..k {
-                for (mi, &l) in m.iter_mut().zip(&logits.plane_row(c, y)[x0..x1]) {
-                    *mi = mi.max(l);
-                }
-            }
-            // One exp per channel: store it, then divide by the sum.
-            for c in 0..k {
-                let lr = &logits.plane_row(c, y)[x0..x1];
-                let or = &mut out.plane_row_mut(c, y)[x0..x1];
-                for (i, (o, &l)) in or.iter_mut().zip(lr).enumerate() {
-                    let e = exp_nonpositive(l - m[i]);
-                    *o = e;
-                    sum[i] += e;
-                }
-            }
-            for c in 0..k {
-                for (o, &s) in out.plane_row_mut(c, y)[x0..x1].iter_mut().zip(&sum) {
-                    *o /= s;
-                }
-            }
-            x0 = x1;
-        }
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 // Tests may panic on setup failures: that is how a test fails.
 #[allow(clippy::expect_used, clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use crate::image::PlanarF32ViewMut;
+    use crate::seg::softmax_probabilities;
     use std::vec;
     use std::vec::Vec;
 
@@ -1098,23 +1013,5 @@ mod tests {
         )
         .expect("runs");
         assert_eq!(r.object, ObjectMask::Absent);
-    }
-
-    #[test]
-    fn exp_nonpositive_is_within_two_ulp_of_libm() {
-        let mut worst = 0u32;
-        let mut x = 0.0f32;
-        while x > -87.3 {
-            let (a, b) = (exp_nonpositive(x), libm::expf(x));
-            let ulp = (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs() as u32;
-            worst = worst.max(ulp);
-            x -= 0.000_37;
-        }
-        assert!(worst <= 2, "worst {worst} ulp");
-        assert_eq!(exp_nonpositive(0.0), 1.0);
-        assert_eq!(exp_nonpositive(-0.0), 1.0);
-        assert_eq!(exp_nonpositive(-100.0), 0.0);
-        assert_eq!(exp_nonpositive(f32::NEG_INFINITY), 0.0);
-        assert!(exp_nonpositive(f32::NAN).is_nan());
     }
 }

@@ -11,12 +11,11 @@ use super::{
 use crate::contour::contour_map;
 use crate::crop::{CropParams, CropSources, CropTransform, crop_for_colorcode};
 use crate::image::{GrayViewMut, PlanarF32View, PlanarF32ViewMut, Rgb8View};
-use crate::mask::{
-    CellGeometry, ClassScores, ObjectBox, ObjectInstance, object_mask, softmax_probabilities,
-};
+use crate::mask::{CellGeometry, ClassScores, ObjectBox, ObjectInstance, object_mask};
 use crate::network::Network;
 use crate::pnp::{CameraIntrinsics, PnpError, PoseEstimate};
 use crate::posestage::{sample_codes, solve_pose};
+use crate::seg::{SegInputError, segmentation_input, softmax_probabilities};
 
 /// One detected instance of an object, with its pose or why it has none.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -222,7 +221,10 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
         timer.mark(&mut t, Stage::Contours);
 
         // 2. Segmentation input: RGB averaged, contour max-pooled over d x d blocks.
-        segmentation_input(rgb, &contour.as_view(), d, ws.seg_input)?;
+        segmentation_input(rgb, &contour.as_view(), d, ws.seg_input).map_err(|e| match e {
+            SegInputError::Downscale(d) => EstimatorError::Config(ConfigError::Downscale(d)),
+            SegInputError::Image(e) => EstimatorError::Image(e),
+        })?;
         timer.mark(&mut t, Stage::SegInput);
 
         // 3. Segmentation net (SPEC 2).
@@ -495,47 +497,6 @@ fn kept_instances(instances: &[ObjectInstance], max: usize) -> u64 {
         }
     }
     keep
-}
-
-/// The segmentation net's input (SPEC 2): planes R, G, B as `x / 127.5 - 1` averaged over
-/// `d x d` blocks, then the contour map max-pooled over the same blocks; `out` holds
-/// `4 x (h / d) x (w / d)` floats.
-pub fn segmentation_input<SE, CE>(
-    rgb: &Rgb8View<'_>,
-    contour: &crate::image::GrayView<'_>,
-    d: usize,
-    out: &mut [f32],
-) -> Result<(), EstimatorError<SE, CE>> {
-    let (w, h) = rgb.size();
-    crate::image::ensure_same_size((w, h), contour.size()).map_err(EstimatorError::Image)?;
-    if d == 0 || w % d != 0 || h % d != 0 {
-        return Err(EstimatorError::Config(ConfigError::Downscale(d)));
-    }
-    let (sw, sh) = (w / d, h / d);
-    let mut view = PlanarF32ViewMut::packed(out, 4, sw, sh).map_err(EstimatorError::Image)?;
-    // Sum of d x d bytes is exact in u32; one division per value keeps it deterministic.
-    let norm = 1.0 / (127.5 * (d * d) as f32);
-    for y in 0..sh {
-        for x in 0..sw {
-            let mut sum = [0u32; 3];
-            let mut edge = 0u8;
-            for yy in y * d..(y + 1) * d {
-                let row = rgb.row(yy);
-                let crow = contour.row(yy);
-                for xx in x * d..(x + 1) * d {
-                    sum[0] += u32::from(row[3 * xx]);
-                    sum[1] += u32::from(row[3 * xx + 1]);
-                    sum[2] += u32::from(row[3 * xx + 2]);
-                    edge = edge.max(crow[xx]);
-                }
-            }
-            for (c, s) in sum.iter().enumerate() {
-                view.plane_row_mut(c, y)[x] = *s as f32 * norm - 1.0;
-            }
-            view.plane_row_mut(3, y)[x] = f32::from(u8::from(edge != 0));
-        }
-    }
-    Ok(())
 }
 
 /// Probability planes of the classes 1..=K, in order (the multi-object colour-code input).

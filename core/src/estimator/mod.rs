@@ -31,7 +31,6 @@ pub use config::{ConfigError, EstimatorConfig, ObjectConfig};
 pub use error::{EstimatorError, NetKind};
 pub use frame::{
     Detection, Estimator, FoundInstance, FrameInstances, FrameResult, estimate_instance,
-    segmentation_input,
 };
 pub use observer::{CropObservation, NoObserver, StageObserver};
 pub use timing::{Clock, NullClock, Stage, StageTimings};

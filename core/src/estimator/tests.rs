@@ -596,29 +596,6 @@ fn net_errors_keep_their_kind() {
 }
 
 #[test]
-fn segmentation_input_averages_and_max_pools() {
-    // 4 x 2 image, d = 2: two blocks.
-    let rgb: [u8; 24] = [
-        0, 10, 255, 2, 10, 255, 100, 0, 0, 200, 0, 0, //
-        4, 10, 255, 6, 10, 255, 50, 0, 0, 150, 0, 0,
-    ];
-    let contour = [0u8, 0, 0, 1, 0, 0, 0, 0];
-    let rgb = Rgb8View::packed(&rgb, 4, 2).unwrap();
-    let contour = crate::image::GrayView::packed(&contour, 4, 2).unwrap();
-    let mut out = [0f32; 8];
-    segmentation_input::<(), ()>(&rgb, &contour, 2, &mut out).expect("valid");
-    // Block 0: R mean 3, G 10, B 255; block 1: R mean 125, G 0, B 0, contour 1.
-    let f = |m: f32| m / 127.5 - 1.0;
-    assert!((out[0] - f(3.0)).abs() < 1e-6);
-    assert!((out[1] - f(125.0)).abs() < 1e-6);
-    assert!((out[2] - f(10.0)).abs() < 1e-6);
-    assert!((out[4] - 1.0).abs() < 1e-6 && (out[5] + 1.0).abs() < 1e-6);
-    assert_eq!(&out[6..], &[0.0, 1.0]);
-    let mut short = [0f32; 7];
-    assert!(segmentation_input::<(), ()>(&rgb, &contour, 2, &mut short).is_err());
-}
-
-#[test]
 fn instance_limit_drops_the_smaller_region() {
     let img = image();
     let rgb = Rgb8View::packed(&img, W, H).unwrap();
