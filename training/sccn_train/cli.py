@@ -89,6 +89,10 @@ def parse_args(argv=None):
                    help="who builds the training samples: data.py (default) or the Rust sampler (training/sampler, "
                         "built into the venv by setup_venv.sh; worker threads SCCN_SAMPLER_THREADS, default 1, "
                         "frames in memory SCCN_SAMPLER_FRAMES, default 1000; sccn_train/rust_sampler.py)")
+    p.add_argument("--background-saturation", default="1,1", metavar="LO,HI",
+                   help="Rust sampler only: scale the saturation of the pixels outside every object by a factor "
+                        "drawn in [LO, HI] per augmented sample (default 1,1: unchanged). Rendered backgrounds are "
+                        "2-3x as saturated as real LM-O desks, whose objects match the renders (training/README)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --runs")
     p.add_argument("--init-from", default=None, help="package dir whose fp32 seg.onnx / cc.onnx start the nets "
                    "(when there is no checkpoint to resume): go on from a shipped package, or fine-tune it")
@@ -187,6 +191,19 @@ def check_seg_geometry(a, ds, hs: int, ws: int):
                              f"(change --downscale, --seg-size or --seg-depth)")
 
 
+def background_saturation(a) -> tuple:
+    """--background-saturation as (lo, hi); 0 <= lo <= hi, and only with the Rust sampler."""
+    try:
+        lo, hi = (float(v) for v in a.background_saturation.split(","))
+    except ValueError:
+        raise ValueError(f"--background-saturation {a.background_saturation!r}: expected LO,HI (e.g. 0.2,1)") from None
+    if not (0.0 <= lo <= hi):
+        raise ValueError(f"--background-saturation {a.background_saturation!r}: expected 0 <= LO <= HI")
+    if (lo, hi) != (1.0, 1.0) and a.sampler != "rust":
+        raise ValueError("--background-saturation needs --sampler rust")
+    return lo, hi
+
+
 def train_one(a, net: str):
     from .bop import BopDataset
     from .data import CCSamples, SegSamples
@@ -199,11 +216,13 @@ def train_one(a, net: str):
     seg_cfg, cc_cfg = model_cfgs(a, len(objs))
     hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
     optim = optim_settings(a, a.batch)
-    extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames)}
+    extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames),
+             "background_saturation": list(background_saturation(a))}
     if net == "seg":
         check_seg_geometry(a, ds, hs, ws)
         samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True) if a.sampler == "python" else \
-            RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws))
+            RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws),
+                        background_saturation=background_saturation(a))
         window = lr_window(a, len(samples))
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window,
                      optim=optim.to_json(), freeze_stages=a.freeze_stages)
@@ -213,7 +232,8 @@ def train_one(a, net: str):
                          freeze_stages=a.freeze_stages if seg_cfg.get("arch") == "lite0" else 0,
                          pretrained=not a.no_pretrained)
     samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale) \
-        if a.sampler == "python" else RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale, mode=a.cc_mode)
+        if a.sampler == "python" else RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale, mode=a.cc_mode,
+                                  background_saturation=background_saturation(a))
     window = lr_window(a, len(samples))
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  prob_downscale=a.downscale, lr_window=window,

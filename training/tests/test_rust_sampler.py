@@ -111,3 +111,38 @@ def test_training_with_the_rust_sampler(tiny_bop, tmp_path):
         ck = load_checkpoint(runs, net)
         assert ck["epoch"] == 2 and all(r["samples"] == 16 for r in ck["history"])
         assert all(np.isfinite(r["loss"]) for r in ck["history"])
+
+
+def test_background_saturation_greys_the_background_only(tiny_bop):
+    """(1, 1) draws nothing (the default's batches keep their bits); (0, 0) makes the background grey
+    before the photometric group, whose per-channel gains then tint it only slightly."""
+    def sat(x):
+        return x[:, :3].max(axis=1) - x[:, :3].min(axis=1)
+
+    default = sccn_sampler.Sampler(tiny_bop, [1, 2], "seg", seg_size=(16, 24), downscale=2, seed=4, batch=4)
+    ones = sccn_sampler.Sampler(tiny_bop, [1, 2], "seg", seg_size=(16, 24), downscale=2, seed=4, batch=4,
+                                background_saturation=(1.0, 1.0))
+    grey = sccn_sampler.Sampler(tiny_bop, [1, 2], "seg", seg_size=(16, 24), downscale=2, seed=4, batch=4,
+                                background_saturation=(0.0, 0.0))
+    for (x, y), (x1, y1), (xg, yg) in zip(default.epoch(1, 2), ones.epoch(1, 2), grey.epoch(1, 2)):
+        assert np.array_equal(x, x1) and np.array_equal(y, y1)
+        bg, bgg = y == 0, yg == 0
+        assert sat(xg)[bgg].mean() < 0.5 * sat(x)[bg].mean()
+    with pytest.raises(ValueError, match="background_saturation"):
+        sccn_sampler.Sampler(tiny_bop, [1, 2], "cc", crop=32, downscale=2, background_saturation=(0.8, 0.2))
+
+
+def test_background_saturation_flag(tiny_bop, tmp_path):
+    from sccn_train.cli import main
+    from sccn_train.train import load_checkpoint
+
+    runs = str(tmp_path / "runs")
+    args = ["--bop", tiny_bop, "--objects", "1,2", "--out", str(tmp_path / "pkg"), "--runs", runs, "--epochs", "1",
+            "--batch", "4", "--crop", "32", "--downscale", "2", "--cc-depth", "3", "--cc-base", "8",
+            "--cc-epoch-samples", "8", "--only", "cc"]
+    with pytest.raises(ValueError, match="needs --sampler rust"):
+        main(args + ["--background-saturation", "0.2,1"])
+    with pytest.raises(ValueError, match="LO,HI"):
+        main(args + ["--sampler", "rust", "--background-saturation", "grey"])
+    assert main(args + ["--sampler", "rust", "--background-saturation", "0.2,1"]) == 0
+    assert load_checkpoint(runs, "cc")["extra"]["background_saturation"] == [0.2, 1.0]

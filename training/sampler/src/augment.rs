@@ -415,6 +415,23 @@ pub fn photometric(rgb: &mut [u8], size: (usize, usize), rng: &mut Rng, scratch:
     }
 }
 
+/// Scales the saturation of every pixel that `is_object` rejects by `s` about its grey
+/// (`0.299 r + 0.587 g + 0.114 b`; rounded, saturated): 0 gives grey, 1 leaves the pixel.
+/// Rendered backgrounds (photos, wallpapers) are 2-3x as saturated as the desks of real LM-O
+/// frames, where the objects' own colours match; this narrows that gap for the background only.
+pub fn desaturate_background(rgb: &mut [u8], is_object: impl Fn(usize) -> bool, s: f32) {
+    for (p, px) in rgb.chunks_exact_mut(3).enumerate() {
+        if is_object(p) {
+            continue;
+        }
+        let [r, g, b] = [f32::from(px[0]), f32::from(px[1]), f32::from(px[2])];
+        let grey = 0.299 * r + 0.587 * g + 0.114 * b;
+        for (v, c) in px.iter_mut().zip([r, g, b]) {
+            *v = (grey + s * (c - grey) + 0.5).clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
 /// A random occluder mask over `w x h` (0/1): an ellipse or a star-shaped polygon covering up to
 /// about `max_frac` of the area, centred at a random point of the image moved by `shift` px
 /// (data.py centres the colour-code occluder on an object pixel this way). Returns the centre.
@@ -709,6 +726,22 @@ mod tests {
             mean.abs() < 1e-6 && (var - 1.0).abs() < 1e-5,
             "{mean} {var}"
         );
+    }
+
+    #[test]
+    fn desaturated_background_is_grey_and_objects_keep_their_colour() {
+        let mut rgb = vec![200u8, 40, 10, 10, 200, 40, 90, 90, 90];
+        desaturate_background(&mut rgb, |p| p == 1, 0.0);
+        let grey = (0.299f32 * 200.0 + 0.587 * 40.0 + 0.114 * 10.0 + 0.5) as u8;
+        assert_eq!(&rgb[0..3], &[grey, grey, grey]);
+        assert_eq!(&rgb[3..6], &[10, 200, 40]);
+        assert_eq!(&rgb[6..9], &[90, 90, 90]);
+        let mut half = vec![200u8, 40, 10];
+        desaturate_background(&mut half, |_| false, 0.5);
+        assert!(half[0] < 200 && half[0] > grey && half[2] > 10 && half[2] < grey);
+        let mut same = vec![200u8, 40, 10];
+        desaturate_background(&mut same, |_| false, 1.0);
+        assert_eq!(same, [200, 40, 10]);
     }
 
     #[test]

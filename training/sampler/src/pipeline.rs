@@ -689,6 +689,7 @@ mod tests {
             prob_downscale: 2,
             augment: true,
             occluder_p: 0.5,
+            background_saturation: (1.0, 1.0),
         })
     }
 
@@ -700,6 +701,7 @@ mod tests {
             width: 32,
             downscale: 2,
             augment: true,
+            background_saturation: (1.0, 1.0),
         })
     }
 

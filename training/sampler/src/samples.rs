@@ -55,6 +55,10 @@ pub struct CcSettings {
     pub augment: bool,
     /// Chance of an occluder when augmenting.
     pub occluder_p: f64,
+    /// Saturation factor range of the background (pixels outside every object), drawn per
+    /// sample when augmenting ([`augment::desaturate_background`]); `(1, 1)` leaves it (and draws
+    /// nothing, so the samples keep their bits).
+    pub background_saturation: (f64, f64),
 }
 
 impl CcSettings {
@@ -84,6 +88,10 @@ pub struct SegSettings {
     pub downscale: usize,
     /// Augment (training) or not (the centred window).
     pub augment: bool,
+    /// Saturation factor range of the background (pixels outside every object), drawn per
+    /// sample when augmenting ([`augment::desaturate_background`]); `(1, 1)` leaves it (and draws
+    /// nothing, so the samples keep their bits).
+    pub background_saturation: (f64, f64),
 }
 
 /// Output slices of one colour-code sample (planar, row-major).
@@ -125,6 +133,11 @@ pub struct CcMeta {
     pub window_size: (usize, usize),
     /// Crop box in window px (x0, y0, x1, y1).
     pub crop_box: (u32, u32, u32, u32),
+}
+
+/// The background's saturation factor of one augmented sample, if its range asks for one.
+fn background_factor(range: (f64, f64), rng: &mut Rng) -> Option<f32> {
+    (range != (1.0, 1.0)).then(|| rng.range(range.0, range.1) as f32)
 }
 
 fn bad(what: impl Into<String>) -> SamplerError {
@@ -368,6 +381,11 @@ pub fn build_cc(
         }
     }
     if set.augment {
+        if let Some(f) = background_factor(set.background_saturation, rng) {
+            let (mask, others) = (&ws.mask, &ws.others);
+            let is_object = |p: usize| mask[p] != 0 || others.iter().any(|o| o[p] != 0);
+            augment::desaturate_background(&mut ws.rgb, is_object, f);
+        }
         augment::photometric(&mut ws.rgb, (w, h), rng, &mut ws.aug.sharp);
     }
     // contour map of the window (the core's)
@@ -590,6 +608,10 @@ pub fn build_seg(
         }
     }
     if set.augment {
+        if let Some(f) = background_factor(set.background_saturation, rng) {
+            let labels = &ws.labels2;
+            augment::desaturate_background(&mut ws.rgb, |p| labels[p] != 0, f);
+        }
         augment::photometric(&mut ws.rgb, (ww, hh), rng, &mut ws.aug.sharp);
     }
     ws.contour.clear();
@@ -662,6 +684,7 @@ mod tests {
             prob_downscale: 2,
             augment,
             occluder_p: 0.5,
+            background_saturation: (1.0, 1.0),
         }
     }
 
@@ -871,6 +894,7 @@ mod tests {
             width: 56,
             downscale: 2,
             augment: false,
+            background_saturation: (1.0, 1.0),
         };
         let frame = index.decode(0, &[1, 2], false).unwrap();
         let (h, w) = (40, 56);

@@ -111,7 +111,8 @@ impl PySampler {
     #[pyo3(signature = (bop, objects, net, split = "train_synth", crop = 64, downscale = 4,
                         seg_size = (96, 128), cc_mode = None, augment = true, occluder_p = 0.5,
                         min_visib_fract = 0.1, seed = 0, batch = 16, threads = 1, prefetch = 4,
-                        frames_in_memory = 0, uses_per_item = 4.0, max_frames = None))]
+                        frames_in_memory = 0, uses_per_item = 4.0, max_frames = None,
+                        background_saturation = (1.0, 1.0)))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         bop: PathBuf,
@@ -132,9 +133,16 @@ impl PySampler {
         frames_in_memory: usize,
         uses_per_item: f64,
         max_frames: Option<usize>,
+        background_saturation: (f64, f64),
     ) -> PyResult<Self> {
         if objects.is_empty() {
             return Err(PyValueError::new_err("objects: at least one object id"));
+        }
+        let (lo, hi) = background_saturation;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+            return Err(PyValueError::new_err(format!(
+                "background_saturation: a range 0 <= lo <= hi, got ({lo}, {hi})"
+            )));
         }
         let index = SplitIndex::open(&bop, split, max_frames).map_err(py_err)?;
         let mode = match cc_mode {
@@ -152,6 +160,7 @@ impl PySampler {
                 width: seg_size.1,
                 downscale,
                 augment,
+                background_saturation,
             }),
             "cc" => SampleKind::ColorCode(CcSettings {
                 obj_ids: objects.clone(),
@@ -170,6 +179,7 @@ impl PySampler {
                 prob_downscale: downscale,
                 augment,
                 occluder_p,
+                background_saturation,
             }),
             other => {
                 return Err(PyValueError::new_err(format!(

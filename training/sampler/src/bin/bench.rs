@@ -97,6 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             width: w,
             downscale: a.downscale,
             augment: !a.no_augment,
+            background_saturation: (1.0, 1.0),
         })
     } else {
         SampleKind::ColorCode(CcSettings {
@@ -116,6 +117,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             prob_downscale: a.downscale,
             augment: !a.no_augment,
             occluder_p: 0.5,
+            background_saturation: (1.0, 1.0),
         })
     };
     println!(
