@@ -16,12 +16,15 @@
 //! the fitted axis while the package trains an anisotropic code).
 //!
 //! Sign conventions: the paper's symmetry loss cannot tell a crop's signs from their negation, so
-//! the pose stage decodes with each of the `2^|A|` sign-flip variants ([`SignFlips`],
+//! [`best_pose`] decodes with each of the `2^|A|` sign-flip variants ([`SignFlips`],
 //! [`ColorCodeSpec::sign_variants`]) and keeps the best pose.
 
 use core::fmt;
 
+mod decode;
 pub mod symmetry;
+
+pub use decode::{best_pose, best_pose_with};
 
 /// A pixel is on the object when `max_i |s_i|` exceeds this (SPEC 5).
 pub const ON_OBJECT_THRESHOLD: f32 = 0.7;
