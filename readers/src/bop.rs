@@ -9,72 +9,19 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
 
+use crate::FileError;
 use crate::camera::Camera;
 
-/// Why a BOP file could not be read or written.
-#[derive(Debug, thiserror::Error)]
-pub enum BopError {
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        /// File.
-        path: PathBuf,
-        /// OS error.
-        source: std::io::Error,
-    },
-    /// A file is not valid BOP JSON.
-    #[error("{path}: not valid BOP JSON: {source}")]
-    Json {
-        /// File.
-        path: PathBuf,
-        /// Parser error.
-        source: serde_json::Error,
-    },
-    /// A value is unusable.
-    #[error("{path}: {what}")]
-    Invalid {
-        /// File.
-        path: PathBuf,
-        /// What is wrong.
-        what: String,
-    },
-    /// The dataset has no frame to run.
-    #[error("{path}: {what}")]
-    Empty {
-        /// Dataset or file.
-        path: PathBuf,
-        /// What is empty.
-        what: String,
-    },
-    /// A file is larger than [`crate::limits::JSON_BYTES`].
-    #[error("{path}: {source}")]
-    TooLarge {
-        /// File.
-        path: PathBuf,
-        /// The limit.
-        source: crate::limits::LimitError,
-    },
+/// Why a BOP file could not be read or a results file written: the readers' one error type,
+/// under this module's old name.
+pub type BopError = FileError;
+
+fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, FileError> {
+    parse_json(path, &crate::error::read_json_text(path)?)
 }
 
-fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, BopError> {
-    let text = crate::limits::read_text(path, crate::limits::JSON_BYTES).map_err(|e| match e {
-        crate::limits::ReadError::Io(source) => BopError::Io {
-            path: path.to_path_buf(),
-            source,
-        },
-        crate::limits::ReadError::TooLarge(source) => BopError::TooLarge {
-            path: path.to_path_buf(),
-            source,
-        },
-    })?;
-    parse_json(path, &text)
-}
-
-fn parse_json<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, BopError> {
-    serde_json::from_str(text).map_err(|source| BopError::Json {
-        path: path.to_path_buf(),
-        source,
-    })
+fn parse_json<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, FileError> {
+    crate::error::parse_json(path, text, "valid BOP JSON")
 }
 
 /// One ground-truth pose of `scene_gt.json` (model -> camera, mm).
@@ -167,12 +114,12 @@ impl ModelInfo {
     }
 }
 
-fn parse_keys<V>(path: &Path, raw: BTreeMap<String, V>) -> Result<BTreeMap<u32, V>, BopError> {
+fn parse_keys<V>(path: &Path, raw: BTreeMap<String, V>) -> Result<BTreeMap<u32, V>, FileError> {
     raw.into_iter()
         .map(|(k, v)| {
             k.parse::<u32>()
                 .map(|id| (id, v))
-                .map_err(|_| BopError::Invalid {
+                .map_err(|_| FileError::Invalid {
                     path: path.to_path_buf(),
                     what: format!("key {k:?} is not an integer id"),
                 })
@@ -181,37 +128,40 @@ fn parse_keys<V>(path: &Path, raw: BTreeMap<String, V>) -> Result<BTreeMap<u32, 
 }
 
 /// Reads `scene_gt.json`: image id -> poses.
-pub fn read_scene_gt(path: &Path) -> Result<BTreeMap<u32, Vec<GtPose>>, BopError> {
+pub fn read_scene_gt(path: &Path) -> Result<BTreeMap<u32, Vec<GtPose>>, FileError> {
     parse_keys(path, read_json(path)?)
 }
 
 /// Reads `scene_camera.json`: image id -> camera.
-pub fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, SceneCamera>, BopError> {
+pub fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, SceneCamera>, FileError> {
     parse_keys(path, read_json(path)?)
 }
 
 /// Reads `scene_gt_info.json`: image id -> info per ground-truth entry.
-pub fn read_scene_gt_info(path: &Path) -> Result<BTreeMap<u32, Vec<GtInfo>>, BopError> {
+pub fn read_scene_gt_info(path: &Path) -> Result<BTreeMap<u32, Vec<GtInfo>>, FileError> {
     parse_keys(path, read_json(path)?)
 }
 
 /// Reads a BOP'19 targets file.
-pub fn read_targets(path: &Path) -> Result<Vec<Target>, BopError> {
+pub fn read_targets(path: &Path) -> Result<Vec<Target>, FileError> {
     read_json(path)
 }
 
 /// Reads `models_info.json`: object id -> info.
-pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, ModelInfo>, BopError> {
+pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, ModelInfo>, FileError> {
     parse_keys(path, read_json(path)?)
 }
 
 /// Parses the text of a `scene_gt.json` (`path` names it in errors).
-pub fn parse_scene_gt(path: &Path, text: &str) -> Result<BTreeMap<u32, Vec<GtPose>>, BopError> {
+pub fn parse_scene_gt(path: &Path, text: &str) -> Result<BTreeMap<u32, Vec<GtPose>>, FileError> {
     parse_keys(path, parse_json(path, text)?)
 }
 
 /// Parses the text of a `scene_camera.json`.
-pub fn parse_scene_camera(path: &Path, text: &str) -> Result<BTreeMap<u32, SceneCamera>, BopError> {
+pub fn parse_scene_camera(
+    path: &Path,
+    text: &str,
+) -> Result<BTreeMap<u32, SceneCamera>, FileError> {
     parse_keys(path, parse_json(path, text)?)
 }
 
@@ -219,17 +169,17 @@ pub fn parse_scene_camera(path: &Path, text: &str) -> Result<BTreeMap<u32, Scene
 pub fn parse_scene_gt_info(
     path: &Path,
     text: &str,
-) -> Result<BTreeMap<u32, Vec<GtInfo>>, BopError> {
+) -> Result<BTreeMap<u32, Vec<GtInfo>>, FileError> {
     parse_keys(path, parse_json(path, text)?)
 }
 
 /// Parses the text of a BOP'19 targets file.
-pub fn parse_targets(path: &Path, text: &str) -> Result<Vec<Target>, BopError> {
+pub fn parse_targets(path: &Path, text: &str) -> Result<Vec<Target>, FileError> {
     parse_json(path, text)
 }
 
 /// Parses the text of a `models_info.json`.
-pub fn parse_models_info(path: &Path, text: &str) -> Result<BTreeMap<u32, ModelInfo>, BopError> {
+pub fn parse_models_info(path: &Path, text: &str) -> Result<BTreeMap<u32, ModelInfo>, FileError> {
     parse_keys(path, parse_json(path, text)?)
 }
 
@@ -267,13 +217,10 @@ impl BopDataset {
     }
 
     /// Reads `scene_gt.json` and `scene_camera.json` of one scene.
-    pub fn scene(&self, split: &str, scene_id: u32) -> Result<BopScene, BopError> {
+    pub fn scene(&self, split: &str, scene_id: u32) -> Result<BopScene, FileError> {
         let dir = self.scene_dir(split, scene_id);
         if !dir.is_dir() {
-            return Err(BopError::Empty {
-                path: dir,
-                what: "scene directory does not exist".into(),
-            });
+            return Err(FileError::invalid(&dir, "scene directory does not exist"));
         }
         let gt = read_scene_gt(&dir.join("scene_gt.json"))?;
         let cameras = read_scene_camera(&dir.join("scene_camera.json"))?;
@@ -286,7 +233,7 @@ impl BopDataset {
     }
 
     /// Reads `models/models_info.json`.
-    pub fn models_info(&self) -> Result<BTreeMap<u32, ModelInfo>, BopError> {
+    pub fn models_info(&self) -> Result<BTreeMap<u32, ModelInfo>, FileError> {
         read_models_info(&self.root.join("models").join("models_info.json"))
     }
 
@@ -314,13 +261,13 @@ impl BopScene {
     }
 
     /// Camera of image `im_id`.
-    pub fn camera(&self, im_id: u32) -> Result<Camera, BopError> {
+    pub fn camera(&self, im_id: u32) -> Result<Camera, FileError> {
         let path = self.dir.join("scene_camera.json");
-        let c = self.cameras.get(&im_id).ok_or_else(|| BopError::Invalid {
+        let c = self.cameras.get(&im_id).ok_or_else(|| FileError::Invalid {
             path: path.clone(),
             what: format!("no entry for image {im_id}"),
         })?;
-        Camera::from_k(&c.cam_k).map_err(|what| BopError::Invalid { path, what })
+        Camera::from_k(&c.cam_k).map_err(|what| FileError::Invalid { path, what })
     }
 }
 
@@ -369,8 +316,8 @@ pub fn format_result_row(r: &ResultRow) -> String {
 }
 
 /// Writes a results CSV (header, then one line per row).
-pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<(), BopError> {
-    let io = |source| BopError::Io {
+pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<(), FileError> {
+    let io = |source| FileError::Write {
         path: path.to_path_buf(),
         source,
     };
@@ -468,8 +415,15 @@ pub struct ResumedRun {
     pub rows: Vec<ResultRow>,
 }
 
-fn io_err(path: &Path) -> impl Fn(std::io::Error) -> BopError + '_ {
-    move |source| BopError::Io {
+fn read_err(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
+    move |source| FileError::Read {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn write_err(path: &Path) -> impl Fn(std::io::Error) -> FileError + '_ {
+    move |source| FileError::Write {
         path: path.to_path_buf(),
         source,
     }
@@ -496,15 +450,15 @@ impl ResultsFile {
     /// Starts a new results file at `csv` (replacing one there) for the run described by `run`
     /// (one line: what a resume must match). The journal is made first, then the CSV with its
     /// header: an unwritable path or a full disk is an error here, before any frame.
-    pub fn create(csv: &Path, run: &str) -> Result<Self, BopError> {
+    pub fn create(csv: &Path, run: &str) -> Result<Self, FileError> {
         let journal_path = Self::journal_path(csv);
-        let mut journal = std::fs::File::create(&journal_path).map_err(io_err(&journal_path))?;
+        let mut journal = std::fs::File::create(&journal_path).map_err(write_err(&journal_path))?;
         journal
             .write_all(format!("{JOURNAL_MAGIC} {}\n", one_line(run)).as_bytes())
-            .map_err(io_err(&journal_path))?;
-        let mut file = std::fs::File::create(csv).map_err(io_err(csv))?;
+            .map_err(write_err(&journal_path))?;
+        let mut file = std::fs::File::create(csv).map_err(write_err(csv))?;
         file.write_all(format!("{RESULTS_HEADER}\n").as_bytes())
-            .map_err(io_err(csv))?;
+            .map_err(write_err(csv))?;
         Ok(Self {
             csv_path: csv.to_path_buf(),
             journal_path,
@@ -519,9 +473,9 @@ impl ResultsFile {
     /// opens both files to append. With neither file there, a new results file is started; a
     /// CSV without a journal (a finished run), a journal of another run, or files that do not
     /// agree are errors.
-    pub fn resume(csv: &Path, run: &str) -> Result<(Self, ResumedRun), BopError> {
+    pub fn resume(csv: &Path, run: &str) -> Result<(Self, ResumedRun), FileError> {
         let journal_path = Self::journal_path(csv);
-        let invalid = |path: &Path, what: String| BopError::Invalid {
+        let invalid = |path: &Path, what: String| FileError::Invalid {
             path: path.to_path_buf(),
             what,
         };
@@ -540,7 +494,7 @@ impl ResultsFile {
                 }
                 return Ok((Self::create(csv, run)?, ResumedRun::default()));
             }
-            Err(e) => return Err(io_err(&journal_path)(e)),
+            Err(e) => return Err(read_err(&journal_path)(e)),
         };
         let (lines, journal_len) = complete_lines(&journal_bytes);
         let Some((header, entries)) = lines.split_first() else {
@@ -578,7 +532,7 @@ impl ResultsFile {
             return Ok((Self::create(csv, run)?, ResumedRun::default()));
         }
         // The CSV: the header, then the rows of the journal's frames in its order.
-        let csv_bytes = std::fs::read(csv).map_err(io_err(csv))?;
+        let csv_bytes = std::fs::read(csv).map_err(read_err(csv))?;
         let header_line = format!("{RESULTS_HEADER}\n");
         let Some(body) = csv_bytes.strip_prefix(header_line.as_bytes()) else {
             return Err(invalid(
@@ -621,12 +575,12 @@ impl ResultsFile {
                 rows.push(row);
             }
         }
-        let open = |path: &Path, len: usize| -> Result<std::fs::File, BopError> {
+        let open = |path: &Path, len: usize| -> Result<std::fs::File, FileError> {
             let f = std::fs::OpenOptions::new()
                 .append(true)
                 .open(path)
-                .map_err(io_err(path))?;
-            f.set_len(len as u64).map_err(io_err(path))?;
+                .map_err(write_err(path))?;
+            f.set_len(len as u64).map_err(write_err(path))?;
             Ok(f)
         };
         let file = Self {
@@ -644,7 +598,7 @@ impl ResultsFile {
         im_id: u32,
         rows: &[ResultRow],
         outcome: FrameOutcome,
-    ) -> Result<(), BopError> {
+    ) -> Result<(), FileError> {
         let line = match outcome {
             FrameOutcome::Done { secs, .. } => {
                 let mut text = String::new();
@@ -654,21 +608,21 @@ impl ResultsFile {
                 }
                 self.csv
                     .write_all(text.as_bytes())
-                    .map_err(io_err(&self.csv_path))?;
+                    .map_err(write_err(&self.csv_path))?;
                 format!("{im_id} {} {secs}\n", rows.len())
             }
             FrameOutcome::Skipped => format!("{im_id} skipped\n"),
         };
         self.journal
             .write_all(line.as_bytes())
-            .map_err(io_err(&self.journal_path))
+            .map_err(write_err(&self.journal_path))
     }
 
     /// Ends the run: syncs the CSV to disk and removes the journal.
-    pub fn finish(self) -> Result<(), BopError> {
-        self.csv.sync_all().map_err(io_err(&self.csv_path))?;
+    pub fn finish(self) -> Result<(), FileError> {
+        self.csv.sync_all().map_err(write_err(&self.csv_path))?;
         drop(self.journal);
-        std::fs::remove_file(&self.journal_path).map_err(io_err(&self.journal_path))
+        std::fs::remove_file(&self.journal_path).map_err(write_err(&self.journal_path))
     }
 }
 
@@ -704,7 +658,7 @@ mod tests {
         let cams = read_scene_camera(&p).expect("valid");
         assert_eq!(cams[&7].cam_k[2], 320.0);
         let p = tmp("bad.json", r#"{"x": []}"#);
-        assert!(matches!(read_scene_gt(&p), Err(BopError::Invalid { .. })));
+        assert!(matches!(read_scene_gt(&p), Err(FileError::Invalid { .. })));
     }
 
     #[test]
@@ -952,7 +906,7 @@ mod tests {
         // Sparse: no disk is used for the claimed size.
         f.set_len(crate::limits::JSON_BYTES.value + 1).unwrap();
         let e = read_scene_gt(&p).expect_err("too large");
-        assert!(matches!(e, BopError::TooLarge { .. }), "{e}");
+        assert!(matches!(e, FileError::TooLarge { .. }), "{e}");
         let msg = e.to_string();
         assert!(
             msg.contains("huge.json") && msg.contains("JSON_BYTES"),

@@ -1,45 +1,13 @@
 //! Pinhole cameras (SPEC conventions): BOP `camera.json` and `scene_camera.json` `cam_K`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::Deserialize;
 
-/// Why a camera could not be read.
-#[derive(Debug, thiserror::Error)]
-pub enum CameraError {
-    /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
-    Io {
-        /// File.
-        path: PathBuf,
-        /// OS error.
-        source: std::io::Error,
-    },
-    /// The file is not a BOP camera.
-    #[error("{path}: not a BOP camera file: {source}")]
-    Json {
-        /// File.
-        path: PathBuf,
-        /// Parser error.
-        source: serde_json::Error,
-    },
-    /// The file is larger than [`crate::limits::JSON_BYTES`].
-    #[error("{path}: {source}")]
-    TooLarge {
-        /// File.
-        path: PathBuf,
-        /// The limit.
-        source: crate::limits::LimitError,
-    },
-    /// A value is unusable (non-finite or non-positive focal length, K not pinhole).
-    #[error("{path}: {what}")]
-    Invalid {
-        /// File.
-        path: PathBuf,
-        /// What is wrong.
-        what: String,
-    },
-}
+use crate::FileError;
+
+/// Why a camera could not be read: the readers' one error type, under this module's old name.
+pub type CameraError = FileError;
 
 /// Pinhole intrinsics, px; pixel (u, v) has its centre at (u + 0.5, v + 0.5) (SPEC conventions).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,23 +77,12 @@ impl Camera {
 
     /// Reads a BOP `camera.json` (`fx`, `fy`, `cx`, `cy`, `width`, `height`), or a file with a
     /// `cam_K` entry (one entry of `scene_camera.json`).
-    pub fn from_file(path: &Path) -> Result<Self, CameraError> {
-        let text =
-            crate::limits::read_text(path, crate::limits::JSON_BYTES).map_err(|e| match e {
-                crate::limits::ReadError::Io(source) => CameraError::Io {
-                    path: path.to_path_buf(),
-                    source,
-                },
-                crate::limits::ReadError::TooLarge(source) => CameraError::TooLarge {
-                    path: path.to_path_buf(),
-                    source,
-                },
-            })?;
-        Self::from_json(path, &text)
+    pub fn from_file(path: &Path) -> Result<Self, FileError> {
+        Self::from_json(path, &crate::error::read_json_text(path)?)
     }
 
     /// Parses the text of [`Camera::from_file`]; `path` names the file in errors.
-    pub fn from_json(path: &Path, text: &str) -> Result<Self, CameraError> {
+    pub fn from_json(path: &Path, text: &str) -> Result<Self, FileError> {
         #[derive(Deserialize)]
         struct Raw {
             fx: Option<f64>,
@@ -137,14 +94,8 @@ impl Camera {
             #[serde(rename = "cam_K")]
             cam_k: Option<[f64; 9]>,
         }
-        let raw: Raw = serde_json::from_str(text).map_err(|source| CameraError::Json {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let invalid = |what: String| CameraError::Invalid {
-            path: path.to_path_buf(),
-            what,
-        };
+        let raw: Raw = crate::error::parse_json(path, text, "a BOP camera file")?;
+        let invalid = |what: String| FileError::invalid(path, what);
         let k = match (raw.cam_k, raw.fx, raw.fy, raw.cx, raw.cy) {
             (Some(k), ..) => k,
             (None, Some(fx), Some(fy), Some(cx), Some(cy)) => {
@@ -199,7 +150,7 @@ mod tests {
         f.set_len(crate::limits::JSON_BYTES.value + 1)
             .expect("size");
         let e = Camera::from_file(&p).expect_err("too large");
-        assert!(matches!(e, CameraError::TooLarge { .. }), "{e}");
+        assert!(matches!(e, FileError::TooLarge { .. }), "{e}");
         assert!(e.to_string().contains("JSON_BYTES"), "{e}");
         std::fs::remove_file(&p).expect("remove");
     }

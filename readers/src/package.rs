@@ -8,55 +8,14 @@ use std::path::{Path, PathBuf};
 use sccn_core::network::TensorShape;
 use serde::Deserialize;
 
+use crate::FileError;
+
 /// The only manifest format this reader accepts.
 pub const PACKAGE_FORMAT: &str = "sccn-package/1";
 
-/// Why a model package could not be loaded. Every variant names the file it is about.
-#[derive(Debug, thiserror::Error)]
-pub enum PackageError {
-    /// The manifest (or the package directory) could not be read.
-    #[error("cannot read {path}: {source}")]
-    Io {
-        /// File that failed.
-        path: PathBuf,
-        /// OS error.
-        source: std::io::Error,
-    },
-    /// The manifest is not valid JSON of the expected structure.
-    #[error("{path}: not a valid sccn manifest: {source}")]
-    Json {
-        /// Manifest path.
-        path: PathBuf,
-        /// Parser error (with line and column).
-        source: serde_json::Error,
-    },
-    /// A field has a value the pipeline cannot use.
-    #[error("{path}: {what}")]
-    Invalid {
-        /// Manifest path.
-        path: PathBuf,
-        /// What is wrong, naming the field.
-        what: String,
-    },
-    /// The manifest is larger than [`crate::limits::JSON_BYTES`].
-    #[error("{path}: {source}")]
-    TooLarge {
-        /// Manifest path.
-        path: PathBuf,
-        /// The limit.
-        source: crate::limits::LimitError,
-    },
-    /// A file the manifest names does not exist.
-    #[error("{manifest}: field {field} names {file}, which does not exist")]
-    MissingFile {
-        /// Manifest path.
-        manifest: PathBuf,
-        /// Manifest field, e.g. `segmentation.onnx`.
-        field: &'static str,
-        /// The missing file (resolved against the package directory).
-        file: PathBuf,
-    },
-}
+/// Why a model package could not be loaded (every variant names the file it is about): the
+/// readers' one error type, under this module's old name.
+pub type PackageError = FileError;
 
 #[derive(Deserialize)]
 struct RawManifest {
@@ -301,33 +260,17 @@ pub struct ModelPackage {
 
 impl ModelPackage {
     /// Reads and validates `dir/manifest.json`.
-    pub fn load(dir: &Path) -> Result<Self, PackageError> {
+    pub fn load(dir: &Path) -> Result<Self, FileError> {
         let path = dir.join("manifest.json");
-        let text =
-            crate::limits::read_text(&path, crate::limits::JSON_BYTES).map_err(|e| match e {
-                crate::limits::ReadError::Io(source) => PackageError::Io {
-                    path: path.clone(),
-                    source,
-                },
-                crate::limits::ReadError::TooLarge(source) => PackageError::TooLarge {
-                    path: path.clone(),
-                    source,
-                },
-            })?;
+        let text = crate::error::read_json_text(&path)?;
         Self::from_json(dir, &path, &text)
     }
 
     /// Parses and validates a manifest text; `dir` resolves file names, `path` names the manifest
     /// in errors.
-    pub fn from_json(dir: &Path, path: &Path, text: &str) -> Result<Self, PackageError> {
-        let raw: RawManifest = serde_json::from_str(text).map_err(|source| PackageError::Json {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let invalid = |what: String| PackageError::Invalid {
-            path: path.to_path_buf(),
-            what,
-        };
+    pub fn from_json(dir: &Path, path: &Path, text: &str) -> Result<Self, FileError> {
+        let raw: RawManifest = crate::error::parse_json(path, text, "a valid sccn manifest")?;
+        let invalid = |what: String| FileError::invalid(path, what);
         if raw.format != PACKAGE_FORMAT {
             return Err(invalid(format!(
                 "format is {:?}, this reader understands {PACKAGE_FORMAT:?}",
@@ -542,11 +485,8 @@ fn resolve_net(
     which: &'static str,
     want_in: [usize; 4],
     want_out: [usize; 4],
-) -> Result<NetFiles, PackageError> {
-    let invalid = |what: String| PackageError::Invalid {
-        path: manifest.to_path_buf(),
-        what,
-    };
+) -> Result<NetFiles, FileError> {
+    let invalid = |what: String| FileError::invalid(manifest, what);
     let want_in = TensorShape::nchw(want_in[0], want_in[1], want_in[2], want_in[3]);
     let want_out = TensorShape::nchw(want_out[0], want_out[1], want_out[2], want_out[3]);
     let input = shape4(&raw.input)
@@ -570,7 +510,7 @@ fn resolve_net(
     };
     let onnx = dir.join(&raw.onnx);
     if !onnx.is_file() {
-        return Err(PackageError::MissingFile {
+        return Err(FileError::MissingFile {
             manifest: manifest.to_path_buf(),
             field: f_onnx,
             file: onnx,
@@ -580,7 +520,7 @@ fn resolve_net(
         Some(name) => {
             let p = dir.join(name);
             if !p.is_file() {
-                return Err(PackageError::MissingFile {
+                return Err(FileError::MissingFile {
                     manifest: manifest.to_path_buf(),
                     field: f_int8,
                     file: p,
@@ -739,7 +679,7 @@ mod tests {
         let e = ModelPackage::from_json(&d, &d.join("manifest.json"), &manifest(1, 2, &[1]))
             .expect_err("cc.onnx missing");
         match e {
-            PackageError::MissingFile { field, file, .. } => {
+            FileError::MissingFile { field, file, .. } => {
                 assert_eq!(field, "colorcode.onnx");
                 assert!(file.ends_with("cc.onnx"));
             }
@@ -751,7 +691,7 @@ mod tests {
     fn missing_manifest_is_io_error_naming_path() {
         let d = std::env::temp_dir().join("sccn-no-such-package-dir");
         let e = ModelPackage::load(&d).expect_err("no manifest");
-        assert!(matches!(e, PackageError::Io { .. }));
+        assert!(matches!(e, FileError::Read { .. }));
         assert!(e.to_string().contains("manifest.json"));
     }
 
@@ -763,7 +703,7 @@ mod tests {
         f.set_len(crate::limits::JSON_BYTES.value + 1)
             .expect("size");
         let e = ModelPackage::load(&d).expect_err("too large");
-        assert!(matches!(e, PackageError::TooLarge { .. }), "{e}");
+        assert!(matches!(e, FileError::TooLarge { .. }), "{e}");
         let msg = e.to_string();
         assert!(
             msg.contains("manifest.json") && msg.contains("JSON_BYTES"),
@@ -777,6 +717,6 @@ mod tests {
         let d = tmpdir("json");
         let e = ModelPackage::from_json(&d, &d.join("manifest.json"), "{\"format\": 3")
             .expect_err("truncated");
-        assert!(matches!(e, PackageError::Json { .. }));
+        assert!(matches!(e, FileError::Json { .. }));
     }
 }
