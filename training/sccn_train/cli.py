@@ -93,6 +93,10 @@ def parse_args(argv=None):
                    help="Rust sampler only: scale the saturation of the pixels outside every object by a factor "
                         "drawn in [LO, HI] per augmented sample (default 1,1: unchanged). Rendered backgrounds are "
                         "2-3x as saturated as real LM-O desks, whose objects match the renders (training/README)")
+    p.add_argument("--background-noise", default="0,0", metavar="LO,HI",
+                   help="Rust sampler only: add grey noise of a standard deviation drawn in [LO, HI] grey levels per "
+                        "augmented sample to the pixels outside every object (default 0,0: none). Real LM-O desks have "
+                        "as many contour pixels as their objects, rendered backgrounds about half (training/README)")
     p.add_argument("--resume", action="store_true", help="continue from the checkpoints in --runs")
     p.add_argument("--init-from", default=None, help="package dir whose fp32 seg.onnx / cc.onnx start the nets "
                    "(when there is no checkpoint to resume): go on from a shipped package, or fine-tune it")
@@ -191,17 +195,24 @@ def check_seg_geometry(a, ds, hs: int, ws: int):
                              f"(change --downscale, --seg-size or --seg-depth)")
 
 
-def background_saturation(a) -> tuple:
-    """--background-saturation as (lo, hi); 0 <= lo <= hi, and only with the Rust sampler."""
+def _range_flag(a, name: str, identity: float) -> tuple:
+    """--NAME LO,HI as (lo, hi); 0 <= lo <= hi, and other than (identity, identity) only with the Rust sampler."""
+    text = getattr(a, name.replace("-", "_"))
     try:
-        lo, hi = (float(v) for v in a.background_saturation.split(","))
+        lo, hi = (float(v) for v in text.split(","))
     except ValueError:
-        raise ValueError(f"--background-saturation {a.background_saturation!r}: expected LO,HI (e.g. 0.2,1)") from None
+        raise ValueError(f"--{name} {text!r}: expected LO,HI (e.g. 0.2,1)") from None
     if not (0.0 <= lo <= hi):
-        raise ValueError(f"--background-saturation {a.background_saturation!r}: expected 0 <= LO <= HI")
-    if (lo, hi) != (1.0, 1.0) and a.sampler != "rust":
-        raise ValueError("--background-saturation needs --sampler rust")
+        raise ValueError(f"--{name} {text!r}: expected 0 <= LO <= HI")
+    if (lo, hi) != (identity, identity) and a.sampler != "rust":
+        raise ValueError(f"--{name} needs --sampler rust")
     return lo, hi
+
+
+def background_kw(a) -> dict:
+    """The Rust sampler's background augmentation from --background-saturation / --background-noise."""
+    return {"background_saturation": _range_flag(a, "background-saturation", 1.0),
+            "background_noise": _range_flag(a, "background-noise", 0.0)}
 
 
 def train_one(a, net: str):
@@ -217,12 +228,12 @@ def train_one(a, net: str):
     hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
     optim = optim_settings(a, a.batch)
     extra = {"dataset": os.path.abspath(a.bop), "split": a.split, "objects": objs, "n_frames": len(ds.frames),
-             "background_saturation": list(background_saturation(a))}
+             **{k: list(v) for k, v in background_kw(a).items()}}
     if net == "seg":
         check_seg_geometry(a, ds, hs, ws)
         samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True) if a.sampler == "python" else \
             RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws),
-                        background_saturation=background_saturation(a))
+                        **background_kw(a))
         window = lr_window(a, len(samples))
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window,
                      optim=optim.to_json(), freeze_stages=a.freeze_stages)
@@ -233,7 +244,7 @@ def train_one(a, net: str):
                          pretrained=not a.no_pretrained)
     samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale) \
         if a.sampler == "python" else RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale, mode=a.cc_mode,
-                                  background_saturation=background_saturation(a))
+                                  **background_kw(a))
     window = lr_window(a, len(samples))
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  prob_downscale=a.downscale, lr_window=window,

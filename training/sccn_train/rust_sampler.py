@@ -47,7 +47,7 @@ class RustSamples:
 
     def __init__(self, ds: BopDataset, obj_ids, net: str, *, crop=64, downscale=4, seg_size=(96, 128),
                  mode=None, augment=True, min_visib_fract=0.1, threads=None, frames_in_memory=None,
-                 background_saturation=(1.0, 1.0)):
+                 background_saturation=(1.0, 1.0), background_noise=(0.0, 0.0)):
         if net not in ("seg", "cc"):
             raise ValueError(f"net must be 'seg' or 'cc', got {net!r}")
         self.ds, self.obj_ids, self.net = ds, list(obj_ids), net
@@ -55,6 +55,7 @@ class RustSamples:
                        seg_size=tuple(int(v) for v in seg_size), cc_mode=mode, augment=bool(augment),
                        min_visib_fract=float(min_visib_fract),
                        background_saturation=tuple(float(v) for v in background_saturation),
+                       background_noise=tuple(float(v) for v in background_noise),
                        threads=int(threads if threads is not None else os.environ.get("SCCN_SAMPLER_THREADS", "1")),
                        frames_in_memory=int(frames_in_memory if frames_in_memory is not None
                                             else os.environ.get("SCCN_SAMPLER_FRAMES", "1000")))

@@ -132,6 +132,23 @@ def test_background_saturation_greys_the_background_only(tiny_bop):
         sccn_sampler.Sampler(tiny_bop, [1, 2], "cc", crop=32, downscale=2, background_saturation=(0.8, 0.2))
 
 
+def test_background_noise_adds_contours_to_the_background_only(tiny_bop):
+    """Grey noise of sd 12 outside the objects: more contour pixels on the background, (0, 0) the
+    default's bits, and a bad range is refused."""
+    kw = dict(seg_size=(16, 24), downscale=2, seed=4, batch=4)
+    default = sccn_sampler.Sampler(tiny_bop, [1, 2], "seg", **kw)
+    zero = sccn_sampler.Sampler(tiny_bop, [1, 2], "seg", background_noise=(0.0, 0.0), **kw)
+    noisy = sccn_sampler.Sampler(tiny_bop, [1, 2], "seg", background_noise=(12.0, 12.0), **kw)
+    dens, dens_noisy = [], []
+    for (x, y), (x0, y0), (xn, yn) in zip(default.epoch(1, 2), zero.epoch(1, 2), noisy.epoch(1, 2)):
+        assert np.array_equal(x, x0) and np.array_equal(y, y0)
+        dens.append(x[:, 3][y == 0].mean())
+        dens_noisy.append(xn[:, 3][yn == 0].mean())
+    assert np.mean(dens_noisy) > np.mean(dens) + 0.05, (dens, dens_noisy)
+    with pytest.raises(ValueError, match="background_noise"):
+        sccn_sampler.Sampler(tiny_bop, [1, 2], "seg", background_noise=(-1.0, 2.0), **kw)
+
+
 def test_background_saturation_flag(tiny_bop, tmp_path):
     from sccn_train.cli import main
     from sccn_train.train import load_checkpoint
@@ -144,5 +161,8 @@ def test_background_saturation_flag(tiny_bop, tmp_path):
         main(args + ["--background-saturation", "0.2,1"])
     with pytest.raises(ValueError, match="LO,HI"):
         main(args + ["--sampler", "rust", "--background-saturation", "grey"])
-    assert main(args + ["--sampler", "rust", "--background-saturation", "0.2,1"]) == 0
-    assert load_checkpoint(runs, "cc")["extra"]["background_saturation"] == [0.2, 1.0]
+    with pytest.raises(ValueError, match="needs --sampler rust"):
+        main(args + ["--background-noise", "0,8"])
+    assert main(args + ["--sampler", "rust", "--background-saturation", "0.2,1", "--background-noise", "0,8"]) == 0
+    extra = load_checkpoint(runs, "cc")["extra"]
+    assert extra["background_saturation"] == [0.2, 1.0] and extra["background_noise"] == [0.0, 8.0]

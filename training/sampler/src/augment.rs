@@ -432,6 +432,31 @@ pub fn desaturate_background(rgb: &mut [u8], is_object: impl Fn(usize) -> bool, 
     }
 }
 
+/// Adds the same N(0, sigma^2) value to the three channels of every pixel that `is_object`
+/// rejects (grey noise: the saturation stays; clipped, truncated to u8). Real LM-O desks have as
+/// many contour pixels as the objects on them, rendered backgrounds about half as many; noise of
+/// a per-sample strength makes contour density no cue for "object".
+pub fn add_background_noise(
+    rgb: &mut [u8],
+    is_object: impl Fn(usize) -> bool,
+    sigma: f32,
+    rng: &mut Rng,
+) {
+    let t = normal_quantiles().map(|v| v * sigma);
+    for (c, chunk) in rgb.chunks_mut(24).enumerate() {
+        let bits = rng.next_u64().to_le_bytes();
+        for (i, (px, b)) in chunk.chunks_exact_mut(3).zip(bits).enumerate() {
+            if is_object(c * 8 + i) {
+                continue;
+            }
+            let n = t[b as usize];
+            for v in px.iter_mut() {
+                *v = (f32::from(*v) + n).clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+}
+
 /// A random occluder mask over `w x h` (0/1): an ellipse or a star-shaped polygon covering up to
 /// about `max_frac` of the area, centred at a random point of the image moved by `shift` px
 /// (data.py centres the colour-code occluder on an object pixel this way). Returns the centre.
@@ -742,6 +767,27 @@ mod tests {
         let mut same = vec![200u8, 40, 10];
         desaturate_background(&mut same, |_| false, 1.0);
         assert_eq!(same, [200, 40, 10]);
+    }
+
+    #[test]
+    fn background_noise_is_grey_and_spares_the_objects() {
+        let mut rgb = vec![128u8; 3 * 400];
+        let mut rng = Rng::new(5);
+        add_background_noise(&mut rgb, |p| p % 2 == 0, 10.0, &mut rng);
+        let mut sq = 0.0;
+        for (p, px) in rgb.chunks_exact(3).enumerate() {
+            assert!(
+                px[0] == px[1] && px[1] == px[2],
+                "pixel {p} is not grey: {px:?}"
+            );
+            if p % 2 == 0 {
+                assert_eq!(px[0], 128);
+            } else {
+                sq += (f64::from(px[0]) - 128.0).powi(2);
+            }
+        }
+        let sd = (sq / 200.0).sqrt();
+        assert!((7.0..13.0).contains(&sd), "noise sd {sd}");
     }
 
     #[test]

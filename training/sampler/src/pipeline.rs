@@ -690,6 +690,7 @@ mod tests {
             augment: true,
             occluder_p: 0.5,
             background_saturation: (1.0, 1.0),
+            background_noise: (0.0, 0.0),
         })
     }
 
@@ -702,6 +703,7 @@ mod tests {
             downscale: 2,
             augment: true,
             background_saturation: (1.0, 1.0),
+            background_noise: (0.0, 0.0),
         })
     }
 

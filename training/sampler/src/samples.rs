@@ -59,6 +59,10 @@ pub struct CcSettings {
     /// sample when augmenting ([`augment::desaturate_background`]); `(1, 1)` leaves it (and draws
     /// nothing, so the samples keep their bits).
     pub background_saturation: (f64, f64),
+    /// Standard deviation range (grey levels) of the grey noise added to the background, drawn
+    /// per sample when augmenting ([`augment::add_background_noise`]); `(0, 0)` adds none (and
+    /// draws nothing).
+    pub background_noise: (f64, f64),
 }
 
 impl CcSettings {
@@ -92,6 +96,10 @@ pub struct SegSettings {
     /// sample when augmenting ([`augment::desaturate_background`]); `(1, 1)` leaves it (and draws
     /// nothing, so the samples keep their bits).
     pub background_saturation: (f64, f64),
+    /// Standard deviation range (grey levels) of the grey noise added to the background, drawn
+    /// per sample when augmenting ([`augment::add_background_noise`]); `(0, 0)` adds none (and
+    /// draws nothing).
+    pub background_noise: (f64, f64),
 }
 
 /// Output slices of one colour-code sample (planar, row-major).
@@ -135,9 +143,10 @@ pub struct CcMeta {
     pub crop_box: (u32, u32, u32, u32),
 }
 
-/// The background's saturation factor of one augmented sample, if its range asks for one.
-fn background_factor(range: (f64, f64), rng: &mut Rng) -> Option<f32> {
-    (range != (1.0, 1.0)).then(|| rng.range(range.0, range.1) as f32)
+/// A background parameter of one augmented sample drawn from `range`, unless the range is the
+/// single value `identity` (which leaves the background, so nothing is drawn).
+fn background_draw(range: (f64, f64), identity: f64, rng: &mut Rng) -> Option<f32> {
+    (range != (identity, identity)).then(|| rng.range(range.0, range.1) as f32)
 }
 
 fn bad(what: impl Into<String>) -> SamplerError {
@@ -381,10 +390,13 @@ pub fn build_cc(
         }
     }
     if set.augment {
-        if let Some(f) = background_factor(set.background_saturation, rng) {
-            let (mask, others) = (&ws.mask, &ws.others);
-            let is_object = |p: usize| mask[p] != 0 || others.iter().any(|o| o[p] != 0);
+        let (mask, others) = (&ws.mask, &ws.others);
+        let is_object = |p: usize| mask[p] != 0 || others.iter().any(|o| o[p] != 0);
+        if let Some(f) = background_draw(set.background_saturation, 1.0, rng) {
             augment::desaturate_background(&mut ws.rgb, is_object, f);
+        }
+        if let Some(sd) = background_draw(set.background_noise, 0.0, rng) {
+            augment::add_background_noise(&mut ws.rgb, is_object, sd, rng);
         }
         augment::photometric(&mut ws.rgb, (w, h), rng, &mut ws.aug.sharp);
     }
@@ -608,9 +620,12 @@ pub fn build_seg(
         }
     }
     if set.augment {
-        if let Some(f) = background_factor(set.background_saturation, rng) {
-            let labels = &ws.labels2;
+        let labels = &ws.labels2;
+        if let Some(f) = background_draw(set.background_saturation, 1.0, rng) {
             augment::desaturate_background(&mut ws.rgb, |p| labels[p] != 0, f);
+        }
+        if let Some(sd) = background_draw(set.background_noise, 0.0, rng) {
+            augment::add_background_noise(&mut ws.rgb, |p| labels[p] != 0, sd, rng);
         }
         augment::photometric(&mut ws.rgb, (ww, hh), rng, &mut ws.aug.sharp);
     }
@@ -685,6 +700,7 @@ mod tests {
             augment,
             occluder_p: 0.5,
             background_saturation: (1.0, 1.0),
+            background_noise: (0.0, 0.0),
         }
     }
 
@@ -895,6 +911,7 @@ mod tests {
             downscale: 2,
             augment: false,
             background_saturation: (1.0, 1.0),
+            background_noise: (0.0, 0.0),
         };
         let frame = index.decode(0, &[1, 2], false).unwrap();
         let (h, w) = (40, 56);

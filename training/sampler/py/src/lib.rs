@@ -112,7 +112,7 @@ impl PySampler {
                         seg_size = (96, 128), cc_mode = None, augment = true, occluder_p = 0.5,
                         min_visib_fract = 0.1, seed = 0, batch = 16, threads = 1, prefetch = 4,
                         frames_in_memory = 0, uses_per_item = 4.0, max_frames = None,
-                        background_saturation = (1.0, 1.0)))]
+                        background_saturation = (1.0, 1.0), background_noise = (0.0, 0.0)))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         bop: PathBuf,
@@ -134,15 +134,20 @@ impl PySampler {
         uses_per_item: f64,
         max_frames: Option<usize>,
         background_saturation: (f64, f64),
+        background_noise: (f64, f64),
     ) -> PyResult<Self> {
         if objects.is_empty() {
             return Err(PyValueError::new_err("objects: at least one object id"));
         }
-        let (lo, hi) = background_saturation;
-        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
-            return Err(PyValueError::new_err(format!(
-                "background_saturation: a range 0 <= lo <= hi, got ({lo}, {hi})"
-            )));
+        for (name, (lo, hi)) in [
+            ("background_saturation", background_saturation),
+            ("background_noise", background_noise),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+                return Err(PyValueError::new_err(format!(
+                    "{name}: a range 0 <= lo <= hi, got ({lo}, {hi})"
+                )));
+            }
         }
         let index = SplitIndex::open(&bop, split, max_frames).map_err(py_err)?;
         let mode = match cc_mode {
@@ -161,6 +166,7 @@ impl PySampler {
                 downscale,
                 augment,
                 background_saturation,
+                background_noise,
             }),
             "cc" => SampleKind::ColorCode(CcSettings {
                 obj_ids: objects.clone(),
@@ -180,6 +186,7 @@ impl PySampler {
                 augment,
                 occluder_p,
                 background_saturation,
+                background_noise,
             }),
             other => {
                 return Err(PyValueError::new_err(format!(

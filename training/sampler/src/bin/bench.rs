@@ -98,6 +98,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             downscale: a.downscale,
             augment: !a.no_augment,
             background_saturation: (1.0, 1.0),
+            background_noise: (0.0, 0.0),
         })
     } else {
         SampleKind::ColorCode(CcSettings {
@@ -118,6 +119,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             augment: !a.no_augment,
             occluder_p: 0.5,
             background_saturation: (1.0, 1.0),
+            background_noise: (0.0, 0.0),
         })
     };
     println!(
