@@ -9,13 +9,14 @@ use anyhow::{Context, bail};
 use sccn_core::estimator::{CropObservation, Stage, StageObserver};
 use sccn_core::image::PlanarF32View;
 use sccn_core::mask::CellGrid;
+use sccn_core::pnp::Pose;
 
 use crate::backend::BackendProvider;
 use crate::bop::{self, BopDataset, ResultRow};
 use crate::camera::Camera;
 use crate::cli::{BenchArgs, EstimateArgs, EvalArgs, StagesArgs, ensure_parent};
 use crate::cputime::percentile;
-use crate::draw::{self, Pose};
+use crate::draw;
 use crate::imageio::{self, RgbImage};
 use crate::mesh;
 use crate::metrics::{self, ObjectTally};
@@ -45,7 +46,7 @@ pub fn overlay<P: BackendProvider>(
             draw::draw_rect(&mut img, x, y, x + w, y + h, [128, 128, 128]);
         }
         for p in &o.poses {
-            let pose = Pose { r: p.r, t: p.t };
+            let pose = bop::pose_from_rt(&p.r, p.t);
             let colour = draw::object_colour(i);
             draw::draw_pose(
                 &mut img,
@@ -754,16 +755,7 @@ impl ScoreInputs<'_> {
         let inst: Vec<_> = gts.iter().filter(|g| g.obj_id == obj_id).collect();
         let tally = tallies.entry(obj_id).or_default();
         let matched = metrics::match_instances(ests.len(), inst.len(), |e, g| {
-            metrics::score_pose(
-                &ests[e],
-                &Pose {
-                    r: inst[g].r,
-                    t: inst[g].t,
-                },
-                model,
-                info,
-                obj,
-            )
+            metrics::score_pose(&ests[e], &inst[g].pose(), model, info, obj)
         })
         .with_context(|| format!("scoring object {obj_id} in image {im_id}"))?;
         for scores in &matched {
@@ -945,7 +937,7 @@ where
                     let ests: Vec<Pose> = frame_rows
                         .iter()
                         .filter(|r| r.obj_id == *obj_id)
-                        .map(|r| Pose { r: r.r, t: r.t })
+                        .map(|r| r.pose())
                         .collect();
                     score.object(&mut tallies, *im_id, *obj_id, &ests)?;
                 }
@@ -1006,7 +998,7 @@ where
                 .filter(|o| o.obj_id == *obj_id)
                 .flat_map(|o| o.poses.iter())
                 .collect();
-            let poses: Vec<Pose> = ests.iter().map(|p| Pose { r: p.r, t: p.t }).collect();
+            let poses: Vec<Pose> = ests.iter().map(|p| bop::pose_from_rt(&p.r, p.t)).collect();
             score.object(&mut tallies, *im_id, *obj_id, &poses)?;
             for p in &ests {
                 rows.push(ResultRow {

@@ -22,10 +22,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use sccn_core::estimator::Detection;
 use sccn_core::mask::ObjectBox;
+use sccn_core::pnp::Pose;
 
 use crate::backend::BackendProvider;
 use crate::bop::{self, BopDataset, BopScene, GtInfo, ModelInfo};
-use crate::draw::Pose;
 use crate::imageio;
 use crate::mesh;
 use crate::metrics;
@@ -414,7 +414,7 @@ fn load_scene(
             .map(|(k, (p, i))| GtInstance {
                 gt_index: k,
                 obj_id: p.obj_id,
-                pose: Pose { r: p.r, t: p.t },
+                pose: p.pose(),
                 visible_box: if i.px_count_visib > 0 || i.visib_fract > 0.0 {
                     box_from_bop(i.bbox_visib, w, h)
                 } else {
@@ -509,18 +509,8 @@ impl Models {
         ) else {
             anyhow::bail!("no model for object {}", gt.obj_id);
         };
-        let est = pose_of(p);
+        let est = p.pose();
         Ok(metrics::score_pose(&est, &gt.pose, points, info, obj)?.correct())
-    }
-}
-
-fn pose_of(p: &sccn_core::pnp::PoseEstimate) -> Pose {
-    let r = &p.rotation;
-    Pose {
-        r: [
-            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
-        ],
-        t: p.translation_mm,
     }
 }
 
@@ -619,7 +609,7 @@ fn run_scene<P: BackendProvider>(
             c.targets += targets.len();
             let posed: Vec<Pose> = dets
                 .iter()
-                .filter_map(|d| d.pose.as_ref().ok().map(pose_of))
+                .filter_map(|d| d.pose.as_ref().ok().map(sccn_core::pnp::PoseEstimate::pose))
                 .collect();
             let info = models.infos.get(&o.obj_id);
             let points = models.points.get(&o.obj_id);
@@ -831,8 +821,8 @@ mod tests {
             gt_index: 0,
             obj_id: 1,
             pose: Pose {
-                r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                t: [0.0, 0.0, 500.0],
+                rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                translation_mm: [0.0, 0.0, 500.0],
             },
             visible_box: visible,
             visib_fract: visib,

@@ -1,29 +1,10 @@
 //! Pictures for people: pose overlays (projected model box and axes) and stage pictures (maps,
 //! probabilities, codes, points). Lines are drawn here (Bresenham) to keep dependencies small.
 
+use sccn_core::pnp::Pose;
+
 use crate::camera::Camera;
 use crate::imageio::RgbImage;
-
-/// A rigid pose model -> camera (R row-major, t mm).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose {
-    /// Rotation, row-major.
-    pub r: [f64; 9],
-    /// Translation, mm.
-    pub t: [f64; 3],
-}
-
-impl Pose {
-    /// x_cam = R x + t.
-    pub fn apply(&self, x: [f64; 3]) -> [f64; 3] {
-        let r = &self.r;
-        [
-            r[0] * x[0] + r[1] * x[1] + r[2] * x[2] + self.t[0],
-            r[3] * x[0] + r[4] * x[1] + r[5] * x[2] + self.t[1],
-            r[6] * x[0] + r[7] * x[1] + r[8] * x[2] + self.t[2],
-        ]
-    }
-}
 
 /// Draws a line from `a` to `b` (px, continuous coordinates, pixel centres at +0.5), `width`
 /// pixels thick (1..=5), clipped to the image.
@@ -123,7 +104,7 @@ pub fn draw_pose(
             box_min[1] + if i & 2 != 0 { box_size[1] } else { 0.0 },
             box_min[2] + if i & 4 != 0 { box_size[2] } else { 0.0 },
         ];
-        if let Some(q) = camera.project(pose.apply(p)) {
+        if let Some(q) = camera.intrinsics.project(pose.transform(p)) {
             *c = q;
             ok[i] = true;
         }
@@ -142,7 +123,7 @@ pub fn draw_pose(
         box_min[1] + 0.5 * box_size[1],
         box_min[2] + 0.5 * box_size[2],
     ];
-    let Some(o) = camera.project(pose.apply(centre)) else {
+    let Some(o) = camera.intrinsics.project(pose.transform(centre)) else {
         return;
     };
     for (axis, rgb) in [[255, 0, 0], [0, 255, 0], [0, 0, 255]]
@@ -151,7 +132,7 @@ pub fn draw_pose(
     {
         let mut e = centre;
         e[axis] += len;
-        if let Some(q) = camera.project(pose.apply(e)) {
+        if let Some(q) = camera.intrinsics.project(pose.transform(e)) {
             draw_line(img, o, q, rgb, 3);
         }
     }
@@ -243,8 +224,8 @@ mod tests {
         let cam = Camera::LMO;
         let mut img = RgbImage::new(640, 480);
         let pose = Pose {
-            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            t: [0.0, 0.0, 1000.0],
+            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            translation_mm: [0.0, 0.0, 1000.0],
         };
         draw_pose(&mut img, &cam, &pose, [-50.0; 3], [100.0; 3], [255, 255, 0]);
         // Front face corner (-50, -50, -50) projects to about (cx - 30.1, cy - 30.2).

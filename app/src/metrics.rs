@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 use std::io::Write;
 
 use crate::bop::ModelInfo;
-use crate::draw::Pose;
 use crate::package::{ModelPackage, PackageObject};
+use sccn_core::pnp::Pose;
 
 /// Errors of one estimated pose against the ground truth, mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,14 +37,6 @@ impl PoseScores {
     }
 }
 
-fn core_pose(p: &Pose) -> sccn_core::metrics::Pose {
-    let r = &p.r;
-    sccn_core::metrics::Pose {
-        rotation: [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
-        translation_mm: p.t,
-    }
-}
-
 /// The package's mirror of a mirror-symmetric object (first symmetric axis), for ADD-S'.
 pub fn package_mirror(obj: &PackageObject) -> Option<sccn_core::metrics::ModelMirror> {
     if !obj.is_symmetric() {
@@ -66,12 +58,11 @@ pub fn score_pose(
     info: &ModelInfo,
     obj: &PackageObject,
 ) -> Result<PoseScores, sccn_core::metrics::MetricError> {
-    let (e, g) = (core_pose(est), core_pose(gt));
-    let a = sccn_core::metrics::add_mm(&e, &g, points)?;
+    let a = sccn_core::metrics::add_mm(est, gt, points)?;
     // The kd-tree's ADD-S: the core's brute-force value bit for bit, in O(n log n).
-    let s = crate::nearest::adds_mm(&e, &g, points)?;
+    let s = crate::nearest::adds_mm(est, gt, points)?;
     let prime = match package_mirror(obj) {
-        Some(m) => Some(sccn_core::metrics::adds_prime_mm(&e, &g, points, &m)?.error_mm),
+        Some(m) => Some(sccn_core::metrics::adds_prime_mm(est, gt, points, &m)?.error_mm),
         None => None,
     };
     Ok(PoseScores {
@@ -222,7 +213,11 @@ mod tests {
 
     // Independent, written-out versions of the metrics (no shared code with the core).
     fn apply(p: &Pose, x: [f64; 3]) -> [f64; 3] {
-        p.apply(x)
+        let (r, t) = (&p.rotation, &p.translation_mm);
+        [0, 1, 2].map(|i| r[i][0] * x[0] + r[i][1] * x[1] + r[i][2] * x[2] + t[i])
+    }
+    fn pose(r: [f64; 9], t: [f64; 3]) -> Pose {
+        crate::bop::pose_from_rt(&r, t)
     }
     fn d(a: [f64; 3], b: [f64; 3]) -> f64 {
         ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
@@ -332,20 +327,14 @@ mod tests {
     fn core_metrics_agree_with_independent_computation() {
         let pts = points();
         let (obj, rs) = object(true);
-        let gt = Pose {
-            r: rot(0.1, 0.2, 0.3),
-            t: [10.0, -20.0, 800.0],
-        };
+        let gt = pose(rot(0.1, 0.2, 0.3), [10.0, -20.0, 800.0]);
         for (k, est) in [
             gt,
             Pose {
-                r: gt.r,
-                t: [13.0, -20.0, 804.0],
+                rotation: gt.rotation,
+                translation_mm: [13.0, -20.0, 804.0],
             },
-            Pose {
-                r: rot(0.15, 0.1, 0.35),
-                t: [12.0, -18.0, 790.0],
-            },
+            pose(rot(0.15, 0.1, 0.35), [12.0, -18.0, 790.0]),
         ]
         .iter()
         .enumerate()
@@ -372,8 +361,8 @@ mod tests {
         }
         // The translation offset (3, 0, 4) gives ADD = 5 exactly.
         let est = Pose {
-            r: gt.r,
-            t: [13.0, -20.0, 804.0],
+            rotation: gt.rotation,
+            translation_mm: [13.0, -20.0, 804.0],
         };
         let sc = score_pose(&est, &gt, &pts, &info(true), &obj).expect("scores");
         assert!((sc.add - 5.0).abs() < 1e-9);
@@ -385,27 +374,14 @@ mod tests {
     fn mirrored_estimate_is_correct_only_under_adds_prime() {
         let pts = points();
         let (obj, rs) = object(true);
-        let gt = Pose {
-            r: rot(0.0, 0.0, 0.0),
-            t: [0.0, 0.0, 600.0],
-        };
+        let gt = pose(rot(0.0, 0.0, 0.0), [0.0, 0.0, 600.0]);
         // An "estimate" that puts every point where its mirror image belongs: est(x) =
         // gt(mirror(x)); as a pose it is gt composed with the (improper) mirror, so build it
         // from the mirror's matrix.
         let m = package_mirror(&obj).expect("mirror");
         let est = Pose {
-            r: [
-                m.linear[0][0],
-                m.linear[0][1],
-                m.linear[0][2],
-                m.linear[1][0],
-                m.linear[1][1],
-                m.linear[1][2],
-                m.linear[2][0],
-                m.linear[2][1],
-                m.linear[2][2],
-            ],
-            t: [m.offset_mm[0], m.offset_mm[1], m.offset_mm[2] + 600.0],
+            rotation: m.linear,
+            translation_mm: [m.offset_mm[0], m.offset_mm[1], m.offset_mm[2] + 600.0],
         };
         let check = mirror_ref(&rs, 2.0, pts[0]);
         assert!(d(m.apply(pts[0]), check) < 1e-4);

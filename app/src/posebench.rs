@@ -17,7 +17,7 @@ use sccn_core::estimator::PointBuffers;
 use sccn_core::image::{GrayView, PlanarF32View};
 use sccn_core::metrics::{Pose, add_mm, adds_mm, rotation_error_deg};
 use sccn_core::network::Network;
-use sccn_core::pnp::{CameraIntrinsics, SplitMix64};
+use sccn_core::pnp::SplitMix64;
 use sccn_core::posestage::{PointSelection, PoseStageParams, sample_codes, solve_pose};
 
 use crate::backend::{BackendProvider, NetRequest, NetRole};
@@ -514,7 +514,7 @@ pub fn pose_bench<P: BackendProvider>(provider: &P, a: &PoseBenchArgs) -> anyhow
             net.run(&crop.cc_input, &mut net_out)
                 .map_err(|e| anyhow::anyhow!("colour-code net: {e}"))?;
         }
-        let cam = CameraIntrinsics::new(fr.camera.fx, fr.camera.fy, fr.camera.cx, fr.camera.cy);
+        let cam = fr.camera.intrinsics;
         let g = &inst.pose.r;
         let truth = Pose {
             rotation: [[g[0], g[1], g[2]], [g[3], g[4], g[5]], [g[6], g[7], g[8]]],

@@ -418,10 +418,7 @@ impl<P: BackendProvider> Session<P> {
         self.check_image(rgb)?;
         crate::cli::check_objects(&self.package, objects)?;
         let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
-        Ok((
-            view,
-            CameraIntrinsics::new(camera.fx, camera.fy, camera.cx, camera.cy),
-        ))
+        Ok((view, camera.intrinsics))
     }
 
     /// Runs the core pipeline on one frame, with an observer of the intermediate stages.

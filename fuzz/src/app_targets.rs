@@ -150,7 +150,8 @@ pub fn camera(data: &[u8]) {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    if let Ok(c) = Camera::from_json(Path::new("fuzz-camera.json"), text) {
+    if let Ok(cam) = Camera::from_json(Path::new("fuzz-camera.json"), text) {
+        let c = cam.intrinsics;
         assert!(c.fx > 0.0 && c.fy > 0.0 && c.fx.is_finite() && c.fy.is_finite());
         assert!(c.cx.is_finite() && c.cy.is_finite());
     }
@@ -175,7 +176,7 @@ pub fn bop_files(data: &[u8]) {
             if let Ok(cams) = bop::parse_scene_camera(path, text) {
                 for c in cams.values() {
                     if let Ok(cam) = Camera::from_k(&c.cam_k) {
-                        assert!(cam.fx > 0.0 && cam.fy > 0.0);
+                        assert!(cam.intrinsics.fx > 0.0 && cam.intrinsics.fy > 0.0);
                     }
                 }
             }

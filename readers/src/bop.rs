@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use sccn_core::pnp::Pose;
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
 
@@ -35,6 +36,29 @@ pub struct GtPose {
     pub t: [f64; 3],
     /// BOP object id.
     pub obj_id: u32,
+}
+
+impl GtPose {
+    /// The pose (model -> camera, mm).
+    pub fn pose(&self) -> Pose {
+        pose_from_rt(&self.r, self.t)
+    }
+}
+
+/// The pose of BOP's row-major `R` (`cam_R_m2c`) and `t` (`cam_t_m2c`, mm).
+pub fn pose_from_rt(r: &[f64; 9], t: [f64; 3]) -> Pose {
+    Pose {
+        rotation: [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
+        translation_mm: t,
+    }
+}
+
+/// A pose's rotation as BOP's 9 row-major numbers (`cam_R_m2c`).
+pub fn rotation_rows(pose: &Pose) -> [f64; 9] {
+    let r = &pose.rotation;
+    [
+        r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
+    ]
 }
 
 /// One entry of `scene_camera.json`.
@@ -288,6 +312,13 @@ pub struct ResultRow {
     pub t: [f64; 3],
     /// Time of the image, s (the same for every row of an image; -1 when unknown).
     pub time_s: f64,
+}
+
+impl ResultRow {
+    /// The row's pose (model -> camera, mm).
+    pub fn pose(&self) -> Pose {
+        pose_from_rt(&self.r, self.t)
+    }
 }
 
 /// Header line of the BOP results CSV.
@@ -640,6 +671,23 @@ mod tests {
         let p = std::env::temp_dir().join(format!("sccn-bop-{}-{name}", std::process::id()));
         std::fs::write(&p, text).expect("write tmp");
         p
+    }
+
+    #[test]
+    fn poses_read_bop_rotations_row_major_and_back() {
+        let r = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0];
+        let p = pose_from_rt(&r, [10.0, 20.0, 30.0]);
+        assert_eq!(p.rotation[1], [4.0, 5.0, 6.0]);
+        assert_eq!(p.translation_mm, [10.0, 20.0, 30.0]);
+        assert_eq!(rotation_rows(&p), r);
+        // x_cam = R x + t with R's rows as given
+        assert_eq!(p.transform([1.0, 0.0, 0.0]), [11.0, 24.0, 37.0]);
+        let gt = GtPose {
+            r,
+            t: [10.0, 20.0, 30.0],
+            obj_id: 1,
+        };
+        assert_eq!(gt.pose(), p);
     }
 
     #[test]

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use sccn_core::pnp::CameraIntrinsics;
 use serde::Deserialize;
 
 use crate::FileError;
@@ -9,17 +10,12 @@ use crate::FileError;
 /// Why a camera could not be read: the readers' one error type, under this module's old name.
 pub type CameraError = FileError;
 
-/// Pinhole intrinsics, px; pixel (u, v) has its centre at (u + 0.5, v + 0.5) (SPEC conventions).
+/// A camera file's content: the core's pinhole intrinsics (px; pixel (u, v) has its centre at
+/// (u + 0.5, v + 0.5), SPEC conventions) and the image size when the file gives it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
-    /// Focal length x, px (> 0).
-    pub fx: f64,
-    /// Focal length y, px (> 0).
-    pub fy: f64,
-    /// Principal point x, px.
-    pub cx: f64,
-    /// Principal point y, px.
-    pub cy: f64,
+    /// Focal lengths and principal point, px (focal lengths > 0).
+    pub intrinsics: CameraIntrinsics,
     /// Image width, px, when the file gives it.
     pub width: Option<usize>,
     /// Image height, px, when the file gives it.
@@ -29,10 +25,7 @@ pub struct Camera {
 impl Camera {
     /// LM-O's Kinect intrinsics (640 x 480), the default when no camera is given.
     pub const LMO: Camera = Camera {
-        fx: 572.4114,
-        fy: 573.57043,
-        cx: 325.2611,
-        cy: 242.04899,
+        intrinsics: CameraIntrinsics::new(572.4114, 573.57043, 325.2611, 242.04899),
         width: Some(640),
         height: Some(480),
     };
@@ -49,10 +42,7 @@ impl Camera {
             return Err(format!("focal lengths {} and {} must be > 0", k[0], k[4]));
         }
         Ok(Self {
-            fx: k[0],
-            fy: k[4],
-            cx: k[2],
-            cy: k[5],
+            intrinsics: CameraIntrinsics::new(k[0], k[4], k[2], k[5]),
             width: None,
             height: None,
         })
@@ -60,19 +50,8 @@ impl Camera {
 
     /// Row-major 3x3 K.
     pub fn k(&self) -> [f64; 9] {
-        [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
-    }
-
-    /// Projects a camera-frame point (mm) to pixel coordinates (continuous, centre convention of
-    /// K). `None` behind or on the camera plane.
-    pub fn project(&self, p: [f64; 3]) -> Option<[f64; 2]> {
-        if p[2].is_nan() || p[2] <= 1e-9 {
-            return None;
-        }
-        Some([
-            self.fx * p[0] / p[2] + self.cx,
-            self.fy * p[1] / p[2] + self.cy,
-        ])
+        let c = &self.intrinsics;
+        [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
     }
 
     /// Reads a BOP `camera.json` (`fx`, `fy`, `cx`, `cy`, `width`, `height`), or a file with a
@@ -133,7 +112,11 @@ mod tests {
             r#"{"cam_K": [500, 0, 320, 0, 510, 240, 0, 0, 1]}"#,
         )
         .expect("valid");
-        assert_eq!((c.fx, c.fy, c.cx, c.cy), (500.0, 510.0, 320.0, 240.0));
+        assert_eq!(
+            c.intrinsics,
+            CameraIntrinsics::new(500.0, 510.0, 320.0, 240.0)
+        );
+        assert_eq!(c.k(), [500.0, 0.0, 320.0, 0.0, 510.0, 240.0, 0.0, 0.0, 1.0]);
         let e = Camera::from_json(
             Path::new("c.json"),
             r#"{"cam_K": [500, 1, 320, 0, 510, 240, 0, 0, 1]}"#,
@@ -153,14 +136,5 @@ mod tests {
         assert!(matches!(e, FileError::TooLarge { .. }), "{e}");
         assert!(e.to_string().contains("JSON_BYTES"), "{e}");
         std::fs::remove_file(&p).expect("remove");
-    }
-
-    #[test]
-    fn projects_principal_point() {
-        let c = Camera::LMO;
-        assert_eq!(c.project([0.0, 0.0, 1000.0]), Some([c.cx, c.cy]));
-        assert_eq!(c.project([0.0, 0.0, -1.0]), None);
-        let p = c.project([100.0, -50.0, 1000.0]).expect("in front");
-        assert!((p[0] - (c.cx + 57.24114)).abs() < 1e-9);
     }
 }
