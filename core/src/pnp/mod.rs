@@ -31,6 +31,7 @@ mod p3p;
 mod ransac;
 mod refine;
 mod rng;
+mod score;
 
 pub use ransac::solve_pnp_ransac;
 pub use rng::SplitMix64;
@@ -60,7 +61,7 @@ impl CameraIntrinsics {
     /// Projection of a camera-frame point (mm) to px; `None` when it is not in front of the
     /// camera (Z <= 0).
     pub fn project(&self, x_cam: [f64; 3]) -> Option<[f64; 2]> {
-        if x_cam[2] > refine::MIN_DEPTH_MM {
+        if x_cam[2] > score::MIN_DEPTH_MM {
             let iz = 1.0 / x_cam[2];
             Some([
                 self.fx * x_cam[0] * iz + self.cx,

@@ -19,8 +19,9 @@
 use heapless::Vec as HVec;
 
 use super::linalg;
-use super::refine::{self, Candidates, PointSubset, msac_cost};
+use super::refine::{self, Candidates, PointSubset};
 use super::rng::SplitMix64;
+use super::score::{self, msac_cost};
 use super::{
     CameraIntrinsics, MinimalSolver, PnpError, Pose, PoseEstimate, RansacParams, Subset, epnp, p3p,
 };
@@ -237,10 +238,10 @@ pub fn solve_pnp_ransac(
             };
             let (cost, inl) = if collect {
                 let buf = &mut scored[fill];
-                refine::msac_cost_collect(model_mm, image_px, camera, h, thr2, cut2, bail, buf)
+                score::msac_cost_collect(model_mm, image_px, camera, h, thr2, cut2, bail, buf)
             } else if trigger {
                 let (c, i, b) =
-                    refine::msac_cost_band(model_mm, image_px, camera, h, thr2, stop_thr2, bail);
+                    score::msac_cost_band(model_mm, image_px, camera, h, thr2, stop_thr2, bail);
                 if !(c < bail)
                     && b > best_band + SUPPORT_MARGIN
                     && support.is_none_or(|(_, sb)| b > sb)
@@ -265,7 +266,7 @@ pub fn solve_pnp_ransac(
                 let h = &hyps[j];
                 if subset_lm {
                     let buf = &mut scored[0];
-                    let (c, i) = refine::msac_cost_collect(
+                    let (c, i) = score::msac_cost_collect(
                         model_mm,
                         image_px,
                         camera,
@@ -289,7 +290,7 @@ pub fn solve_pnp_ransac(
         let held = match collected {
             Some(b) => b,
             None if subset_lm => {
-                refine::collect_under(model_mm, image_px, camera, &hyps[j], cut2, &mut scored[0]);
+                score::collect_under(model_mm, image_px, camera, &hyps[j], cut2, &mut scored[0]);
                 0
             }
             None => 0,
@@ -317,7 +318,7 @@ pub fn solve_pnp_ransac(
                     thr2,
                     p.local_optimization_iterations,
                 );
-                let (c, i, wide) = refine::msac_cost_counts(
+                let (c, i, wide) = score::msac_cost_counts(
                     model_mm,
                     image_px,
                     camera,
@@ -410,7 +411,7 @@ pub fn solve_pnp_ransac(
         };
         if subset_lm {
             if !best_collected {
-                refine::collect_under(
+                score::collect_under(
                     model_mm,
                     image_px,
                     camera,

@@ -407,9 +407,9 @@ fn ransac_planar_objects() {
                 // A small plane seen from afar has two poses that fit nearly equally (the
                 // planar flip ambiguity); a wrong pick must at least fit the data about as well.
                 let (c_est, _) =
-                    refine::msac_cost(&s.model, &s.image, &K, &est.pose(), 9.0, f64::INFINITY);
+                    score::msac_cost(&s.model, &s.image, &K, &est.pose(), 9.0, f64::INFINITY);
                 let (c_gt, _) =
-                    refine::msac_cost(&s.model, &s.image, &K, &s.pose, 9.0, f64::INFINITY);
+                    score::msac_cost(&s.model, &s.image, &K, &s.pose, 9.0, f64::INFINITY);
                 assert!(
                     c_est < 1.2 * c_gt,
                     "{solver:?} planar rep {rep}: {c_est} vs {c_gt}"
@@ -429,7 +429,7 @@ fn points_behind_the_camera_are_outliers() {
         rotation: s.pose.rotation,
         translation_mm: [0.0, 0.0, -5000.0],
     };
-    let (c, inl) = refine::msac_cost(&s.model, &s.image, &K, &behind, 9.0, f64::INFINITY);
+    let (c, inl) = score::msac_cost(&s.model, &s.image, &K, &behind, 9.0, f64::INFINITY);
     assert_eq!(inl, 0);
     assert_eq!(c, 9.0 * 100.0);
     // Add 30 correspondences whose model points lie behind the camera in the true pose; their
@@ -689,8 +689,8 @@ proptest! {
         assert_orthonormal(&r.rotation);
         // Either the pose is correct, or (a badly conditioned far case) it explains the data at
         // least as well as the ground truth does: the estimator did its job.
-        let (c_est, _) = refine::msac_cost(&s.model, &s.image, &K, &r.pose(), 9.0, f64::INFINITY);
-        let (c_gt, _) = refine::msac_cost(&s.model, &s.image, &K, &s.pose, 9.0, f64::INFINITY);
+        let (c_est, _) = score::msac_cost(&s.model, &s.image, &K, &r.pose(), 9.0, f64::INFINITY);
+        let (c_gt, _) = score::msac_cost(&s.model, &s.image, &K, &s.pose, 9.0, f64::INFINITY);
         prop_assert!(add_corners(&s, &r.pose()) < 0.1 * s.diameter || c_est <= c_gt * 1.02,
             "add {} cost {} gt {}", add_corners(&s, &r.pose()), c_est, c_gt);
     }

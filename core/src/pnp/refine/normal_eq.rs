@@ -9,8 +9,8 @@
 //! the camera or at or beyond the cutoff has its inputs masked to zero, never multiplied by
 //! zero, so no inf or NaN of its reaches a sum. Why vectorised: this pass is a large share of a
 //! RANSAC call (time per point: `cargo run --release -p sccn-benches --example lm_min`;
-//! measurements in benches/LOG.md, PnP). The scoring passes' residual loop
-//! (`for_each_residual`) lives here too.
+//! measurements in benches/LOG.md, PnP). The scoring passes ([`crate::pnp::score`]) project
+//! their points with this module's per-architecture `frame` and `project`.
 //!
 //! On x86_64 CPUs with AVX2 (run-time detection, [`crate::pnp::cpu`]) the passes do their
 //! per-point work four points wide and add into the same two lane sums in the same order, so
@@ -208,7 +208,7 @@ fn portable_lane_sums(
 macro_rules! pose_frame {
     ($feature:literal) => {
         /// The pose and intrinsics, splat into every lane.
-        struct Frame {
+        pub(in crate::pnp) struct Frame {
             rr: [[V; 3]; 3],
             tt: [V; 3],
             fx: V,
@@ -220,7 +220,7 @@ macro_rules! pose_frame {
 
         #[inline]
         #[target_feature(enable = $feature)]
-        fn frame(pose: &Pose, k: &CameraIntrinsics) -> Frame {
+        pub(in crate::pnp) fn frame(pose: &Pose, k: &CameraIntrinsics) -> Frame {
             let r = &pose.rotation;
             let t = &pose.translation_mm;
             Frame {
@@ -315,20 +315,20 @@ macro_rules! two_lane_passes {
         /// Two points seen through a [`Frame`]: q = R·p, the camera-frame x, y, z, 1/z, the
         /// residuals and r², with the operations of `scoring_residual_sq` per lane (x = q + t is
         /// its r00 p0 + r01 p1 + r02 p2 + t0, left to right).
-        struct Projected {
+        pub(in crate::pnp) struct Projected {
             q: [V; 3],
             x: V,
             y: V,
-            z: V,
+            pub(in crate::pnp) z: V,
             iz: V,
             ru: V,
             rv: V,
-            e: V,
+            pub(in crate::pnp) e: V,
         }
 
         #[inline]
         #[target_feature(enable = $feature)]
-        fn project(
+        pub(in crate::pnp) fn project(
             f: &Frame,
             (p0, p1): (&[f64; 3], &[f64; 3]),
             (u0, u1): (&[f64; 2], &[f64; 2]),
@@ -359,43 +359,6 @@ macro_rules! two_lane_passes {
                 ru,
                 rv,
                 e,
-            }
-        }
-
-        /// `refine::for_each_residual` two points at a time: per lane the operations of
-        /// `scoring_residual_sq` (1/z is computed for a point behind the camera too, and
-        /// replaced by infinity), and `f` is called in point order.
-        #[target_feature(enable = $feature)]
-        pub(in crate::pnp::refine) fn for_each_residual<F: FnMut(usize, f64) -> bool>(
-            model: &[[f64; 3]],
-            image: &[[f64; 2]],
-            k: &CameraIntrinsics,
-            pose: &Pose,
-            mut f: F,
-        ) {
-            let fr = frame(pose, k);
-            let n = model.len().min(image.len());
-            let mut i = 0;
-            while i + 1 < n {
-                let pr = project(&fr, (&model[i], &model[i + 1]), (&image[i], &image[i + 1]));
-                let (e, z) = (lanes(pr.e), lanes(pr.z));
-                for l in 0..2 {
-                    let el = if z[l] > MIN_DEPTH_MM {
-                        e[l]
-                    } else {
-                        f64::INFINITY
-                    };
-                    if !f(i + l, el) {
-                        return;
-                    }
-                }
-                i += 2;
-            }
-            if i < n {
-                f(
-                    i,
-                    crate::pnp::refine::scoring_residual_sq(pose, k, &model[i], &image[i]),
-                );
             }
         }
 
@@ -437,8 +400,7 @@ macro_rules! two_lane_passes {
 
 /// The passes on SSE2 (x86_64 baseline).
 #[cfg(target_arch = "x86_64")]
-pub(super) mod sse2 {
-    use super::super::MIN_DEPTH_MM;
+pub(in crate::pnp) mod sse2 {
     use super::{CostSum, LaneSums, Loss, lane_mask};
     use crate::pnp::{CameraIntrinsics, Pose};
     use core::arch::x86_64::{
@@ -501,7 +463,7 @@ pub(super) mod sse2 {
     }
     #[inline]
     #[target_feature(enable = "sse2")]
-    fn lanes(v: V) -> [f64; 2] {
+    pub(in crate::pnp) fn lanes(v: V) -> [f64; 2] {
         [_mm_cvtsd_f64(v), _mm_cvtsd_f64(_mm_unpackhi_pd(v, v))]
     }
 
@@ -515,15 +477,13 @@ pub(super) mod sse2 {
 /// pass's two lane sums: the terms of points (i, i + 1) are added into them first, then those
 /// of (i + 2, i + 3), as the SSE2 loop does. Only the per-point work runs four wide.
 #[cfg(target_arch = "x86_64")]
-pub(super) mod avx2 {
-    use super::super::{Candidates, MIN_DEPTH_MM};
+pub(in crate::pnp) mod avx2 {
     use super::{CostSum, LaneSums, Loss, lane_mask};
     use crate::pnp::{CameraIntrinsics, Pose};
     use core::arch::x86_64::{
-        __m128d, __m256d, _CMP_GT_OQ, _CMP_LT_OQ, _mm_add_pd, _mm_cvtsd_f64, _mm_setzero_pd,
-        _mm_unpackhi_pd, _mm256_add_pd, _mm256_and_pd, _mm256_blendv_pd, _mm256_castpd256_pd128,
-        _mm256_castsi256_pd, _mm256_cmp_pd, _mm256_div_pd, _mm256_extractf128_pd,
-        _mm256_movemask_pd, _mm256_mul_pd, _mm256_set_epi64x, _mm256_set_pd, _mm256_set1_pd,
+        __m128d, __m256d, _mm_add_pd, _mm_cvtsd_f64, _mm_setzero_pd, _mm_unpackhi_pd,
+        _mm256_add_pd, _mm256_and_pd, _mm256_castpd256_pd128, _mm256_castsi256_pd, _mm256_div_pd,
+        _mm256_extractf128_pd, _mm256_mul_pd, _mm256_set_epi64x, _mm256_set_pd, _mm256_set1_pd,
         _mm256_storeu_pd, _mm256_sub_pd, _mm256_xor_pd,
     };
 
@@ -531,7 +491,7 @@ pub(super) mod avx2 {
 
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn splat(x: f64) -> V {
+    pub(in crate::pnp) fn splat(x: f64) -> V {
         _mm256_set1_pd(x)
     }
     #[inline]
@@ -577,7 +537,7 @@ pub(super) mod avx2 {
     }
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn lanes(v: V) -> [f64; 4] {
+    pub(in crate::pnp) fn lanes(v: V) -> [f64; 4] {
         let mut out = [0.0; 4];
         // SAFETY: `out` holds four f64 (an unaligned store).
         #[allow(unsafe_code)]
@@ -601,20 +561,20 @@ pub(super) mod avx2 {
     pose_frame!("avx2");
 
     /// Four points seen through a [`Frame`], as the SSE2 `project` computes two.
-    struct Projected {
+    pub(in crate::pnp) struct Projected {
         q: [V; 3],
         x: V,
         y: V,
-        z: V,
+        pub(in crate::pnp) z: V,
         iz: V,
         ru: V,
         rv: V,
-        e: V,
+        pub(in crate::pnp) e: V,
     }
 
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn project(f: &Frame, p: [&[f64; 3]; 4], u: [&[f64; 2]; 4]) -> Projected {
+    pub(in crate::pnp) fn project(f: &Frame, p: [&[f64; 3]; 4], u: [&[f64; 2]; 4]) -> Projected {
         let px = quad([p[0][0], p[1][0], p[2][0], p[3][0]]);
         let py = quad([p[0][1], p[1][1], p[2][1], p[3][1]]);
         let pz = quad([p[0][2], p[1][2], p[2][2], p[3][2]]);
@@ -644,133 +604,6 @@ pub(super) mod avx2 {
             rv,
             e,
         }
-    }
-
-    /// `refine::for_each_residual` four points at a time (the same r² bits as the scoring
-    /// passes' scalar and SSE2 arithmetic), `f` called in point order.
-    #[target_feature(enable = "avx2")]
-    pub(in crate::pnp::refine) fn for_each_residual<F: FnMut(usize, f64) -> bool>(
-        model: &[[f64; 3]],
-        image: &[[f64; 2]],
-        k: &CameraIntrinsics,
-        pose: &Pose,
-        mut f: F,
-    ) {
-        let fr = frame(pose, k);
-        let n = model.len().min(image.len());
-        let mut i = 0;
-        while i + 4 <= n {
-            let pr = project(
-                &fr,
-                [&model[i], &model[i + 1], &model[i + 2], &model[i + 3]],
-                [&image[i], &image[i + 1], &image[i + 2], &image[i + 3]],
-            );
-            let (e, z) = (lanes(pr.e), lanes(pr.z));
-            for l in 0..4 {
-                let el = if z[l] > MIN_DEPTH_MM {
-                    e[l]
-                } else {
-                    f64::INFINITY
-                };
-                if !f(i + l, el) {
-                    return;
-                }
-            }
-            i += 4;
-        }
-        while i < n {
-            let e = crate::pnp::refine::scoring_residual_sq(pose, k, &model[i], &image[i]);
-            if !f(i, e) {
-                return;
-            }
-            i += 1;
-        }
-    }
-
-    /// The MSAC scoring passes (`refine::msac_cost`, `msac_cost_collect`, `msac_cost_counts`)
-    /// four points at a time: cost Σ min(r², τ²) (a point behind the camera counts τ²) added in
-    /// point order, so the same bits as one point at a time; the inliers (r² < `thr2`), with
-    /// `BAND` the count under `band2`, with `COLLECT` the points under `cut2` offered to
-    /// `under_cut` in order (cleared first; `COLLECT` and a `None` collect nothing). The test against `bail` is made after each group of
-    /// four: the cost only grows, so the pass stops, with a cost above `bail`, in the same cases
-    /// as a test per point (only the partial sums returned then differ, which every caller
-    /// reads as "worse than `bail`").
-    #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    pub(in crate::pnp::refine) fn msac_scores<const BAND: bool, const COLLECT: bool>(
-        model: &[[f64; 3]],
-        image: &[[f64; 2]],
-        k: &CameraIntrinsics,
-        pose: &Pose,
-        (thr2, band2, cut2): (f64, f64, f64),
-        bail: f64,
-        mut under_cut: Option<&mut Candidates>,
-    ) -> (f64, usize, usize) {
-        let fr = frame(pose, k);
-        let (vthr, vband, vcut) = (splat(thr2), splat(band2), splat(cut2));
-        let (vmin, vinf) = (splat(MIN_DEPTH_MM), splat(f64::INFINITY));
-        let mut cost = 0.0;
-        let mut inl = 0usize;
-        let mut band = 0usize;
-        if COLLECT && let Some(c) = under_cut.as_deref_mut() {
-            c.clear();
-        }
-        let n = model.len().min(image.len());
-        let mut i = 0;
-        while i + 4 <= n {
-            let pr = project(
-                &fr,
-                [&model[i], &model[i + 1], &model[i + 2], &model[i + 3]],
-                [&image[i], &image[i + 1], &image[i + 2], &image[i + 3]],
-            );
-            // r², infinity behind the camera (as the scalar passes)
-            let e = _mm256_blendv_pd(vinf, pr.e, _mm256_cmp_pd::<_CMP_GT_OQ>(pr.z, vmin));
-            let under = _mm256_cmp_pd::<_CMP_LT_OQ>(e, vthr);
-            let t = lanes(_mm256_blendv_pd(vthr, e, under));
-            cost += t[0];
-            cost += t[1];
-            cost += t[2];
-            cost += t[3];
-            inl += _mm256_movemask_pd(under).count_ones() as usize;
-            if BAND {
-                let m = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(e, vband));
-                band += m.count_ones() as usize;
-            }
-            if COLLECT && let Some(c) = under_cut.as_deref_mut() {
-                let mut m = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(e, vcut)) as u32;
-                while m != 0 {
-                    c.offer(i + m.trailing_zeros() as usize);
-                    m &= m - 1;
-                }
-            }
-            if !(cost <= bail) {
-                return (cost, inl, band);
-            }
-            i += 4;
-        }
-        while i < n {
-            let e = crate::pnp::refine::scoring_residual_sq(pose, k, &model[i], &image[i]);
-            if e < thr2 {
-                cost += e;
-                inl += 1;
-            } else {
-                cost += thr2;
-            }
-            if BAND {
-                band += (e < band2) as usize;
-            }
-            if COLLECT
-                && e < cut2
-                && let Some(c) = under_cut.as_deref_mut()
-            {
-                c.offer(i);
-            }
-            if !(cost <= bail) {
-                break;
-            }
-            i += 1;
-        }
-        (cost, inl, band)
     }
 
     /// One step of the SSE2 `lane_sums` loop on two point pairs, (i0, i1) and, when `pair2`,
@@ -885,8 +718,7 @@ pub(super) mod avx2 {
 
 /// The passes on NEON (aarch64 baseline: the Jetson's CPUs).
 #[cfg(target_arch = "aarch64")]
-pub(super) mod neon {
-    use super::super::MIN_DEPTH_MM;
+pub(in crate::pnp) mod neon {
     use super::{CostSum, LaneSums, Loss, lane_mask};
     use crate::pnp::{CameraIntrinsics, Pose};
     use core::arch::aarch64::{
@@ -950,7 +782,7 @@ pub(super) mod neon {
     }
     #[inline]
     #[target_feature(enable = "neon")]
-    fn lanes(v: V) -> [f64; 2] {
+    pub(in crate::pnp) fn lanes(v: V) -> [f64; 2] {
         [vgetq_lane_f64::<0>(v), vgetq_lane_f64::<1>(v)]
     }
 
@@ -1028,7 +860,7 @@ mod tests {
             // SAFETY: SSE2 / NEON are in the target's baseline.
             #[allow(unsafe_code)]
             unsafe {
-                simd::for_each_residual(m, i, k, p, f)
+                crate::pnp::score::simd::for_each_residual(m, i, k, p, f)
             }
         }));
         #[cfg(target_arch = "x86_64")]
@@ -1037,12 +869,12 @@ mod tests {
                 // SAFETY: detected just above.
                 #[allow(unsafe_code)]
                 unsafe {
-                    avx2::for_each_residual(m, i, k, p, f)
+                    crate::pnp::score::avx2::for_each_residual(m, i, k, p, f)
                 }
             }));
         }
         v.push(("dispatched", |m, i, k, p, f| {
-            super::super::for_each_residual(m, i, k, p, f)
+            crate::pnp::score::for_each_residual(m, i, k, p, f)
         }));
         v
     }
@@ -1121,7 +953,7 @@ mod tests {
         ] {
             let (model, image) = data(n, seed);
             let mut b = std::vec::Vec::new();
-            super::super::for_each_residual_portable(&model, &image, &k, &pose, |i, e| {
+            crate::pnp::score::for_each_residual_portable(&model, &image, &k, &pose, |i, e| {
                 b.push((i, e.to_bits()));
                 true
             });
