@@ -24,6 +24,9 @@
 //! [`sobel_response`] and [`sobel_response_rgb`] give each response on its own (bit-equal to
 //! `cv2.Sobel(img, cv2.CV_16S, dx, dy, ksize)`), and [`contour_scores`] gives the score itself, so
 //! that other implementations (the Python training code) can be checked against this one.
+//!
+//! Length: the stage is 545 lines; the rest of the file is its tests (kept beside the private
+//! kernels they check).
 
 use core::fmt;
 

@@ -24,6 +24,9 @@
 //!
 //! Memory: the caller passes a scratch byte buffer of [`mask_scratch_len`]`(cols, rows)` bytes;
 //! the cell layers are returned as a [`CellGrid`] that borrows it (for stage pictures).
+//!
+//! Length: the stage is about 730 lines; the rest of the file is its tests (kept beside the
+//! private cell passes they check).
 
 use core::fmt;
 

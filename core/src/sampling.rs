@@ -16,6 +16,9 @@
 //! The output is crop pixel coordinates ([`SamplePixel`]). The crop stage owns the map back to
 //! image pixels, the colour-code stage owns the decode to model millimetres; the pipeline then
 //! fills a [`Correspondences`] list, which the PnP stage reads as two parallel slices.
+//!
+//! Length: the stage is about 500 lines; the rest of the file is its tests (kept beside the
+//! private lattice code they check).
 
 use core::fmt;
 

@@ -21,6 +21,8 @@
 //!
 //! Distances to vertices overestimate distances to the surface by up to about half the vertex
 //! spacing, so a tolerance of a few mm suits scanned meshes like LM-O's.
+//!
+//! Length: the fitting is about 640 lines; the rest of the file is its tests.
 
 use core::fmt;
 

@@ -1,4 +1,5 @@
-//! MSAC scoring and Levenberg-Marquardt refinement of the reprojection error.
+//! Levenberg-Marquardt refinement of the reprojection error (the scoring passes that rank the
+//! hypotheses are in [`super::score`]).
 //!
 //! The cost is the MSAC (truncated quadratic) cost Σ min(rᵢ², τ²) in px², with points behind the
 //! camera counted as τ². LM minimises exactly this cost: each step is a Gauss-Newton step on the

@@ -1,4 +1,5 @@
 //! Tests of the PnP solvers on generated data (std is available under `cfg(test)`).
+//! Length: one file of tests only (the solvers' shared generated scenes), no library code.
 #![allow(clippy::unwrap_used)]
 
 use super::*;

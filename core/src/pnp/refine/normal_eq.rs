@@ -16,6 +16,10 @@
 //! per-point work four points wide and add into the same two lane sums in the same order, so
 //! they give the SSE2 bits (tested); `pnp-cases --no-avx2` runs the SSE2 passes for comparison
 //! (benches/README.md, PnP; the measured gain: benches/LOG.md).
+//!
+//! Length: the one pass written for every architecture (plain, SSE2, AVX2, NEON) with the
+//! macros they share, so that their order of operations is visibly the same; the rest is the
+//! tests that compare their bits.
 
 use super::{CostSum, Evaluation, Loss, MIN_DEPTH_MM};
 use crate::pnp::{CameraIntrinsics, Pose};
