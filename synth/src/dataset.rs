@@ -7,6 +7,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use rayon::prelude::*;
 
+use sccn_core::pnp::CameraIntrinsics;
+
 use crate::bop::{self, GtPose};
 use crate::boximage::BoxImage;
 use crate::mesh::{Mesh, MeshError};
@@ -136,12 +138,9 @@ pub fn read_camera(path: &Path) -> Result<Camera, SynthError> {
     let cam = Camera {
         width: width as usize,
         height: height as usize,
-        fx: f("fx")?,
-        fy: f("fy")?,
-        cx: f("cx")?,
-        cy: f("cy")?,
+        intrinsics: CameraIntrinsics::new(f("fx")?, f("fy")?, f("cx")?, f("cy")?),
     };
-    if cam.fx <= 0.0 || cam.fy <= 0.0 {
+    if cam.intrinsics.fx <= 0.0 || cam.intrinsics.fy <= 0.0 {
         return Err(json_err("focal lengths must be > 0".into()));
     }
     Ok(cam)
@@ -675,8 +674,8 @@ pub fn generate(
                         .iter()
                         .map(|g| GtPose {
                             obj_id: g.obj_id,
-                            r: g.pose.r_flat(),
-                            t: g.pose.t,
+                            r: sccn_readers::bop::rotation_rows(&g.pose),
+                            t: g.pose.translation_mm,
                         })
                         .collect(),
                     infos: img.instances.iter().map(|g| g.info.clone()).collect(),

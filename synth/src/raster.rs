@@ -7,6 +7,8 @@
 //! coverage is exact: a shared edge is covered by both of its triangles (never a crack), and the
 //! result is the same on every machine. Pixel (u, v) is sampled at its centre (u + 0.5, v + 0.5).
 
+use sccn_core::pnp::CameraIntrinsics;
+
 use crate::boximage::BoxImage;
 use crate::mesh::Mesh;
 
@@ -21,21 +23,20 @@ const MAX_SCREEN_PX: f64 = 1.0e6;
 /// Marks "no item" in [`Frame::item`].
 pub const NO_ITEM: u16 = u16::MAX;
 
-/// A pinhole camera (BOP `camera.json`): image size (px) and K (px).
+/// The pose type of the renderer: the core's (model -> camera, `x_cam = R x_model + t`, BOP
+/// `cam_R_m2c`, `cam_t_m2c`).
+pub use sccn_core::pnp::Pose;
+
+/// A pinhole camera (BOP `camera.json`): the image size the renderer draws (px) and the core's
+/// intrinsics (px; continuous coordinates: pixel u spans [u, u + 1)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
     /// Image width, px.
     pub width: usize,
     /// Image height, px.
     pub height: usize,
-    /// Focal length x, px.
-    pub fx: f64,
-    /// Focal length y, px.
-    pub fy: f64,
-    /// Principal point x, px (continuous coordinates: pixel u spans [u, u + 1)).
-    pub cx: f64,
-    /// Principal point y, px.
-    pub cy: f64,
+    /// Focal lengths and principal point, px.
+    pub intrinsics: CameraIntrinsics,
 }
 
 impl Camera {
@@ -44,54 +45,23 @@ impl Camera {
         Self {
             width: 640,
             height: 480,
-            fx: 572.4114,
-            fy: 573.57043,
-            cx: 325.2611,
-            cy: 242.04899,
+            intrinsics: CameraIntrinsics::new(572.4114, 573.57043, 325.2611, 242.04899),
         }
     }
 
     /// K, row-major 3x3 (as `cam_K` in `scene_camera.json`).
     pub fn k(&self) -> [f64; 9] {
-        [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
+        let c = &self.intrinsics;
+        [c.fx, 0.0, c.cx, 0.0, c.fy, c.cy, 0.0, 0.0, 1.0]
     }
 
-    /// Projects a camera-frame point (mm, z > 0) to continuous pixel coordinates.
+    /// Projects a camera-frame point (mm, z > 0) to continuous pixel coordinates. Divides by z
+    /// where the core's `CameraIntrinsics::project` multiplies by 1/z: the two can differ in the
+    /// last bit, and the renderer's fixed-point screen positions (and so its golden renders)
+    /// are made with the division.
     pub fn project(&self, p: [f64; 3]) -> [f64; 2] {
-        [
-            self.fx * p[0] / p[2] + self.cx,
-            self.fy * p[1] / p[2] + self.cy,
-        ]
-    }
-}
-
-/// A rigid model-to-camera transform: x_cam = R x_model + t (BOP `cam_R_m2c`, `cam_t_m2c`).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pose {
-    /// Rotation, row-major rows.
-    pub r: [[f64; 3]; 3],
-    /// Translation, mm.
-    pub t: [f64; 3],
-}
-
-impl Pose {
-    /// Applies the pose to a model point (mm).
-    #[inline]
-    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
-        let r = &self.r;
-        [
-            r[0][0] * p[0] + r[0][1] * p[1] + r[0][2] * p[2] + self.t[0],
-            r[1][0] * p[0] + r[1][1] * p[1] + r[1][2] * p[2] + self.t[1],
-            r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + self.t[2],
-        ]
-    }
-
-    /// R as 9 numbers, row-major (BOP `cam_R_m2c`).
-    pub fn r_flat(&self) -> [f64; 9] {
-        let r = &self.r;
-        [
-            r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2],
-        ]
+        let c = &self.intrinsics;
+        [c.fx * p[0] / p[2] + c.cx, c.fy * p[1] / p[2] + c.cy]
     }
 }
 
@@ -187,8 +157,8 @@ impl Frame {
     ) -> Option<Fragment> {
         let (u, v) = ((i % self.width) as f64 + 0.5, (i / self.width) as f64 + 0.5);
         let ray = [
-            (u - camera.cx) / camera.fx,
-            (v - camera.cy) / camera.fy,
+            (u - camera.intrinsics.cx) / camera.intrinsics.fx,
+            (v - camera.intrinsics.cy) / camera.intrinsics.fy,
             1.0,
         ];
         self.fragment_on_ray(items, i, ray)
@@ -244,10 +214,10 @@ impl Frame {
 /// every column u and `(v + 0.5 - cy) / fy` for every row v (the ray is `[x, y, 1]`).
 pub fn pixel_rays(camera: &Camera) -> (Vec<f64>, Vec<f64>) {
     let xs = (0..camera.width)
-        .map(|u| (u as f64 + 0.5 - camera.cx) / camera.fx)
+        .map(|u| (u as f64 + 0.5 - camera.intrinsics.cx) / camera.intrinsics.fx)
         .collect();
     let ys = (0..camera.height)
-        .map(|v| (v as f64 + 0.5 - camera.cy) / camera.fy)
+        .map(|v| (v as f64 + 0.5 - camera.intrinsics.cy) / camera.intrinsics.fy)
         .collect();
     (xs, ys)
 }
@@ -361,7 +331,7 @@ pub fn rasterize(camera: &Camera, items: &[RenderItem<'_>]) -> Frame {
         screen.clear();
         cam.extend(mesh.positions.iter().map(|p| {
             it.pose
-                .apply([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
+                .transform([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])])
         }));
         // Projection, branch-free (the divisions vectorise): vertices too near the camera or
         // projected too far off screen are dropped afterwards.
@@ -889,7 +859,7 @@ pub(crate) mod tests {
         for x in [-h, h] {
             for y in [-h, h] {
                 for z in [-h, h] {
-                    pts.push(cam.project(pose.apply([x, y, z])));
+                    pts.push(cam.project(pose.transform([x, y, z])));
                 }
             }
         }
@@ -904,8 +874,12 @@ pub(crate) mod tests {
         u: f64,
         v: f64,
     ) -> Option<[f64; 3]> {
-        let d = [(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0];
-        let r = pose.r;
+        let d = [
+            (u - cam.intrinsics.cx) / cam.intrinsics.fx,
+            (v - cam.intrinsics.cy) / cam.intrinsics.fy,
+            1.0,
+        ];
+        let r = pose.rotation;
         // Model frame: o = R^T (-t), dir = R^T d.
         let rt = |x: [f64; 3]| {
             [
@@ -914,7 +888,11 @@ pub(crate) mod tests {
                 r[0][2] * x[0] + r[1][2] * x[1] + r[2][2] * x[2],
             ]
         };
-        let o = rt([-pose.t[0], -pose.t[1], -pose.t[2]]);
+        let o = rt([
+            -pose.translation_mm[0],
+            -pose.translation_mm[1],
+            -pose.translation_mm[2],
+        ]);
         let dir = rt(d);
         let h = 0.5 * side;
         let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
@@ -933,8 +911,8 @@ pub(crate) mod tests {
         let side = 100.0;
         let mesh = Mesh::cube(side as f32, [0.5; 3]);
         let pose = Pose {
-            r: euler(0.4, -0.7, 0.3),
-            t: [30.0, -20.0, 700.0],
+            rotation: euler(0.4, -0.7, 0.3),
+            translation_mm: [30.0, -20.0, 700.0],
         };
         let items = [RenderItem {
             mesh: &mesh,
@@ -1027,12 +1005,16 @@ pub(crate) mod tests {
         let mesh = Mesh::cube(100.0, [0.5; 3]);
         // Centre near the left border: half of it is outside.
         let far = Pose {
-            r: euler(0.1, 0.2, 0.3),
-            t: [-(cam.cx / cam.fx) * 800.0, 0.0, 800.0],
+            rotation: euler(0.1, 0.2, 0.3),
+            translation_mm: [-(cam.intrinsics.cx / cam.intrinsics.fx) * 800.0, 0.0, 800.0],
         };
         let near = Pose {
-            r: euler(0.0, 0.0, 0.0),
-            t: [-(cam.cx / cam.fx) * 400.0 + 20.0, 10.0, 400.0],
+            rotation: euler(0.0, 0.0, 0.0),
+            translation_mm: [
+                -(cam.intrinsics.cx / cam.intrinsics.fx) * 400.0 + 20.0,
+                10.0,
+                400.0,
+            ],
         };
         let items = [
             RenderItem {

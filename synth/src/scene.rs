@@ -254,8 +254,8 @@ pub fn sample_rotation(rng: &mut Rng, params: &SceneParams) -> [[f64; 3]; 3] {
 /// A translation whose centre projects to pixel (u, v) at distance `dist` (mm).
 fn translation_through(camera: &Camera, u: f64, v: f64, dist: f64) -> [f64; 3] {
     let ray = normalized([
-        (u - camera.cx) / camera.fx,
-        (v - camera.cy) / camera.fy,
+        (u - camera.intrinsics.cx) / camera.intrinsics.fx,
+        (v - camera.intrinsics.cy) / camera.intrinsics.fy,
         1.0,
     ]);
     [ray[0] * dist, ray[1] * dist, ray[2] * dist]
@@ -979,7 +979,7 @@ fn table_scene<'a>(
     let in_front: Vec<(usize, Pose)> = layout
         .objects
         .iter()
-        .filter(|(oi, p)| compose(cam, p).t[2] > assets.objects[*oi].radius + 50.0)
+        .filter(|(oi, p)| compose(cam, p).translation_mm[2] > assets.objects[*oi].radius + 50.0)
         .copied()
         .collect();
     let gt_items: Vec<(usize, Pose)> = in_front
@@ -1035,7 +1035,7 @@ fn table_scene<'a>(
         })
         .collect();
     let to_cam = |d: [f64; 3]| -> [f32; 3] {
-        let r = &cam.r;
+        let r = &cam.rotation;
         normalize_f32(core::array::from_fn(|i| {
             (r[i][0] * d[0] + r[i][1] * d[1] + r[i][2] * d[2]) as f32
         }))
@@ -1136,7 +1136,13 @@ pub fn render_image(
                 let obj = &assets.objects[oi];
                 let r = sample_rotation(&mut rng, params);
                 if let Some(t) = placer.place(&mut rng, obj.radius) {
-                    gt_items.push((oi, Pose { r, t }));
+                    gt_items.push((
+                        oi,
+                        Pose {
+                            rotation: r,
+                            translation_mm: t,
+                        },
+                    ));
                 }
             }
             let mut distractor_items: Vec<(usize, Pose)> = Vec::new();
@@ -1146,7 +1152,13 @@ pub fn render_image(
                     let di = rng.below(assets.distractors.len());
                     let r = sample_rotation(&mut rng, params);
                     if let Some(t) = placer.place(&mut rng, assets.distractors[di].radius) {
-                        distractor_items.push((di, Pose { r, t }));
+                        distractor_items.push((
+                            di,
+                            Pose {
+                                rotation: r,
+                                translation_mm: t,
+                            },
+                        ));
                     }
                 }
             }
@@ -1340,7 +1352,7 @@ pub fn render_image(
     let rot32: Vec<[[f32; 3]; 3]> = items
         .iter()
         .map(|it| {
-            let r = it.pose.r;
+            let r = it.pose.rotation;
             [
                 [r[0][0] as f32, r[0][1] as f32, r[0][2] as f32],
                 [r[1][0] as f32, r[1][1] as f32, r[1][2] as f32],

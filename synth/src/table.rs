@@ -11,6 +11,8 @@
 
 use std::path::PathBuf;
 
+use sccn_core::pnp::CameraIntrinsics;
+
 use crate::mesh::{Mesh, Texture};
 use crate::raster::{Camera, NO_ITEM, Pose, RenderItem, rasterize};
 use crate::rng::Rng;
@@ -422,20 +424,24 @@ fn axis_angle(axis: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
 
 /// `a` after `b`: x -> a(b(x)).
 pub fn compose(a: &Pose, b: &Pose) -> Pose {
-    let t = mat_vec(&a.r, b.t);
+    let t = mat_vec(&a.rotation, b.translation_mm);
     Pose {
-        r: mat_mul(&a.r, &b.r),
-        t: [t[0] + a.t[0], t[1] + a.t[1], t[2] + a.t[2]],
+        rotation: mat_mul(&a.rotation, &b.rotation),
+        translation_mm: [
+            t[0] + a.translation_mm[0],
+            t[1] + a.translation_mm[1],
+            t[2] + a.translation_mm[2],
+        ],
     }
 }
 
 /// The inverse of a rigid pose.
 pub fn invert(p: &Pose) -> Pose {
-    let rt = transpose(&p.r);
-    let t = mat_vec(&rt, p.t);
+    let rt = transpose(&p.rotation);
+    let t = mat_vec(&rt, p.translation_mm);
     Pose {
-        r: rt,
-        t: [-t[0], -t[1], -t[2]],
+        rotation: rt,
+        translation_mm: [-t[0], -t[1], -t[2]],
     }
 }
 
@@ -456,8 +462,8 @@ pub fn look_at(eye: [f64; 3], target: [f64; 3], roll: f64) -> Pose {
     let r = [right, down, f];
     let t = mat_vec(&r, eye);
     Pose {
-        r,
-        t: [-t[0], -t[1], -t[2]],
+        rotation: r,
+        translation_mm: [-t[0], -t[1], -t[2]],
     }
 }
 
@@ -579,8 +585,8 @@ fn rest_on_table(
     let (min_z, foot) = rest_extent(mesh, &r);
     let p = feet.place(rng, centre, disc, foot)?;
     Some(Pose {
-        r,
-        t: [p[0], p[1], -min_z],
+        rotation: r,
+        translation_mm: [p[0], p[1], -min_z],
     })
 }
 
@@ -653,15 +659,15 @@ pub fn sample_layout(
     let camera = look_at(eye, target, roll);
     // the table, turned about the vertical and shifted a little
     let table = if assets.tables.is_empty() {
-        (usize::MAX, IDENTITY)
+        (usize::MAX, Pose::IDENTITY)
     } else {
         let ti = rng.below(assets.tables.len());
         let r = axis_angle([0.0, 0.0, 1.0], rng.range(0.0, core::f64::consts::TAU));
         (
             ti,
             Pose {
-                r,
-                t: [rng.range(-100.0, 100.0), rng.range(-100.0, 100.0), 0.0],
+                rotation: r,
+                translation_mm: [rng.range(-100.0, 100.0), rng.range(-100.0, 100.0), 0.0],
             },
         )
     };
@@ -673,8 +679,8 @@ pub fn sample_layout(
         (
             bi,
             Pose {
-                r,
-                t: [rng.range(-40.0, 40.0), rng.range(-40.0, 40.0), 0.5],
+                rotation: r,
+                translation_mm: [rng.range(-40.0, 40.0), rng.range(-40.0, 40.0), 0.5],
             },
         )
     });
@@ -729,11 +735,6 @@ pub fn sample_layout(
     }
 }
 
-const IDENTITY: Pose = Pose {
-    r: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-    t: [0.0; 3],
-};
-
 /// Distance of the shadow map's camera from the scene centre, mm (far: nearly parallel rays).
 const LIGHT_DISTANCE_MM: f64 = 6000.0;
 /// Height of every caster the shadow map allows for above the table, mm.
@@ -768,10 +769,7 @@ impl ShadowMap {
         let camera = Camera {
             width: size.0,
             height: size.1,
-            fx: f,
-            fy: f,
-            cx: 0.5 * size.0 as f64,
-            cy: 0.5 * size.1 as f64,
+            intrinsics: CameraIntrinsics::new(f, f, 0.5 * size.0 as f64, 0.5 * size.1 as f64),
         };
         let items: Vec<RenderItem<'_>> = casters
             .iter()
@@ -806,7 +804,7 @@ impl ShadowMap {
     /// camera-frame point `pc` of scene item `own` sees the light: 1 fully lit, 0 in shadow.
     /// An item does not shadow itself (the diffuse term darkens its far side already).
     pub fn visibility(&self, pc: [f64; 3], own: u16) -> f32 {
-        let p = self.cam_to_light.apply(pc);
+        let p = self.cam_to_light.transform(pc);
         if p[2] <= 0.0 {
             return 1.0;
         }
@@ -862,26 +860,26 @@ mod tests {
         let eye = [300.0, -400.0, 500.0];
         let target = [20.0, 10.0, 0.0];
         let cam = look_at(eye, target, 0.0);
-        assert_rotation(&cam.r);
-        let e = cam.apply(eye);
+        assert_rotation(&cam.rotation);
+        let e = cam.transform(eye);
         assert!(
             e.iter().all(|x| x.abs() < 1e-9),
             "eye at the camera centre: {e:?}"
         );
-        let t = cam.apply(target);
+        let t = cam.transform(target);
         assert!(
             t[0].abs() < 1e-9 && t[1].abs() < 1e-9 && t[2] > 0.0,
             "{t:?}"
         );
         // a point above the target appears above it in the image (smaller y)
-        let above = cam.apply([20.0, 10.0, 100.0]);
+        let above = cam.transform([20.0, 10.0, 100.0]);
         assert!(above[1] / above[2] < 0.0, "{above:?}");
         // roll turns the image about the axis, the target stays on it
         let rolled = look_at(eye, target, 0.5);
-        assert_rotation(&rolled.r);
-        let t2 = rolled.apply(target);
+        assert_rotation(&rolled.rotation);
+        let t2 = rolled.transform(target);
         assert!(t2[0].abs() < 1e-9 && t2[1].abs() < 1e-9);
-        let a2 = rolled.apply([20.0, 10.0, 100.0]);
+        let a2 = rolled.transform([20.0, 10.0, 100.0]);
         let ang = libm::atan2(a2[0], -a2[1]);
         assert!(
             (ang.abs() - 0.5).abs() < 0.05,
@@ -893,16 +891,16 @@ mod tests {
     fn compose_and_invert_are_consistent() {
         let a = look_at([100.0, 200.0, 300.0], [0.0; 3], 0.3);
         let b = Pose {
-            r: axis_angle([1.0, 2.0, 3.0], 0.7),
-            t: [5.0, -6.0, 7.0],
+            rotation: axis_angle([1.0, 2.0, 3.0], 0.7),
+            translation_mm: [5.0, -6.0, 7.0],
         };
         let p = [11.0, -3.0, 8.0];
-        let ab = compose(&a, &b).apply(p);
-        let want = a.apply(b.apply(p));
+        let ab = compose(&a, &b).transform(p);
+        let want = a.transform(b.transform(p));
         for k in 0..3 {
             assert!((ab[k] - want[k]).abs() < 1e-9);
         }
-        let back = invert(&a).apply(a.apply(p));
+        let back = invert(&a).transform(a.transform(p));
         for k in 0..3 {
             assert!((back[k] - p[k]).abs() < 1e-9);
         }
@@ -924,17 +922,17 @@ mod tests {
             let mut poses = Vec::new();
             for m in &meshes {
                 if let Some(p) = rest_on_table(&mut rng, &params, m, &mut feet, [0.0; 2], 250.0) {
-                    assert_rotation(&p.r);
+                    assert_rotation(&p.rotation);
                     let min_z = m
                         .positions
                         .iter()
-                        .map(|q| p.apply(q.map(f64::from))[2])
+                        .map(|q| p.transform(q.map(f64::from))[2])
                         .fold(f64::INFINITY, f64::min);
                     assert!(
                         min_z.abs() < 1e-6,
                         "round {round}: lowest point at z {min_z}"
                     );
-                    if p.r[2][2] > 0.9 {
+                    if p.rotation[2][2] > 0.9 {
                         upright += 1;
                     }
                     poses.push((p, m));
@@ -948,9 +946,12 @@ mod tests {
             // footprints are apart: no two meshes share a vertical column
             for (i, (pi, mi)) in poses.iter().enumerate() {
                 for (pj, mj) in poses.iter().skip(i + 1) {
-                    let (_, ri) = rest_extent(mi, &pi.r);
-                    let (_, rj) = rest_extent(mj, &pj.r);
-                    let d = libm::hypot(pi.t[0] - pj.t[0], pi.t[1] - pj.t[1]);
+                    let (_, ri) = rest_extent(mi, &pi.rotation);
+                    let (_, rj) = rest_extent(mj, &pj.rotation);
+                    let d = libm::hypot(
+                        pi.translation_mm[0] - pj.translation_mm[0],
+                        pi.translation_mm[1] - pj.translation_mm[1],
+                    );
                     assert!(d >= ri + rj - 1e-9, "footprints overlap: {d} < {ri} + {rj}");
                 }
             }
@@ -1011,16 +1012,16 @@ mod tests {
                 "lights above the table"
             );
             // the camera is above the table at the configured elevation and distance
-            let eye = invert(&l.camera).t;
+            let eye = invert(&l.camera).translation_mm;
             assert!(eye[2] > 0.0);
-            let axis = l.camera.r[2]; // optical axis in the world frame
+            let axis = l.camera.rotation[2]; // optical axis in the world frame
             let el = libm::asin(-axis[2]).to_degrees();
             assert!(
                 (params.elevation_deg.0 - 1e-9..=params.elevation_deg.1 + 1e-9).contains(&el),
                 "elevation {el}"
             );
             for (_, p) in &l.objects {
-                let c = l.camera.apply(p.t);
+                let c = l.camera.transform(p.translation_mm);
                 assert!(c[2] > 0.0, "object in front of the camera");
             }
         }
@@ -1034,8 +1035,8 @@ mod tests {
         };
         let caster = box_mesh([100.0, 100.0, 20.0]);
         let above = Pose {
-            r: axis_angle([0.0, 0.0, 1.0], 0.0),
-            t: [0.0, 0.0, 150.0],
+            rotation: axis_angle([0.0, 0.0, 1.0], 0.0),
+            translation_mm: [0.0, 0.0, 150.0],
         };
         let cam = look_at([0.0, -800.0, 600.0], [0.0; 3], 0.0);
         let map = ShadowMap::build(
@@ -1046,8 +1047,8 @@ mod tests {
             (320, 240),
             1,
         );
-        let under = cam.apply([0.0, 0.0, 0.0]);
-        let beside = cam.apply([200.0, 0.0, 0.0]);
+        let under = cam.transform([0.0, 0.0, 0.0]);
+        let beside = cam.transform([200.0, 0.0, 0.0]);
         assert_eq!(map.visibility(under, 0), 0.0, "under the box: in shadow");
         assert_eq!(map.visibility(beside, 0), 1.0, "beside it: lit");
         assert_eq!(
@@ -1057,7 +1058,7 @@ mod tests {
         );
         // the edge of the shadow is soft: partly lit somewhere between
         let edge = (0..200)
-            .map(|x| map.visibility(cam.apply([f64::from(x), 0.0, 0.0]), 0))
+            .map(|x| map.visibility(cam.transform([f64::from(x), 0.0, 0.0]), 0))
             .any(|v| v > 0.0 && v < 1.0);
         assert!(edge, "a penumbra between shadow and light");
     }

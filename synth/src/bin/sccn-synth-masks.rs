@@ -16,6 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::Parser;
+use sccn_core::pnp::CameraIntrinsics;
 use sccn_synth::boximage::BoxImage;
 use sccn_synth::dataset::{ModelInfo, encode_coord_png, read_models_info};
 use sccn_synth::mesh::Mesh;
@@ -165,10 +166,7 @@ fn write_masks(
                 })?;
             insts.push(GtEntry {
                 obj_id,
-                pose: Pose {
-                    r: [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
-                    t,
-                },
+                pose: sccn_readers::bop::pose_from_rt(&r, t),
             });
         }
         for g in &insts {
@@ -181,10 +179,7 @@ fn write_masks(
         let camera = Camera {
             width: size.0,
             height: size.1,
-            fx: k[0],
-            fy: k[4],
-            cx: k[2],
-            cy: k[5],
+            intrinsics: CameraIntrinsics::new(k[0], k[4], k[2], k[5]),
         };
         let mut items = Vec::with_capacity(insts.len());
         for g in &insts {

@@ -33,7 +33,7 @@ pub fn render_hash(assets: &SceneAssets, params: &SceneParams, n: u64) -> u64 {
             h = fnv1a(h, &encode_mask_png(&g.mask).expect("png"));
             h = fnv1a(h, &encode_mask_png(&g.mask_visib).expect("png"));
             h = fnv1a(h, &encode_coord_png(&g.coord).expect("png"));
-            for row in g.pose.r {
+            for row in g.pose.rotation {
                 for x in row {
                     h = fnv1a(h, &x.to_le_bytes());
                 }
