@@ -20,10 +20,10 @@ if ! "$venv/bin/python" -c 'import torch, onnx, onnxruntime, numpy, PIL, pytest,
 fi
 # The Rust training sampler (training/sampler/py, Python module sccn_sampler, `--sampler rust`):
 # built with maturin (pinned in requirements.txt) when cargo is present and its sources (the
-# sampler, core, app, synth) changed since the last build (a stamp in the venv); ~1-3 min.
+# sampler, core, readers, app, synth) changed since the last build (a stamp in the venv); ~1-3 min.
 if command -v cargo >/dev/null 2>&1; then
     repo="$(cd "$here/.." && pwd)"
-    sum="$(cd "$repo" && find core/src app/src synth/src training/sampler -path '*/target' -prune -o \
+    sum="$(cd "$repo" && find core/src readers/src app/src synth/src training/sampler -path '*/target' -prune -o \
         \( -name '*.rs' -o -name Cargo.toml -o -name Cargo.lock -o -name pyproject.toml \) -print \
         | sort | xargs sha256sum | sha256sum | cut -d' ' -f1)"
     stamp="$venv/.sccn_sampler.stamp"
