@@ -1,37 +1,57 @@
 //! sccn's int8 kernels against sccn's f32 ops of the same shape, each shape's two benches one
-//! after the other in one run: the depthwise convs of the shipped nets (models/lmo), 1x1
-//! convolutions of UNet-like sizes, and the 4 -> 16 channel 3x3 stem at 160 x 120.
-//! `cargo bench -p sccn-host --bench int8`; groups `int8_dw_cc64`, `int8_dw_seg160`,
-//! `int8_pw`, `int8_stem`, each bench named by shape then `f32` or `int8`.
+//! after the other in one run: the depthwise convs of the shipped EfficientNet-Lite0 nets
+//! (models/lmo, with their padding), 1x1 convolutions of the nets' sizes, and the 4 -> 16
+//! channel 3x3 stem at 160 x 120.
+//! `cargo bench -p sccn-host --bench int8`; groups `int8_dw_seg`, `int8_dw_cc`, `int8_pw`,
+//! `int8_stem`, each bench named by shape then `f32` or `int8`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use sccn_host::depthwise::{DepthwiseConv2d, PlaneScratch};
-use sccn_host::int8::conv::{ConvScratch, DenseI8, DepthwiseI8};
+use sccn_host::int8::conv::{ConvI8, ConvScratch, DenseI8, DepthwiseI8};
 use sccn_host::int8::pointwise::{PointwiseI8, PointwiseScratch};
 use sccn_host::int8::{Clamp, Requant};
 use sccn_host::pointwise::PointwiseConv2d;
 use std::hint::black_box;
 use std::time::Duration;
 
-#[path = "common/shipped_depthwise.rs"]
-mod shipped_depthwise;
-use shipped_depthwise::{CC, Geometry, SEG};
+#[path = "common/f32_depthwise.rs"]
+mod f32_depthwise;
+use f32_depthwise::{bench_f32, f32s, xorshift};
 
-fn xorshift(n: usize, seed: u32) -> impl Iterator<Item = u32> {
-    let mut s = seed.wrapping_mul(2_654_435_761) | 1;
-    (0..n).map(move |_| {
-        s ^= s << 13;
-        s ^= s >> 17;
-        s ^= s << 5;
-        s
-    })
-}
+/// One depthwise conv of a shipped net: channels, input height and width, square kernel,
+/// stride, padding (top, left, bottom, right; the nets pad "same" as TensorFlow does, so a
+/// stride-2 conv pads less at the top and left).
+type Lite0Conv = (usize, usize, usize, usize, usize, [usize; 4]);
 
-fn f32s(n: usize, seed: u32) -> Vec<f32> {
-    xorshift(n, seed)
-        .map(|s| (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5)
-        .collect()
-}
+/// The segmentation net's 11 depthwise convs (input 4 x 120 x 160), in graph order.
+const SEG: [Lite0Conv; 11] = [
+    (32, 60, 80, 3, 1, [1, 1, 1, 1]),
+    (96, 60, 80, 3, 2, [0, 0, 1, 1]),
+    (144, 30, 40, 3, 1, [1, 1, 1, 1]),
+    (144, 30, 40, 5, 2, [1, 1, 2, 2]),
+    (240, 15, 20, 5, 1, [2, 2, 2, 2]),
+    (240, 15, 20, 3, 2, [1, 0, 1, 1]),
+    (480, 8, 10, 3, 1, [1, 1, 1, 1]),
+    (480, 8, 10, 3, 1, [1, 1, 1, 1]),
+    (480, 8, 10, 5, 1, [2, 2, 2, 2]),
+    (672, 8, 10, 5, 1, [2, 2, 2, 2]),
+    (672, 8, 10, 5, 1, [2, 2, 2, 2]),
+];
+
+/// The colour-code net's 11 (input 13 x 64 x 64).
+const CC: [Lite0Conv; 11] = [
+    (32, 32, 32, 3, 1, [1, 1, 1, 1]),
+    (96, 32, 32, 3, 2, [0, 0, 1, 1]),
+    (144, 16, 16, 3, 1, [1, 1, 1, 1]),
+    (144, 16, 16, 5, 2, [1, 1, 2, 2]),
+    (240, 8, 8, 5, 1, [2, 2, 2, 2]),
+    (240, 8, 8, 3, 2, [0, 0, 1, 1]),
+    (480, 4, 4, 3, 1, [1, 1, 1, 1]),
+    (480, 4, 4, 3, 1, [1, 1, 1, 1]),
+    (480, 4, 4, 5, 1, [2, 2, 2, 2]),
+    (672, 4, 4, 5, 1, [2, 2, 2, 2]),
+    (672, 4, 4, 5, 1, [2, 2, 2, 2]),
+];
 
 fn i8s(n: usize, seed: u32) -> Vec<i8> {
     xorshift(n, seed).map(|s| (s >> 24) as u8 as i8).collect()
@@ -47,39 +67,30 @@ fn requants(n: usize) -> Vec<Requant> {
     ]
 }
 
-fn depthwise(c: &mut Criterion, name: &str, convs: &[Geometry]) {
+fn depthwise(c: &mut Criterion, name: &str, convs: &[Lite0Conv]) {
     let mut g = c.benchmark_group(name);
     g.warm_up_time(Duration::from_millis(300))
         .measurement_time(Duration::from_secs(1))
         .sample_size(20);
-    for &(ch, h, w, k, s) in convs {
+    let mut last = None;
+    for &(ch, h, w, k, s, pad) in convs {
+        // a net's repeated convs are benched once
+        if last == Some((ch, h, w, k, s, pad)) {
+            continue;
+        }
+        last = Some((ch, h, w, k, s, pad));
         let geometry = DepthwiseConv2d {
             kernel: [k, k],
             stride: [s, s],
-            pad: [k / 2; 4],
+            pad,
         };
+        let shape = format!("{ch}x{h}x{w} k{k} s{s}");
+        if !bench_f32(&mut g, format!("{shape} f32"), &geometry, (ch, h, w)) {
+            continue;
+        }
         let Some([ho, wo]) = geometry.output_hw(h, w) else {
             continue;
         };
-        let shape = format!("{ch}x{h}x{w} k{k} s{s}");
-        let (x, taps, bias) = (f32s(ch * h * w, 1), f32s(ch * k * k, 2), f32s(ch, 3));
-        let mut out = vec![0f32; ch * ho * wo];
-        let mut scratch = PlaneScratch::default();
-        g.bench_function(format!("{shape} f32"), |b| {
-            b.iter(|| {
-                geometry.run_planes(
-                    black_box(&x),
-                    h,
-                    w,
-                    ch,
-                    &taps,
-                    &bias,
-                    &mut out,
-                    &mut scratch,
-                );
-                black_box(&out);
-            })
-        });
         let (xq, kq) = (i8s(ch * h * w, 1), i8s(ch * k * k, 2));
         let bq = vec![100; ch];
         let Some(op) = DepthwiseI8::new(geometry.clone(), ch, &kq, &bq, &requants(ch), Clamp::RELU)
@@ -98,7 +109,7 @@ fn depthwise(c: &mut Criterion, name: &str, convs: &[Geometry]) {
     g.finish();
 }
 
-/// (input channels, output channels, h, w): 1x1 convs of the sizes the UNets' levels have.
+/// (input channels, output channels, h, w): 1x1 convs of the sizes the nets' levels have.
 const POINTWISE: [(usize, usize, usize, usize); 5] = [
     (16, 32, 120, 160),
     (32, 64, 60, 80),
@@ -184,8 +195,8 @@ fn stem(c: &mut Criterion) {
 }
 
 fn benches(c: &mut Criterion) {
-    depthwise(c, "int8_dw_cc64", &CC);
-    depthwise(c, "int8_dw_seg160", &SEG);
+    depthwise(c, "int8_dw_seg", &SEG);
+    depthwise(c, "int8_dw_cc", &CC);
     pointwise(c);
     stem(c);
 }

@@ -2,16 +2,18 @@
 //! nets' 3x3 / 5x5 at stride 1 and 2) and dense convolution of few input channels
 //! ([`DenseI8`], the stem), on NCHW planes (see [`crate::int8`] for the arithmetic).
 //!
-//! How: as sccn's f32 depthwise op, each input plane is copied once into zero-padded phase
-//! planes (one per stride phase), here widened to i16, so that for a run of outputs every tap is
-//! one contiguous run of memory at a fixed offset whatever the stride. Output `(oy, ox)` at flat
-//! index `i = oy * pwq + ox` (`pwq` the phase row length) is `bias + sum_t w[t] * ph[offs[t] +
-//! i]`. The SIMD paths take the taps two at a time, interleave their runs into i16 pairs and
-//! multiply-add them with the pair of weights (`vpmaddwd` / `vpdpwssd`: exact in i32), 16 or 32
-//! outputs per block; a row's last block overlaps the one before. Planes narrower than a block
-//! go over the flat index instead (the outputs that fall in the padding columns are computed
-//! and dropped), so the deep 8x8 and 4x4 levels still run in blocks. A dense convolution is
-//! the same sum over a virtual kernel of `cin x taps` taps reading `cin` phase-plane sets.
+//! How: each input plane is first copied into "grouped" sheets in which one u32 holds the
+//! consecutive row values that a group of horizontal taps reads: two as i16 (AVX2 and the
+//! reference, for `vpmaddwd`) or four as `x + 128` in u8 (the VNNI paths, for `vpdpbusd`).
+//! Sheet `j` holds, for every padded input row and every output column `ox`, the values from
+//! padded column `sx * ox + 2j` (or `4j`), one per stride phase of the rows, each row `wo`
+//! values long. So for output `i = oy * wo + ox` of a plane, the group of kernel row `ky` and
+//! columns `2j..2j + 2` (or `4j..4j + 4`) is the u32 at a fixed offset plus `i`, whatever the
+//! stride: a plane's outputs are one flat run, and a run of 8 or 16 outputs is one load and one
+//! multiply-add per group (a 5x5 kernel: 10 groups of four, a 3x3 one: 3), with the group
+//! count fixed at compile time for the nets' kernels. Padding is in the sheets (written once
+//! per geometry), not in the inner loop; the last run of a plane overlaps the one before. A
+//! dense convolution sums the groups of `cin` input planes' sheets.
 
 use super::{Clamp, MAX_BIAS, Path, Requant, finish};
 use crate::depthwise::DepthwiseConv2d;
@@ -19,57 +21,102 @@ use crate::depthwise::DepthwiseConv2d;
 /// Most taps (kernel size x input channels for a dense conv) an output sums.
 pub const MAX_TAPS: usize = 64;
 
+/// How a sheet packs consecutive row values into one u32.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub(crate) enum Pack {
+    /// Two values as i16, the first in the low half.
+    Pairs,
+    /// Four values as `x + 128` in u8, the first in the low byte.
+    Quads,
+}
+
+impl Pack {
+    /// Values per u32.
+    pub(crate) const fn width(self) -> usize {
+        match self {
+            Pack::Pairs => 2,
+            Pack::Quads => 4,
+        }
+    }
+
+    /// A zero input value as a row byte.
+    const fn zero_byte(self) -> u8 {
+        match self {
+            Pack::Pairs => 0,
+            Pack::Quads => 0x80,
+        }
+    }
+
+    /// The pack a path's kernels read.
+    pub(crate) fn of(path: Path) -> Self {
+        match path {
+            Path::AvxVnni | Path::Avx512Vnni => Pack::Quads,
+            Path::Reference | Path::Avx2 => Pack::Pairs,
+        }
+    }
+
+    /// `sum(x * w)` over one group (`x` a sheet value, `w` the group's weights).
+    fn dot(self, x: u32, w: u32) -> i32 {
+        match self {
+            Pack::Pairs => {
+                let p = |v: u32, k: u32| i32::from((v >> (16 * k)) as u16 as i16);
+                p(x, 0) * p(w, 0) + p(x, 1) * p(w, 1)
+            }
+            Pack::Quads => (0..4)
+                .map(|k| i32::from((x >> (8 * k)) as u8) * i32::from((w >> (8 * k)) as u8 as i8))
+                .sum(),
+        }
+    }
+
+    /// One kernel row's weights `w` (`kw` values) as this pack's groups, zeros past the end.
+    fn groups(self, w: &[i8]) -> impl Iterator<Item = u32> + '_ {
+        w.chunks(self.width()).map(move |g| {
+            g.iter().enumerate().fold(0u32, |acc, (k, &v)| match self {
+                Pack::Pairs => acc | (u32::from(v as i16 as u16) << (16 * k)),
+                Pack::Quads => acc | (u32::from(v as u8) << (8 * k)),
+            })
+        })
+    }
+}
+
 /// One output plane's sums (what the kernels of every path take).
 pub(crate) struct Plane<'a> {
-    /// The zero-padded phase planes (i16).
-    pub ph: &'a [i16],
-    /// Each tap's offset into `ph` (an even number: an odd kernel gets a tap of weight 0).
+    /// The grouped sheets of the input planes.
+    pub x: &'a [u32],
+    /// Each group's offset into `x` (output `i` reads `x[offs[t] + i]`).
     pub offs: &'a [usize],
-    /// The weights of taps `2j` (low i16) and `2j + 1` (high i16).
-    pub wp: &'a [i32],
-    /// Phase row length (px).
-    pub pwq: usize,
-    /// Output height and width (px).
-    pub ho: usize,
-    pub wo: usize,
+    /// Each group's weights.
+    pub w: &'a [u32],
+    /// Outputs (ho x wo).
+    pub hw: usize,
+    /// The bias (for quads less 128 x the weight sum).
     pub bias: i32,
     pub rq: Requant,
     pub clamp: Clamp,
+    pub pack: Pack,
 }
 
 impl Plane<'_> {
-    /// One past the last flat index of an output.
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-    pub fn flat_len(&self) -> usize {
-        (self.ho - 1) * self.pwq + self.wo
-    }
-
     /// Whether every read and write of the plane lies in the slices.
     #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     pub fn fits(&self, out: &[i8]) -> bool {
-        self.ho >= 1
-            && self.wo >= 1
-            && self.wo <= self.pwq
-            && self.offs.len() == 2 * self.wp.len()
-            && out.len() >= self.ho * self.wo
-            && self
-                .offs
-                .iter()
-                .all(|&o| o + self.flat_len() <= self.ph.len())
+        self.hw >= 1
+            && out.len() >= self.hw
+            && self.offs.len() == self.w.len()
+            && self.offs.iter().all(|&o| o + self.hw <= self.x.len())
     }
 
     /// The plane in plain Rust.
     fn reference(&self, out: &mut [i8]) {
-        for oy in 0..self.ho {
-            for ox in 0..self.wo {
-                let i = oy * self.pwq + ox;
-                let mut acc = self.bias;
-                for (o, &w) in self.offs.chunks_exact(2).zip(self.wp) {
-                    acc += i32::from(w as i16) * i32::from(self.ph[o[0] + i])
-                        + i32::from((w >> 16) as i16) * i32::from(self.ph[o[1] + i]);
-                }
-                out[oy * self.wo + ox] = finish(acc, self.rq, self.clamp);
-            }
+        for (i, y) in out.iter_mut().take(self.hw).enumerate() {
+            let acc = self
+                .offs
+                .iter()
+                .zip(self.w)
+                .fold(self.bias, |acc, (&o, &w)| {
+                    acc + self.pack.dot(self.x[o + i], w)
+                });
+            *y = finish(acc, self.rq, self.clamp);
         }
     }
 
@@ -86,131 +133,318 @@ impl Plane<'_> {
     }
 }
 
-/// The phase-plane layout of one input plane.
+/// The sheet layout of one input plane.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Layout {
+pub(crate) struct Layout {
     h: usize,
     w: usize,
     ho: usize,
-    wo: usize,
-    pwq: usize,
-    /// One phase plane (elements).
-    plane: usize,
-    /// All `sy x sx` phase planes of one input plane (elements).
+    pub wo: usize,
+    /// Rows of one row phase (the padded height / sy, rounded up).
+    hq: usize,
+    /// Groups per kernel row (= sheets).
+    pub nq: usize,
+    /// One sheet: sy row phases x hq rows x wo (u32).
+    sheet: usize,
+    /// All sheets of one input plane (u32).
     size: usize,
+    /// The padded row the sheets are packed from: the left padding, the input row, then the
+    /// padding value as far as the last sheet reads, plus 32 bytes for the SIMD loads.
+    row_len: usize,
+    pub pack: Pack,
 }
 
-fn layout(g: &DepthwiseConv2d, h: usize, w: usize) -> Option<Layout> {
+fn layout(g: &DepthwiseConv2d, h: usize, w: usize, pack: Pack) -> Option<Layout> {
     let [ho, wo] = g.output_hw(h, w)?;
     if h * w == 0 {
         return None;
     }
     let [sy, sx] = g.stride;
-    let ph = h + g.pad[0] + g.pad[2];
-    let pw = w + g.pad[1] + g.pad[3];
-    let (phq, pwq) = (ph.div_ceil(sy), pw.div_ceil(sx));
+    let hq = (h + g.pad[0] + g.pad[2]).div_ceil(sy);
+    let gw = pack.width();
+    let nq = g.kernel[1].div_ceil(gw);
+    let sheet = sy * hq * wo;
+    // one past the last value the last sheet packs
+    let reach = gw * nq + sx * (wo - 1);
     Some(Layout {
         h,
         w,
         ho,
         wo,
-        pwq,
-        plane: phq * pwq,
-        size: sy * sx * phq * pwq,
+        hq,
+        nq,
+        sheet,
+        size: nq * sheet,
+        row_len: (g.pad[1] + w).max(reach) + 32,
+        pack,
     })
 }
 
-/// The offsets of a `kh x kw` kernel's taps into one input plane's phases, row-major, then a
-/// zero-weight tap at offset 0 when the count is odd.
-fn tap_offsets(g: &DepthwiseConv2d, l: &Layout, base: usize, offs: &mut Vec<usize>) {
-    let [sy, sx] = g.stride;
+/// The offsets of one input plane's groups (kernel rows, then the groups of a row), the plane's
+/// sheets starting at `base`.
+fn group_offsets(g: &DepthwiseConv2d, l: &Layout, base: usize, offs: &mut Vec<usize>) {
+    let sy = g.stride[0];
     for ky in 0..g.kernel[0] {
-        for kx in 0..g.kernel[1] {
-            offs.push(base + ((ky % sy) * sx + kx % sx) * l.plane + (ky / sy) * l.pwq + kx / sx);
-        }
+        let row = ((ky % sy) * l.hq + ky / sy) * l.wo;
+        offs.extend((0..l.nq).map(|j| base + j * l.sheet + row));
     }
 }
 
-/// Weights as i16 pairs (see [`Plane::wp`]), a trailing odd one paired with 0.
-fn pairs(w: &[i8]) -> Vec<i32> {
-    w.chunks(2)
-        .map(|p| {
-            let lo = i32::from(p[0] as i16 as u16);
-            let hi = p.get(1).map_or(0, |&v| i32::from(v as i16 as u16) << 16);
-            lo | hi
-        })
-        .collect()
-}
-
-/// The padded phase planes between calls: zeroed when the geometry changes (every plane of one
-/// geometry writes the same positions, so the padding stays zero).
+/// The sheets and the padded row between calls: filled with the padding value when the
+/// geometry changes (every plane of one geometry writes the same positions, so the padding
+/// stays in place).
 #[derive(Debug, Default, Clone)]
 pub struct ConvScratch {
-    buf: Vec<i16>,
-    key: Option<(DepthwiseConv2d, usize, usize, usize)>,
+    buf: Vec<u32>,
+    row: Vec<u8>,
+    key: Option<(DepthwiseConv2d, usize, usize, usize, Pack)>,
 }
 
 impl ConvScratch {
-    fn prepare(&mut self, g: &DepthwiseConv2d, l: &Layout, planes: usize) -> &mut [i16] {
-        let key = (g.clone(), l.h, l.w, planes);
+    fn prepare(
+        &mut self,
+        g: &DepthwiseConv2d,
+        l: &Layout,
+        planes: usize,
+    ) -> (&mut [u32], &mut [u8]) {
+        let key = (g.clone(), l.h, l.w, planes, l.pack);
         if self.key.as_ref() != Some(&key) {
+            let z = l.pack.zero_byte();
             self.buf.clear();
-            self.buf.resize(planes * l.size, 0);
+            self.buf.resize(planes * l.size, u32::from_ne_bytes([z; 4]));
+            self.row.clear();
+            self.row.resize(l.row_len, z);
             self.key = Some(key);
         }
-        &mut self.buf
+        (&mut self.buf, &mut self.row)
     }
 }
 
-/// Copies the `h x w` plane `x` into its zero-padded phase planes `ph`, widened to i16.
-fn scatter(g: &DepthwiseConv2d, l: &Layout, x: &[i8], ph: &mut [i16]) {
-    let [sy, sx] = g.stride;
+/// Value `u` of `dst`: the `pack.width()` values of `row` from `sx * u` (the plain Rust form
+/// of the SIMD packing).
+pub(crate) fn pack_row(row: &[u8], sx: usize, pack: Pack, dst: &mut [u32]) {
+    for (u, d) in dst.iter_mut().enumerate() {
+        let s = &row[sx * u..];
+        *d = match pack {
+            Pack::Pairs => {
+                u32::from(s[0] as i8 as i16 as u16) | (u32::from(s[1] as i8 as i16 as u16) << 16)
+            }
+            Pack::Quads => u32::from_le_bytes([s[0], s[1], s[2], s[3]]),
+        };
+    }
+}
+
+/// Packs the `h x w` plane `x` into its sheets `sheets` (`row`: the padded row buffer) with
+/// `pack(row from the sheet's first column, dst)` for each sheet row; the loop every path
+/// shares (the x86_64 one inlines it into its SIMD code).
+#[inline(always)]
+pub(crate) fn pack_rows(
+    g: &DepthwiseConv2d,
+    l: &Layout,
+    x: &[i8],
+    sheets: &mut [u32],
+    row: &mut [u8],
+    mut pack: impl FnMut(&[u8], &mut [u32]),
+) {
+    let sy = g.stride[0];
     let (pt, pl) = (g.pad[0], g.pad[1]);
+    let (gw, flip) = (l.pack.width(), l.pack.zero_byte());
     for (y, src) in x.chunks_exact(l.w).take(l.h).enumerate() {
+        for (d, &v) in row[pl..pl + l.w].iter_mut().zip(src) {
+            *d = v as u8 ^ flip;
+        }
         let py = y + pt;
-        let row = (py % sy) * sx * l.plane + (py / sy) * l.pwq;
-        match sx {
-            1 => {
-                for (d, &v) in ph[row + pl..row + pl + l.w].iter_mut().zip(src) {
-                    *d = i16::from(v);
-                }
-            }
-            2 => {
-                for (x, &v) in src.iter().enumerate() {
-                    let px = x + pl;
-                    ph[row + (px & 1) * l.plane + (px >> 1)] = i16::from(v);
-                }
-            }
-            _ => {
-                for (x, &v) in src.iter().enumerate() {
-                    let px = x + pl;
-                    ph[row + (px % sx) * l.plane + px / sx] = i16::from(v);
-                }
-            }
+        let at = ((py % sy) * l.hq + py / sy) * l.wo;
+        for j in 0..l.nq {
+            let s = j * l.sheet + at;
+            pack(&row[gw * j..], &mut sheets[s..s + l.wo]);
         }
     }
 }
 
-/// Checks the per-channel parameters shared by both ops.
-fn params_ok(n: usize, bias: &[i32], requant: &[Requant]) -> bool {
-    bias.len() == n
-        && requant.len() == n
-        && bias.iter().all(|b| b.unsigned_abs() <= MAX_BIAS as u32)
+/// [`pack_rows`] on `path`: plain Rust on the reference path, else SIMD where the stride and
+/// size have it.
+fn pack_plane(
+    g: &DepthwiseConv2d,
+    l: &Layout,
+    path: Path,
+    x: &[i8],
+    sheets: &mut [u32],
+    row: &mut [u8],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if path != Path::Reference && super::x86::pack_plane(g, l, x, sheets, row) {
+        return;
+    }
+    let _ = path;
+    let sx = g.stride[1];
+    pack_rows(g, l, x, sheets, row, |src, dst| {
+        pack_row(src, sx, l.pack, dst)
+    });
 }
 
-/// A depthwise convolution on int8 data (see the module docs).
+/// What both ops hold: the weights as groups of both packs, the biases, the requantisations and
+/// the activation, for outputs that each sum `cin` input planes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Kernel {
+    geometry: DepthwiseConv2d,
+    cin: usize,
+    /// `[outputs][cin][kh][groups]` pairs.
+    pairs: Vec<u32>,
+    /// The same as quads.
+    quads: Vec<u32>,
+    bias: Vec<i32>,
+    /// `bias - 128 * sum(w)`: the bias for inputs offset to u8.
+    bias_u8: Vec<i32>,
+    requant: Vec<Requant>,
+    clamp: Clamp,
+}
+
+impl Kernel {
+    /// `None` when the sizes do not match, an output sums more than [`MAX_TAPS`] taps, a
+    /// stride is 0 or a |bias| exceeds [`MAX_BIAS`].
+    fn new(
+        geometry: DepthwiseConv2d,
+        cin: usize,
+        weights: &[i8],
+        bias: &[i32],
+        requant: &[Requant],
+        clamp: Clamp,
+    ) -> Option<Self> {
+        let n = bias.len();
+        let [kh, kw] = geometry.kernel;
+        let taps = cin * kh * kw;
+        if n == 0
+            || taps == 0
+            || taps > MAX_TAPS
+            || geometry.stride.contains(&0)
+            || weights.len() != n * taps
+            || requant.len() != n
+            || bias.iter().any(|b| b.unsigned_abs() > MAX_BIAS as u32)
+        {
+            return None;
+        }
+        let grouped = |p: Pack| weights.chunks_exact(kw).flat_map(|r| p.groups(r)).collect();
+        let bias_u8 = bias
+            .iter()
+            .zip(weights.chunks_exact(taps))
+            .map(|(&b, w)| b - 128 * w.iter().map(|&v| i32::from(v)).sum::<i32>())
+            .collect();
+        Some(Self {
+            pairs: grouped(Pack::Pairs),
+            quads: grouped(Pack::Quads),
+            geometry,
+            cin,
+            bias: bias.to_vec(),
+            bias_u8,
+            requant: requant.to_vec(),
+            clamp,
+        })
+    }
+
+    /// Runs on `units` of `cin` input planes each (`x`), giving `per_unit` output planes each
+    /// (`out`), output plane k of unit u computed with the parameters of output
+    /// `channel(u, k)`; how many output planes ran on SIMD code, or `None` when the sizes do
+    /// not fit.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &self,
+        path: Path,
+        x: &[i8],
+        (h, w): (usize, usize),
+        out: &mut [i8],
+        scratch: &mut ConvScratch,
+        per_unit: usize,
+        channel: impl Fn(usize, usize) -> usize,
+    ) -> Option<usize> {
+        let g = &self.geometry;
+        let pack = Pack::of(path);
+        let l = layout(g, h, w, pack)?;
+        let (isz, osz) = (self.cin * h * w, per_unit * l.ho * l.wo);
+        let units = x.len() / isz;
+        if x.len() != units * isz || out.len() != units * osz {
+            return None;
+        }
+        let mut offs = Vec::with_capacity(MAX_TAPS);
+        for c in 0..self.cin {
+            group_offsets(g, &l, c * l.size, &mut offs);
+        }
+        let ng = offs.len();
+        let (w_all, b_all) = match pack {
+            Pack::Pairs => (&self.pairs, &self.bias),
+            Pack::Quads => (&self.quads, &self.bias_u8),
+        };
+        let (sheets, row) = scratch.prepare(g, &l, self.cin);
+        let mut simd = 0;
+        for (u, (xu, yu)) in x
+            .chunks_exact(isz)
+            .zip(out.chunks_exact_mut(osz))
+            .enumerate()
+        {
+            for (xc, sc) in xu.chunks_exact(h * w).zip(sheets.chunks_exact_mut(l.size)) {
+                pack_plane(g, &l, path, xc, sc, row);
+            }
+            for (k, yo) in yu.chunks_exact_mut(l.ho * l.wo).enumerate() {
+                let c = channel(u, k);
+                let ran = Plane {
+                    x: sheets,
+                    offs: &offs,
+                    w: &w_all[c * ng..(c + 1) * ng],
+                    hw: l.ho * l.wo,
+                    bias: b_all[c],
+                    rq: self.requant[c],
+                    clamp: self.clamp,
+                    pack,
+                }
+                .run(path, yo);
+                simd += usize::from(ran);
+            }
+        }
+        Some(simd)
+    }
+}
+
+/// The int8 convolutions of this module: input and output planes as the op says, each output
+/// plane run on one path.
+pub trait ConvI8 {
+    /// Runs on `path` (the reference where the CPU lacks it), giving how many output planes
+    /// ran on its SIMD code; `None` (nothing written) when the sizes do not fit.
+    fn run_counted(
+        &self,
+        path: Path,
+        x: &[i8],
+        h: usize,
+        w: usize,
+        out: &mut [i8],
+        scratch: &mut ConvScratch,
+    ) -> Option<usize>;
+
+    /// Runs with [`Path::best`]; false (nothing written) when the sizes do not fit.
+    fn run(&self, x: &[i8], h: usize, w: usize, out: &mut [i8], scratch: &mut ConvScratch) -> bool {
+        self.run_on(Path::best(), x, h, w, out, scratch)
+    }
+
+    /// [`Self::run`] on the given path (the reference where the CPU lacks it).
+    fn run_on(
+        &self,
+        path: Path,
+        x: &[i8],
+        h: usize,
+        w: usize,
+        out: &mut [i8],
+        scratch: &mut ConvScratch,
+    ) -> bool {
+        self.run_counted(path, x, h, w, out, scratch).is_some()
+    }
+}
+
+/// A depthwise convolution on int8 data (see the module docs): runs on consecutive `h x w`
+/// planes (any number of images; plane p is channel p % channels).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct DepthwiseI8 {
-    /// Kernel size, stride and padding.
-    pub geometry: DepthwiseConv2d,
     /// Channels.
     pub channels: usize,
-    /// `[channels][taps]` weights as pairs (see [`Plane::wp`]).
-    wp: Vec<i32>,
-    bias: Vec<i32>,
-    requant: Vec<Requant>,
-    /// The fused activation.
-    pub clamp: Clamp,
+    kernel: Kernel,
 }
 
 impl DepthwiseI8 {
@@ -225,56 +459,23 @@ impl DepthwiseI8 {
         requant: &[Requant],
         clamp: Clamp,
     ) -> Option<Self> {
-        let taps = geometry.kernel[0] * geometry.kernel[1];
-        if channels == 0
-            || taps == 0
-            || taps > MAX_TAPS
-            || geometry.stride.contains(&0)
-            || weights.len() != channels * taps
-            || !params_ok(channels, bias, requant)
-        {
+        if bias.len() != channels {
             return None;
         }
-        let wp = weights.chunks_exact(taps).flat_map(pairs).collect();
         Some(Self {
-            geometry,
             channels,
-            wp,
-            bias: bias.to_vec(),
-            requant: requant.to_vec(),
-            clamp,
+            kernel: Kernel::new(geometry, 1, weights, bias, requant, clamp)?,
         })
     }
 
-    /// Runs on consecutive `h x w` planes (any number of images; plane p is channel p %
-    /// channels) with [`Path::best`]; false (nothing written) when the sizes do not fit.
-    pub fn run(
-        &self,
-        x: &[i8],
-        h: usize,
-        w: usize,
-        out: &mut [i8],
-        scratch: &mut ConvScratch,
-    ) -> bool {
-        self.run_on(Path::best(), x, h, w, out, scratch)
+    /// Kernel size, stride and padding.
+    pub fn geometry(&self) -> &DepthwiseConv2d {
+        &self.kernel.geometry
     }
+}
 
-    /// [`Self::run`] on the given path (the reference where the CPU lacks it).
-    pub fn run_on(
-        &self,
-        path: Path,
-        x: &[i8],
-        h: usize,
-        w: usize,
-        out: &mut [i8],
-        scratch: &mut ConvScratch,
-    ) -> bool {
-        self.run_counted(path, x, h, w, out, scratch).is_some()
-    }
-
-    /// [`Self::run_on`], giving how many output planes ran on the SIMD path (`None` for sizes
-    /// that do not fit).
-    pub(crate) fn run_counted(
+impl ConvI8 for DepthwiseI8 {
+    fn run_counted(
         &self,
         path: Path,
         x: &[i8],
@@ -283,64 +484,23 @@ impl DepthwiseI8 {
         out: &mut [i8],
         scratch: &mut ConvScratch,
     ) -> Option<usize> {
-        let g = &self.geometry;
-        let l = layout(g, h, w)?;
-        let (isz, osz) = (h * w, l.ho * l.wo);
-        let planes = x.len() / isz;
-        if x.len() != planes * isz
-            || out.len() != planes * osz
-            || !planes.is_multiple_of(self.channels)
-        {
+        let planes = x.len() / (h * w).max(1);
+        if !planes.is_multiple_of(self.channels) {
             return None;
         }
-        let mut offs = Vec::with_capacity(MAX_TAPS + 1);
-        tap_offsets(g, &l, 0, &mut offs);
-        if !offs.len().is_multiple_of(2) {
-            offs.push(0);
-        }
-        let np = offs.len() / 2;
-        let ph = scratch.prepare(g, &l, 1);
-        let mut simd = 0;
-        for (p, (xp, yp)) in x
-            .chunks_exact(isz)
-            .zip(out.chunks_exact_mut(osz))
-            .enumerate()
-        {
-            let c = p % self.channels;
-            scatter(g, &l, xp, ph);
-            let ran = Plane {
-                ph,
-                offs: &offs,
-                wp: &self.wp[c * np..(c + 1) * np],
-                pwq: l.pwq,
-                ho: l.ho,
-                wo: l.wo,
-                bias: self.bias[c],
-                rq: self.requant[c],
-                clamp: self.clamp,
-            }
-            .run(path, yp);
-            simd += usize::from(ran);
-        }
-        Some(simd)
+        let c = self.channels;
+        self.kernel
+            .run(path, x, (h, w), out, scratch, 1, |p, _| p % c)
     }
 }
 
-/// A dense (group 1) convolution of few input channels on int8 data (see the module docs).
+/// A dense (group 1) convolution of few input channels on int8 data (see the module docs):
+/// `x` is `[images][cin][h][w]`, `out` `[images][cout][ho][wo]`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct DenseI8 {
-    /// Kernel size, stride and padding.
-    pub geometry: DepthwiseConv2d,
-    /// Input channels.
-    pub cin: usize,
     /// Output channels.
     pub cout: usize,
-    /// `[cout][cin x taps]` weights as pairs (see [`Plane::wp`]).
-    wp: Vec<i32>,
-    bias: Vec<i32>,
-    requant: Vec<Requant>,
-    /// The fused activation.
-    pub clamp: Clamp,
+    kernel: Kernel,
 }
 
 impl DenseI8 {
@@ -356,58 +516,28 @@ impl DenseI8 {
         requant: &[Requant],
         clamp: Clamp,
     ) -> Option<Self> {
-        let taps = cin * geometry.kernel[0] * geometry.kernel[1];
-        if cin == 0
-            || cout == 0
-            || taps == 0
-            || taps > MAX_TAPS
-            || geometry.stride.contains(&0)
-            || weights.len() != cout * taps
-            || !params_ok(cout, bias, requant)
-        {
+        if cin == 0 || bias.len() != cout {
             return None;
         }
-        let wp = weights.chunks_exact(taps).flat_map(pairs).collect();
         Some(Self {
-            geometry,
-            cin,
             cout,
-            wp,
-            bias: bias.to_vec(),
-            requant: requant.to_vec(),
-            clamp,
+            kernel: Kernel::new(geometry, cin, weights, bias, requant, clamp)?,
         })
     }
 
-    /// Runs on `images` images (`x`: `[images][cin][h][w]`, `out`: `[images][cout][ho][wo]`)
-    /// with [`Path::best`]; false (nothing written) when the sizes do not fit.
-    pub fn run(
-        &self,
-        x: &[i8],
-        h: usize,
-        w: usize,
-        out: &mut [i8],
-        scratch: &mut ConvScratch,
-    ) -> bool {
-        self.run_on(Path::best(), x, h, w, out, scratch)
+    /// Kernel size, stride and padding.
+    pub fn geometry(&self) -> &DepthwiseConv2d {
+        &self.kernel.geometry
     }
 
-    /// [`Self::run`] on the given path (the reference where the CPU lacks it).
-    pub fn run_on(
-        &self,
-        path: Path,
-        x: &[i8],
-        h: usize,
-        w: usize,
-        out: &mut [i8],
-        scratch: &mut ConvScratch,
-    ) -> bool {
-        self.run_counted(path, x, h, w, out, scratch).is_some()
+    /// Input channels.
+    pub fn cin(&self) -> usize {
+        self.kernel.cin
     }
+}
 
-    /// [`Self::run_on`], giving how many output planes ran on the SIMD path (`None` for sizes
-    /// that do not fit).
-    pub(crate) fn run_counted(
+impl ConvI8 for DenseI8 {
+    fn run_counted(
         &self,
         path: Path,
         x: &[i8],
@@ -416,44 +546,8 @@ impl DenseI8 {
         out: &mut [i8],
         scratch: &mut ConvScratch,
     ) -> Option<usize> {
-        let g = &self.geometry;
-        let l = layout(g, h, w)?;
-        let (isz, osz) = (self.cin * h * w, self.cout * l.ho * l.wo);
-        let images = x.len() / isz;
-        if x.len() != images * isz || out.len() != images * osz {
-            return None;
-        }
-        let mut offs = Vec::with_capacity(MAX_TAPS + 1);
-        for c in 0..self.cin {
-            tap_offsets(g, &l, c * l.size, &mut offs);
-        }
-        if !offs.len().is_multiple_of(2) {
-            offs.push(0);
-        }
-        let np = offs.len() / 2;
-        let ph = scratch.prepare(g, &l, self.cin);
-        let mut simd = 0;
-        for (xi, yi) in x.chunks_exact(isz).zip(out.chunks_exact_mut(osz)) {
-            for (xc, pc) in xi.chunks_exact(h * w).zip(ph.chunks_exact_mut(l.size)) {
-                scatter(g, &l, xc, pc);
-            }
-            for (o, yo) in yi.chunks_exact_mut(l.ho * l.wo).enumerate() {
-                let ran = Plane {
-                    ph,
-                    offs: &offs,
-                    wp: &self.wp[o * np..(o + 1) * np],
-                    pwq: l.pwq,
-                    ho: l.ho,
-                    wo: l.wo,
-                    bias: self.bias[o],
-                    rq: self.requant[o],
-                    clamp: self.clamp,
-                }
-                .run(path, yo);
-                simd += usize::from(ran);
-            }
-        }
-        Some(simd)
+        self.kernel
+            .run(path, x, (h, w), out, scratch, self.cout, |_, k| k)
     }
 }
 
@@ -461,7 +555,7 @@ impl DenseI8 {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::int8::test_util::{int8s, int32s, paths, requants};
+    use crate::int8::test_util::{int8s, int32s, path_tests, paths, requants};
 
     /// The definition from the unpadded input: `[cout][ho][wo]` of one image, output channel o
     /// summing the taps of input channels `ins(o)` with weights `k[o][c][ky][kx]`.
@@ -534,12 +628,10 @@ mod tests {
         (3, 131),
     ];
 
-    /// How many of `planes` output planes a SIMD path must run: those whose flat range holds
-    /// a 16-output block.
+    /// How many of `planes` output planes a SIMD path must run: those of 8 outputs or more.
     fn simd_planes(path: Path, g: &DepthwiseConv2d, h: usize, w: usize, planes: usize) -> usize {
         let [ho, wo] = g.output_hw(h, w).unwrap();
-        let pwq = (w + g.pad[1] + g.pad[3]).div_ceil(g.stride[1]);
-        if path == Path::Reference || (ho - 1) * pwq + wo < 16 {
+        if path == Path::Reference || ho * wo < 8 {
             0
         } else {
             planes
@@ -637,41 +729,12 @@ mod tests {
         }
     }
 
-    #[test]
-    fn reference_gives_the_bits_of_the_definition() {
-        check_depthwise(Path::Reference);
-        check_dense(Path::Reference);
+    fn check(path: Path) {
+        check_depthwise(path);
+        check_dense(path);
     }
 
-    #[test]
-    #[cfg_attr(
-        not(sccn_cpu_avx2),
-        ignore = "the CPU that built the tests has no AVX2"
-    )]
-    fn avx2_gives_the_bits_of_the_definition() {
-        check_depthwise(Path::Avx2);
-        check_dense(Path::Avx2);
-    }
-
-    #[test]
-    #[cfg_attr(
-        not(sccn_cpu_avxvnni),
-        ignore = "the CPU that built the tests has no AVX-VNNI"
-    )]
-    fn avx_vnni_gives_the_bits_of_the_definition() {
-        check_depthwise(Path::AvxVnni);
-        check_dense(Path::AvxVnni);
-    }
-
-    #[test]
-    #[cfg_attr(
-        not(sccn_cpu_avx512vnni),
-        ignore = "the CPU that built the tests has no AVX-512 VNNI"
-    )]
-    fn avx512_vnni_gives_the_bits_of_the_definition() {
-        check_depthwise(Path::Avx512Vnni);
-        check_dense(Path::Avx512Vnni);
-    }
+    path_tests!(check);
 
     #[test]
     fn extreme_values_do_not_saturate() {

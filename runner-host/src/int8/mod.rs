@@ -8,9 +8,9 @@
 //! exact, so the order of the sum does not matter and every path (plain Rust, AVX2, AVX-VNNI,
 //! AVX-512 VNNI) gives the same bits. The ops refuse sizes where the sum could leave i32 (more
 //! than 2^16 products per output). No path saturates on the way: AVX2 widens to i16 and uses
-//! `vpmaddwd` (two products of at most 2^14 each, summed in i32), the VNNI paths use `vpdpwssd`
-//! (the same, fused) or `vpdpbusd` on `x + 128` as u8 (four products into i32 without an
-//! intermediate i16) with `128 * sum(w)` taken off the bias beforehand.
+//! `vpmaddwd` (two products of at most 2^14 each, summed in i32), the VNNI paths use
+//! `vpdpbusd` on `x + 128` as u8 (four products into i32 without an intermediate i16) with
+//! `128 * sum(w)` taken off the bias beforehand.
 //!
 //! The accumulator is then requantised with a per-channel fixed-point multiplier `m` in
 //! `[2^30, 2^31)` and a right shift `s = 31 + shift` ([`Requant`]):
@@ -147,9 +147,9 @@ pub enum Path {
     Reference,
     /// x86_64 AVX2 (widened to i16, `vpmaddwd`).
     Avx2,
-    /// x86_64 AVX-VNNI (256-bit `vpdpbusd` / `vpdpwssd`).
+    /// x86_64 AVX-VNNI (256-bit `vpdpbusd`).
     AvxVnni,
-    /// x86_64 AVX-512 with VNNI (512-bit `vpdpbusd` / `vpdpwssd`).
+    /// x86_64 AVX-512 with VNNI (512-bit `vpdpbusd`).
     Avx512Vnni,
 }
 
@@ -247,6 +247,54 @@ pub(crate) mod test_util {
             .filter(|p| p.available())
             .collect()
     }
+
+    /// Multipliers at and next to the ends of their range, for the requantisation tests.
+    pub(crate) const MULTIPLIERS: [i32; 5] = [
+        1 << 30,
+        (1 << 30) + 1,
+        1_518_500_250,
+        i32::MAX - 1,
+        i32::MAX,
+    ];
+
+    /// One test per path of `check(path)`: the reference, and each SIMD path `#[ignore]`d
+    /// where the CPU that built the tests lacks it (see build.rs).
+    macro_rules! path_tests {
+        ($check:ident) => {
+            #[test]
+            fn reference_gives_the_bits_of_the_definition() {
+                $check(Path::Reference);
+            }
+
+            #[test]
+            #[cfg_attr(
+                not(sccn_cpu_avx2),
+                ignore = "the CPU that built the tests has no AVX2"
+            )]
+            fn avx2_gives_the_bits_of_the_definition() {
+                $check(Path::Avx2);
+            }
+
+            #[test]
+            #[cfg_attr(
+                not(sccn_cpu_avxvnni),
+                ignore = "the CPU that built the tests has no AVX-VNNI"
+            )]
+            fn avx_vnni_gives_the_bits_of_the_definition() {
+                $check(Path::AvxVnni);
+            }
+
+            #[test]
+            #[cfg_attr(
+                not(sccn_cpu_avx512vnni),
+                ignore = "the CPU that built the tests has no AVX-512 VNNI"
+            )]
+            fn avx512_vnni_gives_the_bits_of_the_definition() {
+                $check(Path::Avx512Vnni);
+            }
+        };
+    }
+    pub(crate) use path_tests;
 }
 
 #[cfg(test)]
@@ -281,15 +329,8 @@ mod tests {
             i32::MAX - 1,
             i32::MAX,
         ];
-        let ms = [
-            1 << 30,
-            (1 << 30) + 1,
-            1_518_500_250,
-            i32::MAX - 1,
-            i32::MAX,
-        ];
         for shift in 0..=31 {
-            for &m in &ms {
+            for m in test_util::MULTIPLIERS {
                 let r = Requant::new(m, shift).unwrap();
                 for &a in &accs {
                     let got = r.apply(a);

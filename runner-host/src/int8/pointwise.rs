@@ -236,7 +236,7 @@ impl PointwiseI8 {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::int8::test_util::{int8s, int32s, paths, requants};
+    use crate::int8::test_util::{int8s, int32s, path_tests, paths, requants};
 
     /// The definition, one output at a time in i64.
     #[allow(clippy::too_many_arguments)]
@@ -298,37 +298,7 @@ mod tests {
         }
     }
 
-    #[test]
-    fn reference_gives_the_bits_of_the_definition() {
-        check_path(Path::Reference);
-    }
-
-    #[test]
-    #[cfg_attr(
-        not(sccn_cpu_avx2),
-        ignore = "the CPU that built the tests has no AVX2"
-    )]
-    fn avx2_gives_the_bits_of_the_definition() {
-        check_path(Path::Avx2);
-    }
-
-    #[test]
-    #[cfg_attr(
-        not(sccn_cpu_avxvnni),
-        ignore = "the CPU that built the tests has no AVX-VNNI"
-    )]
-    fn avx_vnni_gives_the_bits_of_the_definition() {
-        check_path(Path::AvxVnni);
-    }
-
-    #[test]
-    #[cfg_attr(
-        not(sccn_cpu_avx512vnni),
-        ignore = "the CPU that built the tests has no AVX-512 VNNI"
-    )]
-    fn avx512_vnni_gives_the_bits_of_the_definition() {
-        check_path(Path::Avx512Vnni);
-    }
+    path_tests!(check_path);
 
     #[test]
     fn extreme_values_do_not_saturate() {

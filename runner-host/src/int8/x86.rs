@@ -5,9 +5,10 @@
 
 use std::arch::x86_64::*;
 
-use super::conv::Plane;
+use super::conv::{self, Layout, Pack, Plane};
 use super::pointwise::CO;
 use super::{Clamp, Path, Requant};
+use crate::depthwise::DepthwiseConv2d;
 
 /// The constants of one channel's vector requantisation (see `rq8`).
 #[derive(Clone, Copy)]
@@ -375,162 +376,298 @@ fn pw512<const V: usize>(
     }
 }
 
-/// Runs `block` (the `B` outputs from flat index `i`, see [`Plane`]) over a plane: row by row
-/// when rows hold a block (the last block of a row overlapping the one before), else over the
-/// flat index, keeping the outputs that are not in the padding columns. False when the plane
-/// holds no block.
-#[inline(always)]
-fn drive<const B: usize>(
-    a: &Plane,
-    out: &mut [i8],
-    mut block: impl FnMut(usize) -> [i8; B],
+/// Packs one input plane into its sheets with AVX2 (see `conv::pack_rows`); false (nothing
+/// written) without AVX2, for strides other than 1 and 2, rows under 8 outputs or a row buffer
+/// shorter than the loads read.
+pub(super) fn pack_plane(
+    g: &DepthwiseConv2d,
+    l: &Layout,
+    x: &[i8],
+    sheets: &mut [u32],
+    row: &mut [u8],
 ) -> bool {
-    let (pwq, ho, wo) = (a.pwq, a.ho, a.wo);
-    let flat = a.flat_len();
-    if wo >= B {
-        for oy in 0..ho {
-            let mut ox = 0;
-            loop {
-                let x0 = ox.min(wo - B);
-                let v = block(oy * pwq + x0);
-                out[oy * wo + x0..oy * wo + x0 + B].copy_from_slice(&v);
-                if x0 + B >= wo {
-                    break;
-                }
-                ox += B;
+    let sx = g.stride[1];
+    let need = l.pack.width() * (l.nq - 1) + sx * l.wo + 12;
+    if !(Path::Avx2.available() && (sx == 1 || sx == 2) && l.wo >= 8 && row.len() >= need) {
+        return false;
+    }
+    // SAFETY: the CPU has AVX2 (checked just above).
+    unsafe { pack_plane_avx2(g, l, x, sheets, row) };
+    true
+}
+
+#[target_feature(enable = "avx2")]
+fn pack_plane_avx2(g: &DepthwiseConv2d, l: &Layout, x: &[i8], sheets: &mut [u32], row: &mut [u8]) {
+    let (sx, pack) = (g.stride[1], l.pack);
+    conv::pack_rows(g, l, x, sheets, row, |src, dst| {
+        // SAFETY: `pack_plane` checked the stride, the row length (each sheet's part of the
+        // row holds sx wo + 12 bytes) and that dst (wo values) holds 8.
+        unsafe { pack_row_avx2(src, sx, pack, dst) }
+    });
+}
+
+/// One row as `conv::pack_row` (value `u` of `dst` the pack's values of `row` from `sx * u`)
+/// with AVX2 (under the test only: `pack_plane` runs the rows); false as `pack_plane`.
+#[cfg(test)]
+fn pack_row(row: &[u8], sx: usize, pack: Pack, dst: &mut [u32]) -> bool {
+    let n = dst.len();
+    if !(Path::Avx2.available() && (sx == 1 || sx == 2) && n >= 8 && row.len() >= sx * n + 12) {
+        return false;
+    }
+    // SAFETY: the CPU has AVX2, and the loads read `row[..sx * n + 12]` at most (checked just
+    // above).
+    unsafe { pack_row_avx2(row, sx, pack, dst) };
+    true
+}
+
+/// 8 values at a time (the last 8 overlapping the ones before): one byte shuffle makes the
+/// overlapping windows of four bytes (quads) or the byte pairs that are then widened to i16
+/// (pairs); stride 2 takes the windows from every other column, and its pairs are the row
+/// itself, widened.
+///
+/// # Safety
+/// `sx` is 1 or 2, `dst` holds 8 values or more and `row` `sx * dst.len() + 12` bytes or more.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn pack_row_avx2(row: &[u8], sx: usize, pack: Pack, dst: &mut [u32]) {
+    #[rustfmt::skip]
+    let (quads1, quads2) = (
+        _mm256_setr_epi8(0, 1, 2, 3, 1, 2, 3, 4, 2, 3, 4, 5, 3, 4, 5, 6,
+                         0, 1, 2, 3, 1, 2, 3, 4, 2, 3, 4, 5, 3, 4, 5, 6),
+        _mm256_setr_epi8(0, 1, 2, 3, 2, 3, 4, 5, 4, 5, 6, 7, 6, 7, 8, 9,
+                         0, 1, 2, 3, 2, 3, 4, 5, 4, 5, 6, 7, 6, 7, 8, 9),
+    );
+    let pairs1 = _mm_setr_epi8(0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7, 8);
+    let n = dst.len();
+    let p = row.as_ptr();
+    let mut u = 0;
+    loop {
+        let u0 = u.min(n - 8);
+        // SAFETY: u0 + 8 <= n, and the loads read row[sx * u0..sx * u0 + 8 sx + 12] at most,
+        // inside `row` (`pack_row` checked its length).
+        let v = unsafe {
+            match (pack, sx) {
+                (Pack::Quads, 1) => _mm256_shuffle_epi8(
+                    _mm256_loadu2_m128i(p.add(u0 + 4).cast(), p.add(u0).cast()),
+                    quads1,
+                ),
+                (Pack::Quads, _) => _mm256_shuffle_epi8(
+                    _mm256_loadu2_m128i(p.add(2 * u0 + 8).cast(), p.add(2 * u0).cast()),
+                    quads2,
+                ),
+                (Pack::Pairs, 1) => _mm256_cvtepi8_epi16(_mm_shuffle_epi8(
+                    _mm_loadu_si128(p.add(u0).cast()),
+                    pairs1,
+                )),
+                (Pack::Pairs, _) => _mm256_cvtepi8_epi16(_mm_loadu_si128(p.add(2 * u0).cast())),
             }
+        };
+        // SAFETY: dst[u0..u0 + 8] lies in `dst`.
+        unsafe { _mm256_storeu_si256(dst.as_mut_ptr().add(u0).cast(), v) };
+        if u0 + 8 >= n {
+            break;
         }
-        true
-    } else if flat >= B {
-        let mut i = 0;
-        loop {
-            let i0 = i.min(flat - B);
-            let v = block(i0);
-            let (mut oy, mut ox) = (i0 / pwq, i0 % pwq);
-            for &q in &v {
-                if ox < wo {
-                    out[oy * wo + ox] = q;
-                }
-                ox += 1;
-                if ox == pwq {
-                    ox = 0;
-                    oy += 1;
-                }
-            }
-            if i0 + B >= flat {
-                break;
-            }
-            i += B;
-        }
-        true
-    } else {
-        false
+        u += 8;
     }
 }
 
+/// What the 256-bit conv kernel multiplies with: `vpmaddwd` on pairs (AVX2), `vpdpbusd` on
+/// quads (AVX-VNNI, or AVX-512 VNNI on 256 bits).
+const MADD: u8 = 0;
+const AVX_VNNI: u8 = 1;
+const VL_VNNI: u8 = 2;
+
 /// Runs a depthwise / dense plane on `path`; false (nothing written) when the CPU lacks the
-/// path, the plane holds no SIMD block or the slices do not fit.
+/// path, the plane has under 8 outputs, its sheets are not in the path's pack or the slices do
+/// not fit.
 pub(super) fn conv_plane(path: Path, a: &Plane, out: &mut [i8]) -> bool {
-    if !(path.available() && a.fits(out)) {
+    if !(path.available() && a.hw >= 8 && a.pack == Pack::of(path) && a.fits(out)) {
         return false;
     }
     match path {
         // SAFETY (all three): the CPU has the path's features (checked above); `a.fits`
-        // checked that every tap's read of the flat range lies in `a.ph`.
-        Path::Avx2 => unsafe { plane256::<false>(a, out) },
-        Path::AvxVnni => unsafe { plane256_vnni(a, out) },
-        Path::Avx512Vnni => unsafe { plane512(a, out) },
-        Path::Reference => false,
+        // checked that every group's reads for the plane's outputs lie in `a.x` and that `out`
+        // holds them.
+        Path::Avx2 => unsafe { plane_avx2(a, out) },
+        Path::AvxVnni => unsafe { plane_avxvnni(a, out) },
+        Path::Avx512Vnni => unsafe { plane_avx512(a, out) },
+        Path::Reference => return false,
     }
+    true
+}
+
+/// The group count of a plane as a compile-time constant `N` for the nets' kernels (3x3 and
+/// 5x5 as quads: 3 and 10 groups, as pairs: 6 and 15; the 4-channel 3x3 stem: 12 and 24), so
+/// that the loop over the groups unrolls and the weights stay in registers; `N = 0` counts
+/// them at run time.
+macro_rules! by_groups {
+    ($n:expr, $f:ident $(::<$m:ident>)? ($($arg:expr),*)) => {
+        match $n {
+            3 => $f::<$($m,)? 3>($($arg),*),
+            6 => $f::<$($m,)? 6>($($arg),*),
+            10 => $f::<$($m,)? 10>($($arg),*),
+            12 => $f::<$($m,)? 12>($($arg),*),
+            15 => $f::<$($m,)? 15>($($arg),*),
+            24 => $f::<$($m,)? 24>($($arg),*),
+            _ => $f::<$($m,)? 0>($($arg),*),
+        }
+    };
+}
+
+#[target_feature(enable = "avx2")]
+fn plane_avx2(a: &Plane, out: &mut [i8]) {
+    by_groups!(a.offs.len(), plane256::<MADD>(a, out))
 }
 
 #[target_feature(enable = "avx2,avxvnni")]
-fn plane256_vnni(a: &Plane, out: &mut [i8]) -> bool {
-    plane256::<true>(a, out)
+fn plane_avxvnni(a: &Plane, out: &mut [i8]) {
+    by_groups!(a.offs.len(), plane256::<AVX_VNNI>(a, out))
 }
 
-/// 16 outputs at a time: each pair of taps interleaved as i16 pairs, `vpmaddwd` (or with
-/// `VNNI` the fused `vpdpwssd`).
-#[target_feature(enable = "avx2")]
-#[inline]
-fn plane256<const VNNI: bool>(a: &Plane, out: &mut [i8]) -> bool {
-    drive::<16>(a, out, |i| {
-        let mut lo = _mm256_set1_epi32(a.bias);
-        let mut hi = lo;
-        let ph = a.ph.as_ptr();
-        for (o, &w) in a.offs.chunks_exact(2).zip(a.wp) {
-            // SAFETY: `Plane::fits` checked that offs + the flat range lies in `ph`, and
-            // `drive` passes i with i + 16 <= the flat range.
-            let (x0, x1) = unsafe {
-                (
-                    _mm256_loadu_si256(ph.add(o[0] + i).cast()),
-                    _mm256_loadu_si256(ph.add(o[1] + i).cast()),
-                )
-            };
-            let wv = _mm256_set1_epi32(w);
-            let (l, h) = (_mm256_unpacklo_epi16(x0, x1), _mm256_unpackhi_epi16(x0, x1));
-            if VNNI {
-                // SAFETY: `VNNI` is only set by `plane256_vnni`, which enables AVX-VNNI.
-                unsafe {
-                    lo = _mm256_dpwssd_avx_epi32(lo, l, wv);
-                    hi = _mm256_dpwssd_avx_epi32(hi, h, wv);
-                }
-            } else {
-                lo = _mm256_add_epi32(lo, _mm256_madd_epi16(l, wv));
-                hi = _mm256_add_epi32(hi, _mm256_madd_epi16(h, wv));
+/// 32 or 16 outputs at a time on 512 bits; planes under 16 outputs on 256.
+#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512vnni")]
+fn plane_avx512(a: &Plane, out: &mut [i8]) {
+    if a.hw >= 16 {
+        by_groups!(a.offs.len(), plane512(a, out))
+    } else {
+        by_groups!(a.offs.len(), plane256::<VL_VNNI>(a, out))
+    }
+}
+
+/// The first outputs of the runs of `b` outputs that cover `0..hw` (`hw >= b`), the last run
+/// overlapping the one before.
+#[inline(always)]
+fn runs(hw: usize, b: usize) -> impl Iterator<Item = usize> {
+    (0..hw.div_ceil(b)).map(move |k| (k * b).min(hw - b))
+}
+
+/// The sums of outputs `i..i + 8 V` on 256 bits: one load and one multiply-add per group and
+/// 8 outputs. No closures here or in the callers: the intrinsics must inline into the
+/// `target_feature` function that runs them.
+///
+/// # Safety
+/// The caller enables AVX2 and the features of mode `M` and has `x[o + i..o + i + 8 V]` in
+/// bounds for every `o` of `offs`.
+#[inline(always)]
+unsafe fn sums256<const M: u8, const V: usize>(
+    x: *const u32,
+    i: usize,
+    offs: &[usize],
+    ws: &[u32],
+    bias: __m256i,
+) -> [__m256i; V] {
+    let mut acc = [bias; V];
+    for (&o, &w) in offs.iter().zip(ws) {
+        for (v, s) in acc.iter_mut().enumerate() {
+            // SAFETY: the caller's contract.
+            unsafe {
+                let w = _mm256_set1_epi32(w as i32);
+                let xv = _mm256_loadu_si256(x.add(o + i + 8 * v).cast());
+                *s = match M {
+                    MADD => _mm256_add_epi32(*s, _mm256_madd_epi16(xv, w)),
+                    AVX_VNNI => _mm256_dpbusd_avx_epi32(*s, xv, w),
+                    _ => _mm256_dpbusd_epi32(*s, xv, w),
+                };
             }
         }
-        let r = Rq::new(a.rq);
-        let v = pack16::<false>(rq8(lo, &r), rq8(hi, &r), a.clamp);
-        let mut b = [0i8; 16];
-        // SAFETY: `b` holds 16 bytes.
-        unsafe { _mm_storeu_si128(b.as_mut_ptr().cast(), v) };
-        b
-    })
+    }
+    acc
 }
 
-/// 32 outputs at a time with `vpdpwssd` on 512 bits; planes without a 32-output block go 16 at
-/// a time (AVX2, present on every AVX-512 CPU).
-#[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl,avx512vnni")]
-fn plane512(a: &Plane, out: &mut [i8]) -> bool {
-    if a.wo < 32 && a.flat_len() < 32 {
-        return plane256::<false>(a, out);
-    }
-    drive::<32>(a, out, |i| {
-        let mut lo = _mm512_set1_epi32(a.bias);
-        let mut hi = lo;
-        let ph = a.ph.as_ptr();
-        for (o, &w) in a.offs.chunks_exact(2).zip(a.wp) {
-            // SAFETY: as in `plane256`, with i + 32 <= the flat range.
-            let (x0, x1) = unsafe {
-                (
-                    _mm512_loadu_si512(ph.add(o[0] + i).cast()),
-                    _mm512_loadu_si512(ph.add(o[1] + i).cast()),
-                )
-            };
-            let wv = _mm512_set1_epi32(w);
-            lo = _mm512_dpwssd_epi32(lo, _mm512_unpacklo_epi16(x0, x1), wv);
-            hi = _mm512_dpwssd_epi32(hi, _mm512_unpackhi_epi16(x0, x1), wv);
+/// [`sums256`] on 512 bits (16 outputs per vector, quads).
+///
+/// # Safety
+/// The caller enables AVX-512 F, BW, VL and VNNI and has `x[o + i..o + i + 16 V]` in bounds
+/// for every `o` of `offs`.
+#[inline(always)]
+unsafe fn sums512<const V: usize>(
+    x: *const u32,
+    i: usize,
+    offs: &[usize],
+    ws: &[u32],
+    bias: __m512i,
+) -> [__m512i; V] {
+    let mut acc = [bias; V];
+    for (&o, &w) in offs.iter().zip(ws) {
+        for (v, s) in acc.iter_mut().enumerate() {
+            // SAFETY: the caller's contract.
+            unsafe {
+                let w = _mm512_set1_epi32(w as i32);
+                let xv = _mm512_loadu_si512(x.add(o + i + 16 * v).cast());
+                *s = _mm512_dpbusd_epi32(*s, xv, w);
+            }
         }
+    }
+    acc
+}
+
+/// 16 (or, under 16 outputs, 8) outputs at a time on 256 bits. Only called from the
+/// `target_feature` functions of mode `M`.
+#[inline(always)]
+fn plane256<const M: u8, const N: usize>(a: &Plane, out: &mut [i8]) {
+    let n = if N == 0 { a.w.len() } else { N };
+    // SAFETY: the callers enable AVX2 and the mode's features and checked `a.fits(out)` and
+    // `a.hw >= 8`; `runs` gives i with i + B <= a.hw, so the groups read a.x[o + i..o + i + B]
+    // and the stores write out[i..i + B].
+    unsafe {
+        let (offs, ws) = (&a.offs[..n], &a.w[..n]);
         let r = Rq::new(a.rq);
-        // pack order: lane k of lo then lane k of hi are 8 consecutive outputs
-        let w16 = _mm512_packs_epi32(rq16(lo, &r), rq16(hi, &r));
-        let v = _mm512_cvtsepi16_epi8(w16);
-        let v = _mm256_min_epi8(
-            _mm256_max_epi8(v, _mm256_set1_epi8(a.clamp.lo)),
-            _mm256_set1_epi8(a.clamp.hi),
-        );
-        let mut b = [0i8; 32];
-        // SAFETY: `b` holds 32 bytes.
-        unsafe { _mm256_storeu_si256(b.as_mut_ptr().cast(), v) };
-        b
-    })
+        let bias = _mm256_set1_epi32(a.bias);
+        let x = a.x.as_ptr();
+        if a.hw >= 16 {
+            for i in runs(a.hw, 16) {
+                let [lo, hi] = sums256::<M, 2>(x, i, offs, ws, bias);
+                let v = pack16::<true>(rq8(lo, &r), rq8(hi, &r), a.clamp);
+                _mm_storeu_si128(out.as_mut_ptr().add(i).cast(), v);
+            }
+        } else {
+            for i in runs(a.hw, 8) {
+                let [s] = sums256::<M, 1>(x, i, offs, ws, bias);
+                let q = rq8(s, &r);
+                _mm_storel_epi64(
+                    out.as_mut_ptr().add(i).cast(),
+                    pack16::<true>(q, q, a.clamp),
+                );
+            }
+        }
+    }
+}
+
+/// 32 (or 16) outputs at a time on 512 bits with `vpdpbusd` on quads. Only called from
+/// `plane_avx512`.
+#[inline(always)]
+fn plane512<const N: usize>(a: &Plane, out: &mut [i8]) {
+    let n = if N == 0 { a.w.len() } else { N };
+    // SAFETY: the caller enables AVX-512 F, BW, VL and VNNI and checked `a.fits(out)` and
+    // `a.hw >= 16`; `runs` gives i with i + B <= a.hw (as in `plane256`).
+    unsafe {
+        let (offs, ws) = (&a.offs[..n], &a.w[..n]);
+        let r = Rq::new(a.rq);
+        let bias = _mm512_set1_epi32(a.bias);
+        let x = a.x.as_ptr();
+        if a.hw >= 32 {
+            for i in runs(a.hw, 32) {
+                let [s0, s1] = sums512::<2>(x, i, offs, ws, bias);
+                let q0 = pack16_512(rq16(s0, &r), a.clamp);
+                let q1 = pack16_512(rq16(s1, &r), a.clamp);
+                _mm_storeu_si128(out.as_mut_ptr().add(i).cast(), q0);
+                _mm_storeu_si128(out.as_mut_ptr().add(i + 16).cast(), q1);
+            }
+        } else {
+            for i in runs(a.hw, 16) {
+                let [s] = sums512::<1>(x, i, offs, ws, bias);
+                let q = pack16_512(rq16(s, &r), a.clamp);
+                _mm_storeu_si128(out.as_mut_ptr().add(i).cast(), q);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use crate::int8::test_util::{MULTIPLIERS, int8s};
 
     #[target_feature(enable = "avx2")]
     fn rq8_lanes(acc: &[i32; 8], r: Requant) -> [i32; 8] {
@@ -554,6 +691,39 @@ mod tests {
         out
     }
 
+    #[test]
+    #[cfg_attr(
+        not(sccn_cpu_avx2),
+        ignore = "the CPU that built the tests has no AVX2"
+    )]
+    fn simd_row_packing_is_the_plain_one() {
+        assert!(Path::Avx2.available());
+        let row: Vec<u8> = int8s(200, 9).into_iter().map(|v| v as u8).collect();
+        let mut packed = 0;
+        for pack in [Pack::Pairs, Pack::Quads] {
+            for sx in 1..=3 {
+                for n in 1..=40 {
+                    for start in [0, 1, 5] {
+                        let src = &row[start..start + sx * n + 12];
+                        let mut want = vec![0u32; n];
+                        conv::pack_row(src, sx, pack, &mut want);
+                        let mut got = vec![0x5a5a_5a5au32; n];
+                        let simd = pack_row(src, sx, pack, &mut got);
+                        assert_eq!(simd, sx <= 2 && n >= 8, "{pack:?} sx {sx} n {n}");
+                        if simd {
+                            assert_eq!(got, want, "{pack:?} sx {sx} n {n} start {start}");
+                            packed += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(packed > 0);
+        // a row shorter than the loads read is refused
+        let mut got = [0u32; 8];
+        assert!(!pack_row(&row[..8 + 11], 1, Pack::Quads, &mut got));
+    }
+
     /// Edge accumulators, each lane different (so a lane mix-up shows).
     const ACCS: [i32; 16] = [
         i32::MIN,
@@ -575,15 +745,8 @@ mod tests {
     ];
 
     fn requants() -> Vec<Requant> {
-        let ms = [
-            1 << 30,
-            (1 << 30) + 1,
-            1_518_500_250,
-            i32::MAX - 1,
-            i32::MAX,
-        ];
         (0..=31)
-            .flat_map(|s| ms.iter().map(move |&m| Requant::new(m, s).unwrap()))
+            .flat_map(|s| MULTIPLIERS.map(|m| Requant::new(m, s).unwrap()))
             .collect()
     }
 
