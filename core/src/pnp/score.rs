@@ -4,12 +4,16 @@
 //! cost passes a bail, with the count in the adaptive stop's band, collecting the points under
 //! the refinement's cutoff.
 //!
-//! Every pass gives the same bits on every path: one point at a time (`for_each_residual_portable`),
-//! two at a time on the baseline vector unit (SSE2 on x86_64, NEON on aarch64) and four at a time
-//! on AVX2 (x86_64, run-time detection: [`crate::pnp::cpu`]), each computing a point with the same
-//! IEEE operations in the same order and adding the cost terms in point order (tested). The
-//! vector passes project their points with the per-architecture `frame` and `project` of the
-//! normal-equation passes (`refine/normal_eq.rs`).
+//! Every pass gives the same bits on every path: one point at a time
+//! (`for_each_residual_portable`), two at a time on the baseline vector unit (SSE2 on x86_64,
+//! NEON on aarch64) and four at a time on AVX2 (x86_64, run-time detection: [`crate::pnp::cpu`]),
+//! each computing a point with the same IEEE operations in the same order and adding the cost
+//! terms in point order (tested). The vector passes project their points with the
+//! per-architecture `frame` and `project` of the normal-equation passes (`refine/normal_eq.rs`).
+//!
+//! Each pass keeps a `_baseline` twin (its SSE2 / NEON body) beside the dispatcher that picks
+//! AVX2: the tests run both paths in one process without a process-wide switch, and folding the
+//! twins into their dispatchers was not shown to cost no speed (benches/LOG.md, PnP).
 
 use super::refine::Candidates;
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
