@@ -377,8 +377,8 @@ fn pw512<const V: usize>(
 }
 
 /// Packs one input plane into its sheets with AVX2 (see `conv::pack_rows`); false (nothing
-/// written) without AVX2, for strides other than 1 and 2, rows under 8 outputs or a row buffer
-/// shorter than the loads read.
+/// written) without AVX2, for strides other than 1 and 2 or a row buffer shorter than the
+/// loads read.
 pub(super) fn pack_plane(
     g: &DepthwiseConv2d,
     l: &Layout,
@@ -387,8 +387,8 @@ pub(super) fn pack_plane(
     row: &mut [u8],
 ) -> bool {
     let sx = g.stride[1];
-    let need = l.pack.width() * (l.nq - 1) + sx * l.wo + 12;
-    if !(Path::Avx2.available() && (sx == 1 || sx == 2) && l.wo >= 8 && row.len() >= need) {
+    let need = l.pack.width() * (l.nq - 1) + sx * l.wo.max(8) + 12;
+    if !(Path::Avx2.available() && (sx == 1 || sx == 2) && row.len() >= need) {
         return false;
     }
     // SAFETY: the CPU has AVX2 (checked just above).
@@ -400,9 +400,17 @@ pub(super) fn pack_plane(
 fn pack_plane_avx2(g: &DepthwiseConv2d, l: &Layout, x: &[i8], sheets: &mut [u32], row: &mut [u8]) {
     let (sx, pack) = (g.stride[1], l.pack);
     conv::pack_rows(g, l, x, sheets, row, |src, dst| {
-        // SAFETY: `pack_plane` checked the stride, the row length (each sheet's part of the
-        // row holds sx wo + 12 bytes) and that dst (wo values) holds 8.
-        unsafe { pack_row_avx2(src, sx, pack, dst) }
+        // SAFETY: `pack_plane` checked the stride and the row length (each sheet's part of
+        // the row holds sx max(wo, 8) + 12 bytes); rows under 8 values go through `short`.
+        unsafe {
+            if dst.len() >= 8 {
+                pack_row_avx2(src, sx, pack, dst);
+            } else {
+                let mut short = [0u32; 8];
+                pack_row_avx2(src, sx, pack, &mut short);
+                dst.copy_from_slice(&short[..dst.len()]);
+            }
+        }
     });
 }
 
