@@ -785,9 +785,9 @@ fn golden_pose_bits_with_generic_kernels() {
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
-/// generic kernels, fp32 -> pose bits. Checked by hand when blessed: 5 poses, the same
+/// generic kernels, fp32 -> pose bits. Checked by hand when blessed: 7 poses, the same
 /// detections, point and inlier counts as with the native kernels, every pose field within
-/// 0.0023 of the native run. Retraining the package changes these bits: re-bless with the new package (what
+/// 0.003 of the native run. Retraining the package changes these bits: re-bless with the new package (what
 /// changed each time: benches/LOG.md, "Golden re-blessings").
 #[test]
 #[cfg_attr(
@@ -795,14 +795,14 @@ fn golden_pose_bits_with_generic_kernels() {
     ignore = "the golden bits are those of tract's generic kernels on x86_64"
 )]
 fn golden_pose_bits_of_the_shipped_package() {
-    // Pins the hash of the R and t bits of models/lmo's 5 poses (60 values).
+    // Pins the hash of the R and t bits of models/lmo's 7 poses (84 values).
     assert_eq!(
         golden_pose_bits(
             "golden-lmo",
             "models/lmo",
             &["--camera", "fixtures/lmo-sample/camera.json"]
         ),
-        (0x1e7b_f2b3_8fc2_368d, 60)
+        (0x864c_925f_d57c_0389, 84)
     );
 }
 
