@@ -35,6 +35,21 @@ fn sccn() -> Command {
     c
 }
 
+/// `sccn --threads 1 stream --model PACKAGE --warm-up 0`, its source flags still to come.
+fn stream() -> Command {
+    let mut c = sccn();
+    c.args([
+        "--threads",
+        "1",
+        "stream",
+        "--model",
+        PACKAGE,
+        "--warm-up",
+        "0",
+    ]);
+    c
+}
+
 fn text(o: &Output) -> (String, String) {
     (
         String::from_utf8_lossy(&o.stdout).into_owned(),
@@ -504,17 +519,8 @@ fn stream_goes_on_when_frame_files_vanish_before_they_are_read() {
     for i in 0..10 {
         std::fs::copy(root().join(FRAME), dir.join(format!("{i:02}.png"))).unwrap();
     }
-    let mut child = sccn()
-        .args([
-            "--threads",
-            "1",
-            "stream",
-            "--model",
-            PACKAGE,
-            "--warm-up",
-            "0",
-            "--dir",
-        ])
+    let mut child = stream()
+        .arg("--dir")
         .arg(&dir)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -571,17 +577,8 @@ fn stream_reports_a_frame_cut_by_a_dying_writer_and_exits_cleanly() {
             .stdout(Stdio::piped())
             .spawn()
             .unwrap();
-        let mut c = sccn();
-        c.args([
-            "--threads",
-            "1",
-            "stream",
-            "--model",
-            PACKAGE,
-            "--warm-up",
-            "0",
-        ])
-        .arg("--ppm-stdin");
+        let mut c = stream();
+        c.arg("--ppm-stdin");
         if latest {
             c.arg("--latest");
         }
@@ -616,16 +613,7 @@ fn stream_reports_a_frame_cut_by_a_dying_writer_and_exits_cleanly() {
 /// a note on stderr and exit status 0, no panic.
 #[test]
 fn stream_exits_cleanly_when_its_output_is_closed() {
-    let mut child = sccn()
-        .args([
-            "--threads",
-            "1",
-            "stream",
-            "--model",
-            PACKAGE,
-            "--warm-up",
-            "0",
-        ])
+    let mut child = stream()
         .arg("--stdin")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
