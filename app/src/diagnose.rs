@@ -14,6 +14,9 @@
 //!
 //! Targets (the ADD(-S) denominators and the recall's instances) are a BOP'19 targets file's
 //! objects when one is given, else every ground-truth instance of a package object.
+//!
+//! Length: the module is about 770 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;

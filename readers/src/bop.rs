@@ -1,6 +1,9 @@
 //! BOP datasets (SPEC conventions): `scene_gt.json`, `scene_camera.json`, `scene_gt_info.json`,
 //! `test_targets*.json`, `models/models_info.json`, and the results CSV
 //! (`scene_id,im_id,obj_id,score,R,t,time`).
+//!
+//! Length: the module is about 660 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use std::collections::BTreeMap;
 use std::io::Write;

@@ -5,6 +5,9 @@
 //! explicit path, `ORT_DYLIB_PATH`, or the system loader's `libonnxruntime.so`
 //! ([`OrtRuntime::load`]). The same binary thus runs on the Jetson's GPU build of ONNX Runtime
 //! and on the PyPI CPU wheel.
+//!
+//! Length: the module is about 800 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;

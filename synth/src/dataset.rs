@@ -1,5 +1,8 @@
 //! Loading the inputs (BOP models, camera, backgrounds, distractors) and writing a BOP dataset
 //! (INTERFACES.md "Dataset on disk").
+//!
+//! Length: the module is about 720 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use std::fs;
 use std::path::{Path, PathBuf};

@@ -4,6 +4,9 @@
 //!
 //! Every mesh is checked on load: finite vertices, at least one face, face indices in range,
 //! textures present. Non-manifold meshes are accepted (the renderer does not need manifoldness).
+//!
+//! Length: the module is about 690 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -6,6 +6,9 @@
 //! Screen positions are fixed point (1/256 px) and the edge functions are evaluated in `i64`, so
 //! coverage is exact: a shared edge is covered by both of its triangles (never a crack), and the
 //! result is the same on every machine. Pixel (u, v) is sampled at its centre (u + 0.5, v + 0.5).
+//!
+//! Length: the module is about 680 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use sccn_core::pnp::CameraIntrinsics;
 

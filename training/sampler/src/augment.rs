@@ -12,6 +12,9 @@
 //!   probability input.
 //!
 //! Every random number comes from the [`Rng`] passed in.
+//!
+//! Length: the module is about 660 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use sccn_synth::rng::Rng;
 

@@ -14,6 +14,9 @@
 //! At most two chunks are held (the serving one and the next), plus a previous one while its
 //! last batches are still being built. With `frames_in_memory = 0` (or a split that fits), every frame is decoded
 //! once and kept.
+//!
+//! Length: the module is about 670 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};

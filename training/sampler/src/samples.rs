@@ -21,6 +21,9 @@
 //! pixels (nearest): codes clipped to [0, 1] and signs on the visible mask, 0 elsewhere.
 //! With several objects, the tensor carries one probability plane per object after the target's
 //! (the target's own is its plane again, the others the union of that object's other instances).
+//!
+//! Length: the module is about 680 lines; the rest of the file is its unit tests, kept
+//! beside the private items they check.
 
 use std::sync::Arc;
 
