@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from .losses import CODE_REGIONS
 from .schedule import OPTIMIZERS, SCHEDULES, OptimSettings
 
 ARCHS = ("unet", "lite0")  # nets.SccnUNet, lite_nets.LiteUNet
@@ -76,6 +77,8 @@ def parse_args(argv=None):
     p.add_argument("--warmup-steps", type=int, default=0, help="linear warm-up over the first N batches (default 0)")
     p.add_argument("--encoder-lr-scale", type=float, default=1.0,
                    help="lite0 nets: the pretrained encoder trains at this x the net's rate (default 1)")
+    p.add_argument("--cc-code-loss", choices=CODE_REGIONS, default="crop",
+                   help="the code L1 over the crop's pixels (default, the paper's) or the object's only")
     p.add_argument("--cc-mode", default=None, help="override every object's colour-code mode (ablation): standard|anisotropic|symmetric_anisotropic")
     p.add_argument("--only", choices=["seg", "cc"], default=None, help="train one net only (no export)")
     p.add_argument("--export-only", action="store_true", help="export the package from the latest checkpoints")
@@ -237,7 +240,7 @@ def train_one(a, net: str):
         window = lr_window(a, len(samples))
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window,
                      optim=optim.to_json(), freeze_stages=a.freeze_stages)
-        return train_net("seg", samples, seg_cfg, runs_dir(a), a.seg_epochs or a.epochs, a.batch, a.seg_lr,
+        return train_net("seg", samples, seg_cfg, runs_dir(a), epochs_of(a, "seg"), a.batch, a.seg_lr,
                          a.seg_epoch_samples, a.seed, a.resume, a.threads, a.max_minutes, num_workers=a.workers,
                          extra=extra, init_onnx=init_path(a, "seg"), lr_window_samples=window, optim=optim,
                          freeze_stages=a.freeze_stages if seg_cfg.get("arch") == "lite0" else 0,
@@ -249,12 +252,18 @@ def train_one(a, net: str):
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  prob_downscale=a.downscale, lr_window=window,
                  colorcode={str(o): sp.to_json() for o, sp in samples.specs.items()},
-                 optim=optim.to_json(), freeze_stages=a.freeze_stages)
-    return train_net("cc", samples, cc_cfg, runs_dir(a), a.cc_epochs or a.epochs, a.batch, a.cc_lr,
+                 optim=optim.to_json(), freeze_stages=a.freeze_stages, code_region=a.cc_code_loss)
+    return train_net("cc", samples, cc_cfg, runs_dir(a), epochs_of(a, "cc"), a.batch, a.cc_lr,
                      a.cc_epoch_samples, a.seed + 1, a.resume, a.threads, a.max_minutes, num_workers=a.workers,
                      extra=extra, init_onnx=init_path(a, "cc"), lr_window_samples=window, optim=optim,
                      freeze_stages=a.freeze_stages if cc_cfg.get("arch") == "lite0" else 0,
-                     pretrained=not a.no_pretrained)
+                     pretrained=not a.no_pretrained, code_region=a.cc_code_loss)
+
+
+def epochs_of(a, net: str) -> int:
+    """--seg-epochs / --cc-epochs, else --epochs (0 is a value: with --init-from, the init net unchanged)."""
+    v = getattr(a, f"{net}_epochs")
+    return a.epochs if v is None else v
 
 
 def lr_window(a, data_pass: int) -> int | None:
@@ -332,7 +341,8 @@ def export_package(a, command: str | None = None):
         t = {"config": ck["config"], "input": list(shape), "params": count_params(m), "history": ck["history"],
              "train_size": ex.get("train_size"), "batch": ex.get("batch"), "lr": ex.get("lr"),
              "ort_diff": f"{diff:.2e}", "init_from": ex.get("init_from"), "arch": ck["config"].get("arch", "unet"),
-             "pretrained": ex.get("pretrained", False), "optim": ex.get("optim"), "freeze_stages": ex.get("freeze_stages")}
+             "pretrained": ex.get("pretrained", False), "optim": ex.get("optim"), "freeze_stages": ex.get("freeze_stages"),
+             "code_region": ex.get("code_region")}
         total_s += ck.get("train_seconds", 0.0)
         if not a.no_int8:
             qpath = os.path.join(a.out, f"{net}.int8.onnx")

@@ -2,7 +2,10 @@
 
 seg:  CE + Tversky (weights 1, 1); Tversky per sample and object class (background left out),
       alpha (false positives) = 0.3, beta (false negatives) = 0.7.
-codes: L1 + 5 x contour-weighted L1, mean over pixels and the 3 channels.
+codes: L1 + 5 x contour-weighted L1, mean over pixels and the 3 channels: over the crop's pixels (the
+      released code's, background code 0) or, with code_region="object", over the object's pixels only
+      (the pose stage reads codes where the symmetry mask says "object", never off it: the background
+      term only teaches codes that nothing reads and pulls the silhouette's codes towards 0).
 symmetry: per crop and channel, sum|I| - |sum I * Î| on the object (sign invariant: flipping every
       sign of a channel in a crop leaves it unchanged) plus L1 of Î towards 0 off the object (the
       released code's "out mask" term; without it the background of Î is unconstrained, and SPEC 5
@@ -44,10 +47,17 @@ def seg_loss(logits, labels, w_ce: float = 1.0, w_tversky: float = 1.0):
     return w_ce * ce + w_tversky * tv, {"ce": float(ce.detach()), "tversky": float(tv.detach())}
 
 
-def code_loss(pred_cc, gt_cc, contour, w_contour: float = 5.0):
-    """pred_cc, gt_cc (B, 3, H, W); contour (B, 1, H, W) in {0, 1}, restricted to the object by the caller."""
+CODE_REGIONS = ("crop", "object")
+
+
+def code_loss(pred_cc, gt_cc, contour, w_contour: float = 5.0, on=None):
+    """pred_cc, gt_cc (B, 3, H, W); contour (B, 1, H, W) in {0, 1}, restricted to the object by the caller.
+    on: None = mean over every pixel, else (B, 1, H, W) in {0, 1}: mean over those pixels only."""
     d = (pred_cc - gt_cc).abs()
-    return (d + w_contour * contour * d).mean()
+    d = d + w_contour * contour * d
+    if on is None:
+        return d.mean()
+    return (d * on).sum() / (on.sum() * d.shape[1]).clamp(min=1.0)
 
 
 def symmetry_loss(pred_sym, gt_sym):
@@ -59,9 +69,11 @@ def symmetry_loss(pred_sym, gt_sym):
     return (inside + outside).sum() / (b * c * h * w)
 
 
-def cc_loss(pred, gt_cc, gt_sym, contour, w_contour: float = 5.0):
-    """pred (B, 6, H, W) = [sigmoid code, tanh symmetry]."""
+def cc_loss(pred, gt_cc, gt_sym, contour, w_contour: float = 5.0, code_region: str = "crop"):
+    """pred (B, 6, H, W) = [sigmoid code, tanh symmetry]; code_region: CODE_REGIONS."""
+    if code_region not in CODE_REGIONS:
+        raise ValueError(f"code region {code_region!r}: expected one of {', '.join(CODE_REGIONS)}")
     on = (gt_sym[:, :1] != 0).to(pred.dtype)
-    lc = code_loss(pred[:, :3], gt_cc, contour * on, w_contour)
+    lc = code_loss(pred[:, :3], gt_cc, contour * on, w_contour, on if code_region == "object" else None)
     ls = symmetry_loss(pred[:, 3:], gt_sym)
     return lc + ls, {"code": float(lc.detach()), "sym": float(ls.detach())}

@@ -115,7 +115,8 @@ def model_card(out_dir: str, m: dict, info: dict) -> str:
                     + (f", encoder at {opt['encoder_lr_scale']:g} x the rate" if t.get("arch") == "lite0"
                        and opt.get("encoder_lr_scale", 1.0) != 1.0 else "")
                     + (f", encoder stages 0..{t['freeze_stages'] - 1} frozen" if t.get("arch") == "lite0"
-                       and t.get("freeze_stages") else ""))
+                       and t.get("freeze_stages") else "")
+                    + (", code loss over the object's pixels only" if t.get("code_region") == "object" else ""))
         L.append(f"- **{net}** (arch {t.get('arch', 'unet')}): {t.get('config')}, input {t.get('input')}, "
                  f"{t.get('params', '?')} parameters; "
                  + ("encoder from the pretrained ImageNet weights (below); " if t.get("pretrained") else "")

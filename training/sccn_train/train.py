@@ -108,7 +108,8 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
               epoch_samples: int | None = None, seed: int = 0, resume: bool = True, threads: int = 1,
               max_minutes: float | None = None, num_workers: int = 0, log=print, extra: dict | None = None,
               init_onnx: str | None = None, lr_window_samples: int | None = None,
-              optim: OptimSettings | None = None, freeze_stages: int = 0, pretrained: bool = True):
+              optim: OptimSettings | None = None, freeze_stages: int = 0, pretrained: bool = True,
+              code_region: str = "crop"):
     """Trains one net ('seg' or 'cc'); returns the history (list of per-epoch dicts).
     epoch_samples: samples per epoch (default: the dataset size), drawn at random when given.
     init_onnx: a folded fp32 ONNX export of this net config to start from (warmstart.py) when there is
@@ -116,7 +117,10 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
     lr_window_samples: samples per window of the adaptive rate (`lr_from_history`); None = per epoch.
     optim: optimizer, schedule, warm-up, encoder rate (schedule.py; default: the paper's Adam and rule).
     freeze_stages / pretrained: for a net with a pretrained encoder (lite_nets.py): stages 0..N-1 frozen;
-    a fresh start (no checkpoint, no init_onnx) loads the ImageNet weights unless pretrained is False."""
+    a fresh start (no checkpoint, no init_onnx) loads the ImageNet weights unless pretrained is False.
+    code_region: the cc net's code loss over the crop or the object only (losses.cc_loss).
+    epochs 0 with init_onnx and no checkpoint: the warm-started net is saved as the checkpoint untrained
+    (its history empty), so a package can carry one net of the init package on while the other trains."""
     optim = optim or OptimSettings()
     dev, ws, rank = setup_device(threads)
     os.makedirs(run_dir, exist_ok=True)
@@ -170,6 +174,20 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
     dset = SampleDataset(samples, seed=seed, length=epoch_samples)
     sampler = torch.utils.data.distributed.DistributedSampler(dset, shuffle=True, seed=seed) if ws > 1 else None
     t_start = time.time()
+
+    def save(epochs_done: int):
+        state = {"config": model_cfg, "model": model.state_dict(), "optimizer": opt.state_dict(),
+                 "epoch": epochs_done, "epochs": epochs, "lr": cur_lr, "history": history, "net": net_name,
+                 "train_seconds": elapsed0 + time.time() - t_start, "extra": extra or {}}
+        tmp = ckpt_path(run_dir, net_name) + ".tmp"
+        torch.save(state, tmp)
+        os.replace(tmp, ckpt_path(run_dir, net_name))
+
+    if epochs == 0 and ck is None and init_onnx is not None:
+        if rank == 0:
+            save(0)
+            log(f"[{net_name}] 0 epochs: the warm-started net saved untrained")
+        return history
     planned = epochs * len(dset)
     seen = sum(int(r.get("samples", 0)) for r in history)
     for epoch in range(start_epoch, epochs):
@@ -198,7 +216,7 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
             if net_name == "seg":
                 loss, info = seg_loss(out, batch_data[1])
             else:
-                loss, info = cc_loss(out, batch_data[1], batch_data[2], batch_data[3])
+                loss, info = cc_loss(out, batch_data[1], batch_data[2], batch_data[3], code_region=code_region)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -220,12 +238,7 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
         if rank == 0:
             log(f"[{net_name}] epoch {epoch + 1}/{epochs} loss {mean:.5f} lr {rec['lr']:.3g} "
                 + " ".join(f"{k} {v / max(1, n):.4f}" for k, v in parts.items()) + f" ({dt:.0f} s)")
-            state = {"config": model_cfg, "model": model.state_dict(), "optimizer": opt.state_dict(),
-                     "epoch": epoch + 1, "epochs": epochs, "lr": cur_lr, "history": history, "net": net_name,
-                     "train_seconds": elapsed0 + time.time() - t_start, "extra": extra or {}}
-            tmp = ckpt_path(run_dir, net_name) + ".tmp"
-            torch.save(state, tmp)
-            os.replace(tmp, ckpt_path(run_dir, net_name))
+            save(epoch + 1)
             with open(os.path.join(run_dir, f"{net_name}_log.jsonl"), "a") as f:
                 f.write(json.dumps(rec) + "\n")
         if max_minutes is not None:

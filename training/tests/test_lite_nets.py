@@ -194,6 +194,16 @@ def test_one_command_lite_package_and_warm_start_from_it(tiny_bop, tmp_path):
     assert main(common + ["--out", str(tmp_path / "pkg2"), "--runs", runs2, "--init-from", out]) == 0
     ck = load_checkpoint(runs2, "cc")
     assert ck["config"] == m["colorcode"]["net_config"] and ck["extra"]["init_from"].endswith("cc.onnx")
+    # --seg-epochs 0: the package's seg net carried on untrained (a checkpoint with no history) while cc
+    # trains with the object-only code loss; the export's seg net computes what the init package's does
+    runs5, pkg5 = str(tmp_path / "runs5"), str(tmp_path / "pkg5")
+    assert main(common + ["--out", pkg5, "--runs", runs5, "--init-from", out, "--seg-epochs", "0",
+                          "--cc-code-loss", "object"]) == 0
+    seg5, cc5 = load_checkpoint(runs5, "seg"), load_checkpoint(runs5, "cc")
+    assert seg5["epoch"] == 0 and seg5["history"] == [] and seg5["extra"]["init_from"].endswith("seg.onnx")
+    assert cc5["epoch"] == 1 and cc5["extra"]["code_region"] == "object"
+    x = np.random.default_rng(3).uniform(0, 1, m["segmentation"]["input"]).astype(np.float32)
+    assert np.abs(ort_run(os.path.join(pkg5, "seg.onnx"), x) - ort_run(os.path.join(out, "seg.onnx"), x)).max() < 1e-4
     with pytest.raises(ValueError, match="arch"):
         # the package's cc net is lite0, the command asks for the default unet
         main(base + ["--out", str(tmp_path / "pkg3"), "--runs", str(tmp_path / "runs3"), "--init-from", out,

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from sccn_train.losses import cc_loss, code_loss, seg_loss, symmetry_loss, tversky_loss
@@ -43,6 +44,37 @@ def test_code_loss_contour_weight():
     assert abs(float(code_loss(pred, gt, cont)) - 0.1) < 1e-6
     cont[..., :2, :] = 1  # half the pixels on contours: 0.1 + 5 * 0.1 * 0.5
     assert abs(float(code_loss(pred, gt, cont)) - 0.35) < 1e-6
+
+
+def test_code_loss_object_region_ignores_the_background():
+    gt = torch.zeros(1, 3, 4, 4)
+    on = torch.zeros(1, 1, 4, 4)
+    on[..., 1:3, 1:3] = 1  # 4 object pixels
+    pred = torch.full((1, 3, 4, 4), 0.5)  # wrong everywhere off the object
+    pred[..., 1:3, 1:3] = 0.1
+    cont = torch.zeros(1, 1, 4, 4)
+    assert abs(float(code_loss(pred, gt, cont, on=on)) - 0.1) < 1e-6
+    assert float(code_loss(pred, gt, cont)) > 0.4  # the crop's mean counts the background
+    cont[..., 1, 1:3] = 1  # half the object pixels on the contour: 0.1 + 5 * 0.1 * 0.5
+    assert abs(float(code_loss(pred, gt, cont * on, on=on)) - 0.35) < 1e-6
+    assert float(code_loss(pred, gt, cont, on=torch.zeros_like(on))) == 0.0  # no object: 0, not NaN
+
+
+def test_cc_loss_code_region():
+    torch.manual_seed(2)
+    gt_sym = _sym_gt(2)
+    on = (gt_sym[:, :1] != 0).float()
+    gt_cc = torch.rand(2, 3, 8, 8) * on
+    pred = torch.cat([torch.rand(2, 3, 8, 8), torch.tanh(torch.randn(2, 3, 8, 8))], 1)
+    cont = torch.zeros(2, 1, 8, 8)
+    _, crop = cc_loss(pred, gt_cc, gt_sym, cont)
+    _, obj = cc_loss(pred, gt_cc, gt_sym, cont, code_region="object")
+    d = (pred[:, :3] - gt_cc).abs()
+    assert abs(crop["code"] - float(d.mean())) < 1e-6
+    assert abs(obj["code"] - float((d * on).sum() / (3 * on.sum()))) < 1e-6
+    assert obj["sym"] == crop["sym"]
+    with pytest.raises(ValueError, match="code region"):
+        cc_loss(pred, gt_cc, gt_sym, cont, code_region="mask")
 
 
 def test_seg_loss_prefers_truth():
