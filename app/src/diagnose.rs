@@ -766,7 +766,7 @@ where
     )?;
     std::io::stdout().lock().write_all(&text)?;
     if let Some(out) = &a.out {
-        crate::cli::ensure_parent(out)?;
+        crate::outputs::ensure_parent(out)?;
         std::fs::write(out, &text).with_context(|| format!("cannot write {}", out.display()))?;
     }
     Ok(())

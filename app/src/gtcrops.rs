@@ -210,7 +210,7 @@ impl GtFrame {
     ) -> anyhow::Result<Self> {
         let rgb = imageio::load_rgb(&scene.rgb_path(im_id))?;
         let (w, h) = (rgb.width, rgb.height);
-        let contour = crate::cli::contour_buffer(&rgb, contour_threshold)?;
+        let contour = crate::session::contour_buffer(&rgb, contour_threshold)?;
         let gts = scene.gt.get(&im_id).map(Vec::as_slice).unwrap_or(&[]);
         let k = classes.values().copied().max().unwrap_or(0);
         let (pw, ph) = (w.div_ceil(d), h.div_ceil(d));

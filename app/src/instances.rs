@@ -25,9 +25,13 @@ use sccn_core::network::Network;
 use sccn_core::pnp::CameraIntrinsics;
 use sccn_core::posestage::SurfaceTable;
 
+use crate::realtime::StdClock;
 use crate::realtime::ThreadPlacement;
-use crate::session::{POINT_CAPACITY, StdClock};
 use crate::surface::{SurfaceGrid, surface_tables};
+
+/// Correspondence capacity of the pipeline (the core's const generic N, the sampler's budget);
+/// a package's `point_budget` must equal it.
+pub const POINT_CAPACITY: usize = 1000;
 
 /// The owned buffers of one instance's stages.
 pub(crate) struct InstanceBuffers {

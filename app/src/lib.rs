@@ -6,7 +6,9 @@
 //! pictures ([`draw`]), the nearest-point index of the ADD-S metric ([`nearest`]), thread CPU time and machine probes for the bench ([`cputime`], [`probe`]), the backend seam ([`backend`]) and, generic over it, the
 //! one-frame session ([`session`]) with its helper threads for the detections of a frame
 //! ([`instances`]), the placement of the threads that run frames ([`realtime`]), stream mode
-//! ([`stream`], [`dirwatch`]) and the shared CLI subcommands ([`cli`]).
+//! ([`stream`], [`dirwatch`]), the bodies of the shared subcommands ([`commands`], [`diagnose`],
+//! [`posebench`], with [`outputs`] for their files) and their dispatch ([`cli`], which nothing
+//! else in the crate uses).
 #![deny(missing_docs)]
 
 /// `println!` that ignores write errors (a closed pipe, e.g. `sccn ... | head`, must not panic).
@@ -30,6 +32,7 @@ pub mod gtcrops;
 pub mod instances;
 pub mod metrics;
 pub mod nearest;
+pub mod outputs;
 pub mod posebench;
 pub mod probe;
 pub mod realtime;

@@ -24,9 +24,10 @@ use crate::backend::{BackendProvider, NetRequest, NetRole};
 use crate::bop::{BopDataset, ModelInfo};
 use crate::codeerrors::CodeError;
 use crate::gtcrops::{GtFrame, list_instances, make_crop, spread};
+use crate::instances::POINT_CAPACITY;
 use crate::mesh;
 use crate::package::ModelPackage;
-use crate::session::{POINT_CAPACITY, estimator_config};
+use crate::session::estimator_config;
 use crate::surface::SurfaceGrid;
 
 /// `pose-bench` arguments.
@@ -374,7 +375,7 @@ pub fn pose_bench<P: BackendProvider>(provider: &P, a: &PoseBenchArgs) -> anyhow
     let infos = ds.models_info()?;
     let wanted: Vec<u32> = match &a.objects {
         Some(ids) => {
-            crate::cli::check_objects(&package, Some(ids))?;
+            crate::session::check_objects(&package, Some(ids))?;
             ids.clone()
         }
         None => package.objects.iter().map(|o| o.obj_id).collect(),
@@ -613,7 +614,7 @@ pub fn pose_bench<P: BackendProvider>(provider: &P, a: &PoseBenchArgs) -> anyhow
     );
     say!("{}", table(&rows));
     if let Some(path) = &a.json {
-        crate::cli::ensure_parent(path)?;
+        crate::outputs::ensure_parent(path)?;
         let text = serde_json::to_string_pretty(&rows)?;
         std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
     }

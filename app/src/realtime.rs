@@ -13,6 +13,29 @@
 //! these is an error, not a silent no-op).
 
 use std::fmt;
+use std::time::Instant;
+
+use sccn_core::estimator::Clock;
+
+/// `std::time::Instant` as the core's [`Clock`].
+#[derive(Debug, Clone, Copy)]
+pub struct StdClock {
+    origin: Instant,
+}
+
+impl Default for StdClock {
+    fn default() -> Self {
+        Self {
+            origin: Instant::now(),
+        }
+    }
+}
+
+impl Clock for StdClock {
+    fn now_ns(&mut self) -> u64 {
+        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
 
 /// Where and how the threads that run frames are scheduled (CLI flags of `estimate`, `eval`,
 /// `bench` and `stream`, in both runners). The default changes nothing.

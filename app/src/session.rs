@@ -6,11 +6,12 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use sccn_core::colorcode::{ColorCodeMode, ColorCodeSpec};
-use sccn_core::contour::ContourParams;
+use sccn_core::contour::{ContourParams, contour_map};
 use sccn_core::estimator::{
-    Clock, Detection, Estimator, EstimatorConfig, FrameResult, MAX_OBJECTS, NoObserver,
-    ObjectConfig, Stage, StageObserver, StageTimings, Workspace, WorkspaceLayout,
+    Detection, Estimator, EstimatorConfig, FrameResult, MAX_OBJECTS, NoObserver, ObjectConfig,
+    Stage, StageObserver, StageTimings, Workspace, WorkspaceLayout,
 };
+use sccn_core::image::GrayViewMut;
 use sccn_core::mask::MaskParams;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
 use sccn_core::posestage::SurfaceTable;
@@ -20,34 +21,11 @@ use std::sync::Arc;
 use crate::backend::{BackendProvider, NetRequest, NetRole};
 use crate::camera::Camera;
 use crate::imageio::RgbImage;
-use crate::instances::{InstanceBuffers, InstancePool};
+use crate::instances::{InstanceBuffers, InstancePool, POINT_CAPACITY};
 use crate::package::{ColorCodeModeName, ModelPackage, NetFiles};
+use crate::realtime::StdClock;
 use crate::realtime::ThreadPlacement;
 use crate::surface::{SurfaceGrid, package_surfaces, surface_tables};
-
-/// Correspondence capacity of the pipeline (the core's const generic N, the sampler's budget);
-/// a package's `point_budget` must equal it.
-pub const POINT_CAPACITY: usize = 1000;
-
-/// `std::time::Instant` as the core's [`Clock`].
-#[derive(Debug, Clone, Copy)]
-pub struct StdClock {
-    origin: Instant,
-}
-
-impl Default for StdClock {
-    fn default() -> Self {
-        Self {
-            origin: Instant::now(),
-        }
-    }
-}
-
-impl Clock for StdClock {
-    fn now_ns(&mut self) -> u64 {
-        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
-    }
-}
 
 /// One pose in a [`FrameReport`].
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -416,7 +394,7 @@ impl<P: BackendProvider> Session<P> {
         objects: Option<&[u32]>,
     ) -> anyhow::Result<(sccn_core::image::Rgb8View<'i>, CameraIntrinsics)> {
         self.check_image(rgb)?;
-        crate::cli::check_objects(&self.package, objects)?;
+        check_objects(&self.package, objects)?;
         let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
         Ok((view, camera.intrinsics))
     }
@@ -721,4 +699,43 @@ impl<P: BackendProvider> Session<P> {
             load_ms: None,
         }
     }
+}
+
+/// Parses nothing: checks the `--objects` list against the package (unknown id: error listing
+/// the known ones).
+pub fn check_objects(
+    package: &crate::package::ModelPackage,
+    objects: Option<&[u32]>,
+) -> anyhow::Result<()> {
+    if let Some(ids) = objects {
+        if ids.is_empty() {
+            bail!("--objects is empty");
+        }
+        for id in ids {
+            if package.object(*id).is_none() {
+                let known: Vec<String> = package
+                    .objects
+                    .iter()
+                    .map(|o| format!("{} ({})", o.obj_id, o.name))
+                    .collect();
+                bail!(
+                    "unknown object id {id}: package {} has {}",
+                    package.name,
+                    known.join(", ")
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The contour map of `image` at `threshold` as a 0/1 buffer (width x height).
+pub fn contour_buffer(image: &RgbImage, threshold: u32) -> anyhow::Result<Vec<u8>> {
+    let view = image.view().context("image buffer")?;
+    let mut map = vec![0u8; image.width * image.height];
+    let mut out = GrayViewMut::packed(&mut map, image.width, image.height)
+        .map_err(|e| anyhow::anyhow!("contour buffer: {e}"))?;
+    contour_map(&view, &ContourParams { threshold }, &mut out)
+        .map_err(|e| anyhow::anyhow!("contour stage: {e}"))?;
+    Ok(map)
 }

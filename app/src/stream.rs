@@ -343,7 +343,7 @@ where
     };
     let mut session = Session::open(provider, &args.model)?;
     session.start_placed(provider, args.instance_threads, &args.placement)?;
-    crate::cli::check_objects(session.package(), args.objects.as_deref())?;
+    crate::session::check_objects(session.package(), args.objects.as_deref())?;
     let start = std::time::Instant::now();
     session.warm_up(args.warm_up).context("warm-up")?;
     eprintln!(

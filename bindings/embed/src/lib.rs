@@ -214,7 +214,7 @@ impl Engine {
         });
         let mut session = Session::open(&provider, model_dir)
             .map_err(|e| Error::from_anyhow(ErrorKind::Package, &e))?;
-        sccn_app::cli::check_objects(session.package(), options.objects.as_deref())
+        sccn_app::session::check_objects(session.package(), options.objects.as_deref())
             .map_err(|e| Error::from_anyhow(ErrorKind::Objects, &e))?;
         session
             .start_instance_threads(&provider, options.instance_threads)
@@ -350,7 +350,7 @@ pub fn copy_rows(dst: &mut RgbImage, src: &[u8], row_stride: usize) -> Result<()
 
 /// The contour map of SPEC 1 at `threshold` (the CLI's `sccn contours`), 0 / 1 per pixel.
 pub fn contours(rgb: &RgbImage, threshold: u32) -> Result<Vec<u8>, Error> {
-    sccn_app::cli::contour_buffer(rgb, threshold)
+    sccn_app::session::contour_buffer(rgb, threshold)
         .map_err(|e| Error::from_anyhow(ErrorKind::Image, &e))
 }
 
