@@ -28,6 +28,13 @@ cargo clippy --workspace --all-targets --locked -- -D warnings
 PYO3_PYTHON="$SCCN_VENV/bin/python" CARGO_TARGET_DIR="$PWD/target" \
   cargo clippy --manifest-path bindings/python/Cargo.toml --all-targets --locked -- -D warnings
 
+echo "== the language bindings link sccn-app without the bench subcommand (its feature \"bench\")"
+bindings_features="$(cargo tree -p sccn-capi -p sccn-embed -e features -i sccn-app --locked)"
+host_features="$(cargo tree -p sccn-host -e features -i sccn-app --locked)"
+if grep -q 'feature "bench"' <<<"$bindings_features" || ! grep -q 'feature "bench"' <<<"$host_features"; then
+  echo "expected: sccn-app's bench feature in sccn-host, not in sccn-capi / sccn-embed"; exit 1
+fi
+
 echo "== no_std canary: sccn-core linked without std and alloc"
 cargo rustc -p sccn-nostd-check --features canary --profile nostd-check --crate-type staticlib --locked
 

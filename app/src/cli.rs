@@ -9,7 +9,9 @@ use std::process::ExitCode;
 use sccn_core::contour::DEFAULT_CONTOUR_THRESHOLD;
 
 use crate::backend::BackendProvider;
-use crate::commands::{BenchArgs, EstimateArgs, EvalArgs, StagesArgs};
+#[cfg(feature = "bench")]
+use crate::commands::BenchArgs;
+use crate::commands::{EstimateArgs, EvalArgs, StagesArgs};
 use crate::imageio;
 use crate::outputs::ensure_parent;
 use crate::session::contour_buffer;
@@ -61,6 +63,7 @@ pub enum Command {
     /// Write the contour map (SPEC 1) of an image as a 0/255 PNG.
     Contours(ContoursArgs),
     /// Per-stage latency (p50, p99, max) over repeated runs of one image.
+    #[cfg(feature = "bench")]
     Bench(BenchArgs),
     /// Frames from a directory or stdin, one JSON line per frame on stdout (warm-up first): the
     /// way a robot process runs sccn.
@@ -100,6 +103,7 @@ where
         Command::Estimate(a) => crate::commands::estimate(provider, a),
         Command::Eval(a) => crate::commands::eval(provider, a),
         Command::Stages(a) => crate::commands::stages(provider, a),
+        #[cfg(feature = "bench")]
         Command::Bench(a) => crate::commands::bench(provider, a),
         Command::Diagnose(a) => crate::diagnose::diagnose(provider, a),
         Command::PoseBench(a) => crate::posebench::pose_bench(provider, a),

@@ -24,6 +24,7 @@ pub use sccn_readers::{bop, camera, imageio, limits, mesh, package};
 pub mod cli;
 pub mod codeerrors;
 pub mod commands;
+#[cfg(feature = "bench")]
 pub mod cputime;
 pub mod diagnose;
 pub mod dirwatch;
@@ -34,6 +35,7 @@ pub mod metrics;
 pub mod nearest;
 pub mod outputs;
 pub mod posebench;
+#[cfg(feature = "bench")]
 pub mod probe;
 pub mod realtime;
 pub mod session;

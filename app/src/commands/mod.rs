@@ -17,9 +17,11 @@ use crate::imageio::{self, RgbImage};
 use crate::outputs::ensure_parent;
 use crate::session::{FrameReport, Session};
 
+#[cfg(feature = "bench")]
 mod bench;
 mod eval;
 
+#[cfg(feature = "bench")]
 pub use bench::{BenchArgs, bench};
 pub use eval::{EvalArgs, eval};
 
