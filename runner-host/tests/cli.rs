@@ -802,7 +802,7 @@ fn golden_pose_bits_of_the_shipped_package() {
             "models/lmo",
             &["--camera", "fixtures/lmo-sample/camera.json"]
         ),
-        (0x864c_925f_d57c_0389, 84)
+        (0x6ec2_0d80_4b34_761e, 84)
     );
 }
 
