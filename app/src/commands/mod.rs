@@ -1,5 +1,5 @@
 //! The bodies of the shared subcommands and their arguments (dispatched by [`crate::cli`]):
-//! `estimate` and `stages` here, `bench` in [`bench`], `eval` in [`eval`].
+//! `estimate` and `stages` here, `bench` (feature `bench`) and `eval` in their own files.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
