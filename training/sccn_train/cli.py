@@ -21,7 +21,6 @@ import time
 
 import numpy as np
 
-from .losses import CODE_REGIONS
 from .schedule import OPTIMIZERS, SCHEDULES, OptimSettings
 
 ARCHS = ("unet", "lite0")  # nets.SccnUNet, lite_nets.LiteUNet
@@ -77,7 +76,8 @@ def parse_args(argv=None):
     p.add_argument("--warmup-steps", type=int, default=0, help="linear warm-up over the first N batches (default 0)")
     p.add_argument("--encoder-lr-scale", type=float, default=1.0,
                    help="lite0 nets: the pretrained encoder trains at this x the net's rate (default 1)")
-    p.add_argument("--cc-code-loss", choices=CODE_REGIONS, default="crop",
+    # losses.CODE_REGIONS, spelled out: importing losses would load torch for every parse
+    p.add_argument("--cc-code-loss", choices=("crop", "object"), default="crop",
                    help="the code L1 over the crop's pixels (default, the paper's) or the object's only")
     p.add_argument("--cc-mode", default=None, help="override every object's colour-code mode (ablation): standard|anisotropic|symmetric_anisotropic")
     p.add_argument("--only", choices=["seg", "cc"], default=None, help="train one net only (no export)")

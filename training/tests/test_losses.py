@@ -77,6 +77,26 @@ def test_cc_loss_code_region():
         cc_loss(pred, gt_cc, gt_sym, cont, code_region="mask")
 
 
+def test_cli_code_loss_choices_are_the_loss_regions_and_parsing_loads_no_torch():
+    import os
+    import subprocess
+    import sys
+
+    from sccn_train.cli import parse_args
+    from sccn_train.losses import CODE_REGIONS
+
+    base = ["--bop", "x", "--objects", "1", "--out", "y"]
+    assert parse_args(base).cc_code_loss == "crop"
+    for r in CODE_REGIONS:
+        assert parse_args(base + ["--cc-code-loss", r]).cc_code_loss == r
+    with pytest.raises(SystemExit):
+        parse_args(base + ["--cc-code-loss", "mask"])
+    code = "import sys, sccn_train.cli; print('torch' in sys.modules)"
+    training = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=training)
+    assert out.stdout.strip() == "False"
+
+
 def test_seg_loss_prefers_truth():
     lab = torch.zeros(2, 8, 8, dtype=torch.long)
     lab[:, 2:5, 2:5] = 1
