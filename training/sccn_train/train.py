@@ -92,6 +92,16 @@ def ckpt_path(run_dir: str, net: str) -> str:
     return os.path.join(run_dir, f"{net}_last.pt")
 
 
+def write_log(run_dir: str, net: str, history: list):
+    """Rewrites `{net}_log.jsonl` from a checkpoint's history. The checkpoint is saved before its epoch's
+    log line, so a run killed between the two would otherwise resume with that epoch missing from the log."""
+    p = os.path.join(run_dir, f"{net}_log.jsonl")
+    with open(p + ".tmp", "w") as f:
+        for rec in history:
+            f.write(json.dumps(rec) + "\n")
+    os.replace(p + ".tmp", p)
+
+
 def load_checkpoint(run_dir: str, net: str):
     p = ckpt_path(run_dir, net)
     return torch.load(p, map_location="cpu", weights_only=False) if os.path.exists(p) else None
@@ -143,6 +153,8 @@ def train_net(net_name: str, samples, model_cfg: dict, run_dir: str, epochs: int
         start_epoch, history = ck["epoch"], ck["history"]
         cur_lr = lr_from_history(lr, history, lr_window_samples)
         elapsed0 = ck.get("train_seconds", 0.0)
+        if rank == 0:
+            write_log(run_dir, net_name, history)
         lineage = {k: v for k, v in ck.get("extra", {}).items() if k in ("init_from", "pretrained")}
         extra = dict(extra or {}, **lineage)
         if rank == 0:

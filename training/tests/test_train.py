@@ -54,6 +54,13 @@ def test_cc_two_steps_lower_the_loss_and_resume(tiny_bop, tmp_path):
     assert h[-1]["loss"] < h[0]["loss"]
     ck = load_checkpoint(run, "cc")
     assert ck["epoch"] == 3 and ck["config"] == cfg
+    # killed after epoch 3's checkpoint, before its log line: the resumed log still holds every epoch once
+    log_path = os.path.join(run, "cc_log.jsonl")
+    lines = open(log_path).read().splitlines()
+    assert [json.loads(x)["epoch"] for x in lines] == [1, 2, 3]
+    open(log_path, "w").write("\n".join(lines[:2]) + "\n")
+    train_net("cc", s, cfg, run, epochs=4, batch=16, lr=3e-3, seed=0, resume=True, log=lambda m: None)
+    assert [json.loads(x)["epoch"] for x in open(log_path).read().splitlines()] == [1, 2, 3, 4]
 
 
 def test_seg_two_steps_lower_the_loss(tiny_bop, tmp_path):
