@@ -54,7 +54,7 @@ fn run() -> Result<(), String> {
     let mut typed = model.into_typed().map_err(e)?;
     let pointwise = match args.get(4).map(String::as_str) {
         None | Some("sccn") => {
-            sccn_host::pointwise::replace_pointwise_convs(&mut typed).map_err(e)?
+            sccn_kernels::pointwise::replace_pointwise_convs(&mut typed).map_err(e)?
         }
         Some("tract") => 0,
         Some(o) => return Err(format!("pointwise: {o:?} is not sccn or tract")),
@@ -62,19 +62,21 @@ fn run() -> Result<(), String> {
     let mut typed = typed.into_decluttered().map_err(e)?;
     let replaced = match args.get(3).map(String::as_str) {
         None | Some("sccn") => {
-            sccn_host::depthwise::replace_depthwise_convs(&mut typed).map_err(e)?
+            sccn_kernels::depthwise::replace_depthwise_convs(&mut typed).map_err(e)?
         }
         Some("tract") => 0,
         Some(o) => return Err(format!("depthwise: {o:?} is not sccn or tract")),
     };
     let dense = match args.get(6).map(String::as_str) {
-        None | Some("sccn") => sccn_host::dense::replace_dense_convs(&mut typed).map_err(e)?,
+        None | Some("sccn") => sccn_kernels::dense::replace_dense_convs(&mut typed).map_err(e)?,
         Some("tract") => 0,
         Some(o) => return Err(format!("dense: {o:?} is not sccn or tract")),
     };
     let mut typed = typed.into_optimized().map_err(e)?;
     let quantize = match args.get(5).map(String::as_str) {
-        None | Some("sccn") => sccn_host::quantize::replace_quantize_ops(&mut typed).map_err(e)?,
+        None | Some("sccn") => {
+            sccn_kernels::quantize::replace_quantize_ops(&mut typed).map_err(e)?
+        }
         Some("tract") => 0,
         Some(o) => return Err(format!("quantize: {o:?} is not sccn or tract")),
     };

@@ -154,12 +154,12 @@ pub enum DepthwiseImpl {
     /// tract's own `DepthWiseConv` (generic loops on x86_64 and aarch64).
     #[default]
     Tract,
-    /// sccn's op ([`crate::depthwise`], the default for f32 nets): phase-split padded planes,
+    /// sccn's op ([`sccn_kernels::depthwise`], the default for f32 nets): phase-split padded planes,
     /// register-blocked rows, AVX2 where the CPU has it, one fixed summation order and no FMA,
     /// so the same bits on every CPU. Measured 1.5-1.7x faster than tract's on the colour-code
     /// net and on par on the segmentation net (benches/LOG.md). In int8 QDQ nets the
     /// depthwise convs are f32 convs on dequantized values after declutter, and run on it too.
-    /// Also runs a net's stem of 2-4 input channels ([`crate::dense`]).
+    /// Also runs a net's stem of 2-4 input channels ([`sccn_kernels::dense`]).
     Sccn,
 }
 
@@ -169,7 +169,7 @@ pub enum PointwiseImpl {
     /// tract's matrix product (`OptMatMul` after packing the input into panels).
     #[default]
     Tract,
-    /// sccn's op ([`crate::pointwise`], the default for f32 nets): NCHW planes read in place,
+    /// sccn's op ([`sccn_kernels::pointwise`], the default for f32 nets): NCHW planes read in place,
     /// 4 output channels x 16 pixels per register block, AVX2 where the CPU has it, one fixed
     /// summation order and no FMA, so the same bits on every CPU (benches/LOG.md has the
     /// measurements). int8 nets keep tract's.
@@ -182,7 +182,7 @@ pub enum QuantizeImpl {
     /// tract's `QuantizeLinearI8` (element by element, branchy rounding).
     #[default]
     Tract,
-    /// sccn's op ([`crate::quantize`], the default): the same bytes, branch-free so that it
+    /// sccn's op ([`sccn_kernels::quantize`], the default): the same bytes, branch-free so that it
     /// vectorises (the int8 segmentation net 20.4 -> 11.2 ms, benches/LOG.md). Only zero
     /// point 0; other nodes keep tract's op.
     Sccn,
@@ -350,20 +350,21 @@ impl TractBackend {
         let mut pointwise_ops = 0;
         if pointwise == PointwiseImpl::Sccn {
             pointwise_ops =
-                crate::pointwise::replace_pointwise_convs(&mut typed).map_err(load_err)?;
+                sccn_kernels::pointwise::replace_pointwise_convs(&mut typed).map_err(load_err)?;
         }
         let mut typed = typed.into_decluttered().map_err(load_err)?;
         let (mut depthwise_ops, mut dense_ops) = (0, 0);
         if depthwise == DepthwiseImpl::Sccn {
             depthwise_ops =
-                crate::depthwise::replace_depthwise_convs(&mut typed).map_err(load_err)?;
+                sccn_kernels::depthwise::replace_depthwise_convs(&mut typed).map_err(load_err)?;
             // the stem's dense conv of few channels, on the same kernels
-            dense_ops = crate::dense::replace_dense_convs(&mut typed).map_err(load_err)?;
+            dense_ops = sccn_kernels::dense::replace_dense_convs(&mut typed).map_err(load_err)?;
         }
         let mut typed = typed.into_optimized().map_err(load_err)?;
         let mut quantize_ops = 0;
         if quantize == QuantizeImpl::Sccn {
-            quantize_ops = crate::quantize::replace_quantize_ops(&mut typed).map_err(load_err)?;
+            quantize_ops =
+                sccn_kernels::quantize::replace_quantize_ops(&mut typed).map_err(load_err)?;
         }
         let out_fact = typed.output_fact(0).map_err(load_err)?;
         match out_fact.shape.as_concrete() {
@@ -425,7 +426,7 @@ impl TractBackend {
     }
 
     /// How many of the net's dense convolutions of few input channels (a stem) run on sccn's
-    /// op ([`crate::dense`]).
+    /// op ([`sccn_kernels::dense`]).
     pub fn sccn_dense_ops(&self) -> usize {
         self.dense_ops
     }

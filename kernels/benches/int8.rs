@@ -2,15 +2,15 @@
 //! after the other in one run: the depthwise convs of the shipped EfficientNet-Lite0 nets
 //! (models/lmo, with their padding), 1x1 convolutions of the nets' sizes, and the 4 -> 16
 //! channel 3x3 stem at 160 x 120.
-//! `cargo bench -p sccn-host --bench int8`; groups `int8_dw_seg`, `int8_dw_cc`, `int8_pw`,
+//! `cargo bench -p sccn-kernels --bench int8`; groups `int8_dw_seg`, `int8_dw_cc`, `int8_pw`,
 //! `int8_stem`, each bench named by shape then `f32` or `int8`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use sccn_host::depthwise::{DepthwiseConv2d, PlaneScratch};
-use sccn_host::int8::conv::{ConvI8, ConvScratch, DenseI8, DepthwiseI8};
-use sccn_host::int8::pointwise::{PointwiseI8, PointwiseScratch};
-use sccn_host::int8::{Clamp, Requant};
-use sccn_host::pointwise::PointwiseConv2d;
+use sccn_kernels::depthwise::{DepthwiseConv2d, PlaneScratch};
+use sccn_kernels::int8::conv::{ConvI8, ConvScratch, DenseI8, DepthwiseI8};
+use sccn_kernels::int8::pointwise::{PointwiseI8, PointwiseScratch};
+use sccn_kernels::int8::{Clamp, Requant};
+use sccn_kernels::pointwise::PointwiseConv2d;
 use std::hint::black_box;
 use std::time::Duration;
 

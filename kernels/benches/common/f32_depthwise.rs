@@ -3,7 +3,7 @@
 
 use criterion::BenchmarkGroup;
 use criterion::measurement::WallTime;
-use sccn_host::depthwise::{DepthwiseConv2d, PlaneScratch};
+use sccn_kernels::depthwise::{DepthwiseConv2d, PlaneScratch};
 use std::hint::black_box;
 
 /// `n` pseudo-random values (xorshift32).

@@ -4,9 +4,9 @@
 //! mean on a VM whose speed drifts; run binaries of two versions alternately and compare their
 //! lowest sums (benches/README.md).
 //!
-//! `cargo run --release -p sccn-host --example depthwise_min -- [CALLS]` (default 300 calls).
+//! `cargo run --release -p sccn-kernels --example depthwise_min -- [CALLS]` (default 300 calls).
 
-use sccn_host::depthwise::{DepthwiseConv2d, PlaneScratch};
+use sccn_kernels::depthwise::{DepthwiseConv2d, PlaneScratch};
 use std::time::Instant;
 
 #[path = "../benches/common/shipped_depthwise.rs"]

@@ -2,7 +2,7 @@
 //! (cin, cout, pixels), with the MAC rate.
 use std::time::Instant;
 
-use sccn_host::pointwise::PointwiseConv2d;
+use sccn_kernels::pointwise::PointwiseConv2d;
 
 fn main() {
     let reps: usize = std::env::args()

@@ -1,10 +1,10 @@
 //! sccn's depthwise op on the geometries of the shipped nets (models/lmo): the
 //! colour-code net's 11 depthwise convs (64 x 64 input) and the segmentation net's 8 (160 x 120).
-//! `cargo bench -p sccn-host --bench depthwise`; one criterion group per net, one bench per conv
+//! `cargo bench -p sccn-kernels --bench depthwise`; one criterion group per net, one bench per conv
 //! named channels x h x w, kernel, stride.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use sccn_host::depthwise::DepthwiseConv2d;
+use sccn_kernels::depthwise::DepthwiseConv2d;
 
 #[path = "common/shipped_depthwise.rs"]
 mod shipped_depthwise;
