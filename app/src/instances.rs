@@ -1,8 +1,10 @@
 //! [`InstancePool`]: the per-instance stages of one frame (colour-code net, sampling, decoding,
 //! RANSAC-EPnP) on helper threads, so that a frame with several detections uses several cores.
 //!
-//! The frame's thread runs stages 1-4 and crops every instance (cheap: the crops read the frame's
-//! buffers, so they stay on its thread), then hands the crops out through a queue; each helper
+//! The pool plugs into the core's frame as an [`InstanceRunner`] ([`PoolInstances`], through
+//! [`sccn_core::estimator::Estimator::frame_with`]): the core runs stages 1-4 on the frame's thread and crops every
+//! instance there (cheap: the crops read the frame's buffers), then hands the crops to the
+//! pool, which puts them in a queue; each helper
 //! thread owns a loaded colour-code net and takes the next crop when it is free, the frame's
 //! thread takes crops too with the estimator's own net. A crop's result depends only on the crop
 //! ([`sccn_core::estimator::estimate_instance`]), so the detections have the same bits as the
@@ -16,10 +18,13 @@ use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, mpsc};
 use std::thread::JoinHandle;
 
+use core::convert::Infallible;
+
 use sccn_core::crop::CropTransform;
 use sccn_core::estimator::{
-    Detection, EstimatorConfig, FoundInstance, InstanceWorkspace, NoObserver, PointBuffers,
-    StageTimings, WorkspaceLayout, estimate_instance,
+    Clock, CroppedInstance, Detection, EstimatorConfig, EstimatorError, FoundInstance,
+    InstanceOutcome, InstanceRunner, InstanceThreadFault, InstanceWorkspace, NoObserver,
+    PointBuffers, StageObserver, StageTimings, WorkspaceLayout, estimate_instance,
 };
 use sccn_core::network::Network;
 use sccn_core::pnp::CameraIntrinsics;
@@ -66,8 +71,11 @@ impl InstanceBuffers {
     }
 }
 
+/// What an instance job came back with (`E`: the colour-code net's error type).
+pub(crate) type JobOutcome<E> = Result<Detection, EstimatorError<Infallible, E>>;
+
 /// One cropped instance on its way through a thread, and back.
-pub(crate) struct InstanceJob {
+pub(crate) struct InstanceJob<E> {
     /// Position in the frame's (serial) order.
     pub(crate) slot: usize,
     pub(crate) instance: FoundInstance,
@@ -78,11 +86,11 @@ pub(crate) struct InstanceJob {
     pub(crate) surfaces: Arc<Vec<SurfaceGrid>>,
     /// Times of the stages run on the job (crop on the frame's thread, the rest where it ran).
     pub(crate) timings: StageTimings,
-    /// The detection, or the error's message.
-    pub(crate) outcome: Result<Detection, String>,
+    /// The detection, or why it has none.
+    pub(crate) outcome: JobOutcome<E>,
 }
 
-impl InstanceJob {
+impl<E> InstanceJob<E> {
     pub(crate) fn new(l: &WorkspaceLayout) -> Self {
         Self {
             slot: 0,
@@ -108,19 +116,17 @@ impl InstanceJob {
             buffers: InstanceBuffers::new(l),
             surfaces: Arc::new(Vec::new()),
             timings: StageTimings::default(),
-            outcome: Err(String::from("not run")),
+            outcome: Err(EstimatorError::InstanceThread(InstanceThreadFault::Stopped)),
         }
     }
 
     /// Stages 6-8 of the job with `cc` (any thread's net: same bits).
-    pub(crate) fn run<Cc: Network>(
+    pub(crate) fn run<Cc: Network<Error = E>, C: Clock>(
         &mut self,
         cc: &mut Cc,
         config: &EstimatorConfig,
-        clock: &mut StdClock,
-    ) where
-        Cc::Error: std::fmt::Display,
-    {
+        clock: &mut C,
+    ) {
         let tables = surface_tables(&self.surfaces);
         let n = self.surfaces.len().min(tables.len());
         let mut ws = self.buffers.workspace(&tables[..n]);
@@ -134,24 +140,23 @@ impl InstanceJob {
             clock,
             &mut NoObserver,
             &mut self.timings,
-        )
-        .map_err(|e| e.to_string());
+        );
     }
 }
 
-struct Queue {
-    jobs: VecDeque<InstanceJob>,
+struct Queue<E> {
+    jobs: VecDeque<InstanceJob<E>>,
     closed: bool,
 }
 
-struct Shared {
-    queue: Mutex<Queue>,
+struct Shared<E> {
+    queue: Mutex<Queue<E>>,
     ready: Condvar,
 }
 
-impl Shared {
+impl<E> Shared<E> {
     /// The next job, or `None` when the queue is closed (helpers) or empty (`wait` false).
-    fn take(&self, wait: bool) -> Option<InstanceJob> {
+    fn take(&self, wait: bool) -> Option<InstanceJob<E>> {
         // A poisoned lock means a thread panicked while holding it; the queue itself is still
         // consistent (push/pop only), so go on with it.
         let mut q = self.queue.lock().unwrap_or_else(|p| p.into_inner());
@@ -166,7 +171,7 @@ impl Shared {
         }
     }
 
-    fn put(&self, job: InstanceJob) {
+    fn put(&self, job: InstanceJob<E>) {
         let mut q = self.queue.lock().unwrap_or_else(|p| p.into_inner());
         q.jobs.push_back(job);
         drop(q);
@@ -181,17 +186,18 @@ impl Shared {
     }
 }
 
-/// Helper threads for the per-instance stages of a frame (see the module docs).
-pub struct InstancePool {
-    shared: Arc<Shared>,
-    done: mpsc::Receiver<InstanceJob>,
+/// Helper threads for the per-instance stages of a frame (see the module docs); `E` is the
+/// colour-code nets' error type.
+pub struct InstancePool<E> {
+    shared: Arc<Shared<E>>,
+    done: mpsc::Receiver<InstanceJob<E>>,
     helpers: Vec<JoinHandle<()>>,
     /// Job buffers not in use.
-    free: Vec<InstanceJob>,
+    free: Vec<InstanceJob<E>>,
     layout: WorkspaceLayout,
 }
 
-impl std::fmt::Debug for InstancePool {
+impl<E> std::fmt::Debug for InstancePool<E> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("InstancePool")
             .field("helpers", &self.helpers.len())
@@ -199,12 +205,11 @@ impl std::fmt::Debug for InstancePool {
     }
 }
 
-impl InstancePool {
+impl<E: Send + 'static> InstancePool<E> {
     /// Starts one helper thread per net in `nets` (each owns its net and a copy of `config`).
     pub fn start<Cc>(nets: Vec<Cc>, config: &EstimatorConfig) -> std::io::Result<Self>
     where
-        Cc: Network + Send + 'static,
-        Cc::Error: std::fmt::Display,
+        Cc: Network<Error = E> + Send + 'static,
     {
         Self::start_placed(nets, config, &ThreadPlacement::default(), 0)
     }
@@ -220,8 +225,7 @@ impl InstancePool {
         first_index: usize,
     ) -> std::io::Result<Self>
     where
-        Cc: Network + Send + 'static,
-        Cc::Error: std::fmt::Display,
+        Cc: Network<Error = E> + Send + 'static,
     {
         let shared = Arc::new(Shared {
             queue: Mutex::new(Queue {
@@ -230,7 +234,7 @@ impl InstancePool {
             }),
             ready: Condvar::new(),
         });
-        let (tx, done) = mpsc::channel::<InstanceJob>();
+        let (tx, done) = mpsc::channel::<InstanceJob<E>>();
         let mut pool = Self {
             shared: Arc::clone(&shared),
             done,
@@ -260,7 +264,9 @@ impl InstancePool {
                             job.run(&mut cc, &config, &mut clock)
                         }));
                         if ran.is_err() {
-                            job.outcome = Err(String::from("an instance thread panicked"));
+                            job.outcome = Err(EstimatorError::InstanceThread(
+                                InstanceThreadFault::Panicked,
+                            ));
                         }
                         if tx.send(job).is_err() {
                             return;
@@ -284,7 +290,9 @@ impl InstancePool {
         }
         Ok(pool)
     }
+}
 
+impl<E> InstancePool<E> {
     /// Runs one job of zeros through the helpers (one each when they take one at a time): a
     /// thread's first net run is slower (tract's per-thread scratch buffers, the thread's malloc
     /// arena), and a warm-up frame with no detection never reaches them. Outcomes are ignored
@@ -314,31 +322,28 @@ impl InstancePool {
     }
 
     /// A job buffer for the next crop (made once, then reused).
-    pub(crate) fn job(&mut self) -> InstanceJob {
+    pub(crate) fn job(&mut self) -> InstanceJob<E> {
         self.free
             .pop()
             .unwrap_or_else(|| InstanceJob::new(&self.layout))
     }
 
     /// Hands a cropped job to the helpers.
-    pub(crate) fn submit(&self, job: InstanceJob) {
+    pub(crate) fn submit(&self, job: InstanceJob<E>) {
         self.shared.put(job);
     }
 
     /// Runs queued jobs on the calling thread with `cc` until the queue is empty, then waits for
     /// the helpers' jobs: returns all `n` submitted jobs, in slot order. Every job comes back
     /// before this returns, so no buffer is lost to a later frame.
-    pub(crate) fn finish<Cc: Network>(
+    pub(crate) fn finish<Cc: Network<Error = E>, C: Clock>(
         &mut self,
         n: usize,
         cc: &mut Cc,
         config: &EstimatorConfig,
-        clock: &mut StdClock,
-    ) -> Result<Vec<InstanceJob>, String>
-    where
-        Cc::Error: std::fmt::Display,
-    {
-        let mut back: Vec<InstanceJob> = Vec::with_capacity(n);
+        clock: &mut C,
+    ) -> Result<Vec<InstanceJob<E>>, InstanceThreadFault> {
+        let mut back: Vec<InstanceJob<E>> = Vec::with_capacity(n);
         while let Some(mut job) = self.shared.take(false) {
             job.run(cc, config, clock);
             back.push(job);
@@ -348,7 +353,7 @@ impl InstancePool {
                 Ok(job) => back.push(job),
                 // Every helper is gone (they only stop when the pool is dropped): the jobs they
                 // held are lost with them.
-                Err(_) => return Err(String::from("the instance threads stopped")),
+                Err(_) => return Err(InstanceThreadFault::Stopped),
             }
         }
         back.sort_by_key(|j| j.slot);
@@ -356,18 +361,130 @@ impl InstancePool {
     }
 
     /// Returns job buffers for reuse.
-    pub(crate) fn recycle(&mut self, jobs: impl IntoIterator<Item = InstanceJob>) {
+    pub(crate) fn recycle(&mut self, jobs: impl IntoIterator<Item = InstanceJob<E>>) {
         self.free.extend(jobs);
     }
 }
 
-impl Drop for InstancePool {
+impl<E> Drop for InstancePool<E> {
     fn drop(&mut self) {
         self.shared.close();
         for h in self.helpers.drain(..) {
             // A helper that panicked outside a job has nothing left to report.
             let _ = h.join();
         }
+    }
+}
+
+/// The pool as the core's [`InstanceRunner`] for one frame: each crop goes to the queue (to a
+/// helper, or to the frame's thread when it gets there first); a frame with one instance runs it
+/// on the frame's thread without a hand-over.
+pub(crate) struct PoolInstances<'p, E> {
+    pool: &'p mut InstancePool<E>,
+    surfaces: &'p Arc<Vec<SurfaceGrid>>,
+    /// The job being cropped into (from `workspace` to `submit`).
+    cropping: Option<InstanceJob<E>>,
+    /// The frame's only instance, run at `collect`.
+    local: Option<InstanceJob<E>>,
+    share: bool,
+    submitted: usize,
+}
+
+impl<'p, E> PoolInstances<'p, E> {
+    /// A runner over `pool`; the jobs carry the objects' surface grids `surfaces`.
+    pub(crate) fn new(pool: &'p mut InstancePool<E>, surfaces: &'p Arc<Vec<SurfaceGrid>>) -> Self {
+        Self {
+            pool,
+            surfaces,
+            cropping: None,
+            local: None,
+            share: false,
+            submitted: 0,
+        }
+    }
+}
+
+impl<Cc: Network> InstanceRunner<Cc, POINT_CAPACITY> for PoolInstances<'_, Cc::Error> {
+    fn begin(&mut self, count: usize) {
+        // One detection has nothing to share: it runs on the frame's thread.
+        self.share = count > 1;
+        self.submitted = 0;
+    }
+
+    fn workspace(&mut self, slot: usize) -> InstanceWorkspace<'_, POINT_CAPACITY> {
+        let pool = &mut *self.pool;
+        let job = self.cropping.get_or_insert_with(|| pool.job());
+        job.slot = slot;
+        // The crop reads no surface table.
+        job.buffers.workspace(&[])
+    }
+
+    fn submit<C: Clock, O: StageObserver>(
+        &mut self,
+        _cc: &mut Cc,
+        _config: &EstimatorConfig,
+        _clock: &mut C,
+        _observer: &mut O,
+        cropped: CroppedInstance,
+    ) -> bool {
+        let Some(mut job) = self.cropping.take() else {
+            // The core crops into `workspace` before each submit: nothing to hand over.
+            return true;
+        };
+        job.slot = cropped.slot;
+        job.instance = cropped.instance;
+        job.transform = cropped.transform;
+        job.camera = cropped.camera;
+        job.surfaces = Arc::clone(self.surfaces);
+        job.timings = cropped.timings;
+        if self.share {
+            self.pool.submit(job);
+            self.submitted += 1;
+        } else if let Some(old) = self.local.replace(job) {
+            self.pool.recycle([old]);
+        }
+        true
+    }
+
+    fn collect<C: Clock, F: FnMut(InstanceOutcome<Cc::Error>)>(
+        &mut self,
+        cc: &mut Cc,
+        config: &EstimatorConfig,
+        clock: &mut C,
+        mut out: F,
+    ) {
+        // A crop that failed left its job here.
+        if let Some(job) = self.cropping.take() {
+            self.pool.recycle([job]);
+        }
+        // Every submitted job comes back before this returns (their buffers are reused).
+        let mut jobs = match self.pool.finish(self.submitted, cc, config, clock) {
+            Ok(jobs) => jobs,
+            Err(fault) => {
+                out(InstanceOutcome {
+                    slot: 0,
+                    result: Err(EstimatorError::InstanceThread(fault)),
+                    timings: StageTimings::default(),
+                });
+                Vec::new()
+            }
+        };
+        if let Some(mut job) = self.local.take() {
+            job.run(cc, config, clock);
+            jobs.push(job);
+        }
+        for job in &mut jobs {
+            let result = std::mem::replace(
+                &mut job.outcome,
+                Err(EstimatorError::InstanceThread(InstanceThreadFault::Stopped)),
+            );
+            out(InstanceOutcome {
+                slot: job.slot,
+                result,
+                timings: job.timings,
+            });
+        }
+        self.pool.recycle(jobs);
     }
 }
 
@@ -465,7 +582,7 @@ mod tests {
     }
 
     /// `n` jobs, job i's input filled with i (so a test net can tell them apart).
-    fn submit(pool: &mut InstancePool, n: usize) {
+    fn submit(pool: &mut InstancePool<Failed>, n: usize) {
         for slot in 0..n {
             let mut job = pool.job();
             job.slot = slot;
@@ -524,7 +641,7 @@ mod tests {
         // Job 3 panics if the helper takes it and succeeds if the frame's thread does.
         let jobs = pool.finish(5, &mut own, &cfg, &mut clock).unwrap();
         assert_eq!(jobs.len(), 5);
-        let text = |i: usize| jobs[i].outcome.as_ref().err().cloned();
+        let text = |i: usize| jobs[i].outcome.as_ref().err().map(|e| e.to_string());
         assert_eq!(text(0), None);
         assert!(
             text(1)

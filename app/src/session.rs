@@ -13,6 +13,7 @@ use sccn_core::estimator::{
 };
 use sccn_core::image::GrayViewMut;
 use sccn_core::mask::MaskParams;
+use sccn_core::network::Network;
 use sccn_core::pnp::{CameraIntrinsics, RansacParams};
 use sccn_core::posestage::SurfaceTable;
 use serde::Serialize;
@@ -21,7 +22,7 @@ use std::sync::Arc;
 use crate::backend::{BackendProvider, NetRequest, NetRole};
 use crate::camera::Camera;
 use crate::imageio::RgbImage;
-use crate::instances::{InstanceBuffers, InstancePool, POINT_CAPACITY};
+use crate::instances::{InstanceBuffers, InstancePool, POINT_CAPACITY, PoolInstances};
 use crate::package::{ColorCodeModeName, ModelPackage, NetFiles};
 use crate::realtime::StdClock;
 use crate::realtime::ThreadPlacement;
@@ -151,7 +152,7 @@ pub struct Session<P: BackendProvider> {
     backend: String,
     clock: StdClock,
     /// Helper threads for the detections of a frame ([`Session::start_instance_threads`]).
-    pool: Option<InstancePool>,
+    pool: Option<InstancePool<<P::Net as Network>::Error>>,
 }
 
 fn colorcode_spec(o: &crate::package::PackageObject) -> anyhow::Result<ColorCodeSpec> {
@@ -274,23 +275,11 @@ impl<P: BackendProvider> Session<P> {
         })
     }
 
-    /// Runs the detections of a frame on `threads` threads in all (the frame's own and
-    /// `threads - 1` helpers, each with its own colour-code net loaded through `provider`):
-    /// [`Session::run_frame`] and [`Session::estimate`] then use them, with the same bits as one
-    /// thread. Each helper runs its net once here (warm-up). 1 stops the helpers. Use
-    /// `--threads 1` nets with it (one core per thread).
-    pub fn start_instance_threads(&mut self, provider: &P, threads: usize) -> anyhow::Result<()>
-    where
-        P::Net: Send + 'static,
-    {
-        self.start_instance_threads_placed(provider, threads, &ThreadPlacement::default(), 1)
-    }
-
     /// What a runner does before its first frame when it runs frames on the calling thread:
     /// prepares the process for `placement` (checks its CPUs, locks memory if asked), starts
-    /// `threads - 1` instance threads placed after the calling thread, and places the calling
-    /// thread as frame thread 0 ([`crate::realtime`]). The default placement is
-    /// [`Session::start_instance_threads`].
+    /// `threads - 1` instance threads placed after the calling thread
+    /// ([`Session::start_instance_threads`]), and places the calling thread as frame thread 0
+    /// ([`crate::realtime`]). With the default placement nothing is pinned.
     pub fn start_placed(
         &mut self,
         provider: &P,
@@ -301,15 +290,19 @@ impl<P: BackendProvider> Session<P> {
         P::Net: Send + 'static,
     {
         placement.prepare_process()?;
-        self.start_instance_threads_placed(provider, threads, placement, 1)?;
+        self.start_instance_threads(provider, threads, placement, 1)?;
         placement.apply_to_current_thread(0)?;
         Ok(())
     }
 
-    /// [`Session::start_instance_threads`], each helper placed on its own thread before its
-    /// first job as frame thread `first_index`, `first_index + 1`, ... of `placement` (CPU
-    /// pinning, real-time priority: [`crate::realtime`]); the frame's thread places itself.
-    pub fn start_instance_threads_placed(
+    /// Runs the detections of a frame on `threads` threads in all (the frame's own and
+    /// `threads - 1` helpers, each with its own colour-code net loaded through `provider`):
+    /// [`Session::run_frame`] and [`Session::estimate`] then use them, with the same bits as one
+    /// thread. Each helper runs its net once here (warm-up). 1 stops the helpers. Use
+    /// `--threads 1` nets with it (one core per thread). Each helper is placed on its own thread
+    /// before its first job as frame thread `first_index`, `first_index + 1`, ... of `placement`
+    /// (CPU pinning, real-time priority: [`crate::realtime`]); the frame's thread places itself.
+    pub fn start_instance_threads(
         &mut self,
         provider: &P,
         threads: usize,
@@ -362,12 +355,7 @@ impl<P: BackendProvider> Session<P> {
         let mut img = RgbImage::new(self.package.image_width, self.package.image_height);
         img.data.fill(128);
         for _ in 0..n {
-            self.run_core(
-                &img,
-                &Camera::LMO,
-                None,
-                &mut sccn_core::estimator::NoObserver,
-            )?;
+            self.run_frame(&img, &Camera::LMO, None)?;
         }
         Ok(())
     }
@@ -386,139 +374,73 @@ impl<P: BackendProvider> Session<P> {
         Ok(())
     }
 
-    /// The checked image view and intrinsics of a frame (image size, object ids).
+    /// The checked image view and intrinsics of a frame (the object ids are the core's to check).
     fn frame_inputs<'i>(
         &self,
         rgb: &'i RgbImage,
         camera: &Camera,
-        objects: Option<&[u32]>,
     ) -> anyhow::Result<(sccn_core::image::Rgb8View<'i>, CameraIntrinsics)> {
         self.check_image(rgb)?;
-        check_objects(&self.package, objects)?;
         let view = rgb.view().map_err(|e| anyhow::anyhow!("image: {e}"))?;
         Ok((view, camera.intrinsics))
     }
 
-    /// Runs the core pipeline on one frame, with an observer of the intermediate stages.
+    /// Runs one frame through the core's pipeline ([`Estimator::frame_with`]), its detections on
+    /// the instance threads when they are started ([`Session::start_instance_threads`]) and the
+    /// frame has more than one, unless `observer` looks at the crops
+    /// ([`StageObserver::observes_crops`]: then all on this thread, so that it sees them). The
+    /// same result either way, bit for bit. The per-instance stages' timings are summed over
+    /// the detections (over threads too: their sum can exceed the frame's wall time).
     ///
     /// For a latency-bound loop, run a few frames first on the thread that will run the stream:
     /// a thread's first frames are slower (the backend's per-thread scratch buffers and the
     /// thread's malloc arena are made then; the first timed frame of `sccn bench` was 1.6x the
     /// median when it warmed up on another thread).
-    pub fn run_core<O: StageObserver>(
+    pub fn run_frame_observed<O: StageObserver>(
         &mut self,
         rgb: &RgbImage,
         camera: &Camera,
         objects: Option<&[u32]>,
         observer: &mut O,
     ) -> anyhow::Result<FrameResult> {
-        let (view, k) = self.frame_inputs(rgb, camera, objects)?;
+        let (view, k) = self.frame_inputs(rgb, camera)?;
         let tables = surface_tables(&self.surfaces);
         let mut ws = self
             .buffers
             .workspace(&tables[..self.surfaces.len().min(MAX_OBJECTS)]);
-        self.estimator
-            .frame_observed(&view, &k, objects, &mut ws, &mut self.clock, observer)
-            .map_err(|e| anyhow::anyhow!("{e}"))
+        let result = match self.pool.as_mut() {
+            Some(pool) if !observer.observes_crops() => {
+                let mut runner = PoolInstances::new(pool, &self.surfaces);
+                self.estimator.frame_with(
+                    &view,
+                    &k,
+                    objects,
+                    &mut ws,
+                    &mut self.clock,
+                    observer,
+                    &mut runner,
+                )
+            }
+            _ => self.estimator.frame_observed(
+                &view,
+                &k,
+                objects,
+                &mut ws,
+                &mut self.clock,
+                observer,
+            ),
+        };
+        result.map_err(|e| anyhow::anyhow!("{e}"))
     }
 
-    /// Runs the core pipeline on one frame, its detections on the instance threads when started
-    /// ([`Session::start_instance_threads`]) and the frame has more than one; the same result
-    /// as [`Session::run_core`], bit for bit. The per-instance stages' timings are summed over
-    /// the detections (over threads too: their sum can exceed the frame's wall time).
+    /// [`Session::run_frame_observed`] without an observer.
     pub fn run_frame(
         &mut self,
         rgb: &RgbImage,
         camera: &Camera,
         objects: Option<&[u32]>,
     ) -> anyhow::Result<FrameResult> {
-        if self.pool.is_none() {
-            return self.run_core(rgb, camera, objects, &mut NoObserver);
-        }
-        let (view, k) = self.frame_inputs(rgb, camera, objects)?;
-        // Always there (checked above); taken only now, as `frame_inputs` borrows `self`.
-        let Some(pool) = self.pool.as_mut() else {
-            return self.run_core(rgb, camera, objects, &mut NoObserver);
-        };
-        let tables = surface_tables(&self.surfaces);
-        let mut ws = self
-            .buffers
-            .workspace(&tables[..self.surfaces.len().min(MAX_OBJECTS)]);
-        let found = self
-            .estimator
-            .find_instances(&view, objects, &mut ws, &mut self.clock, &mut NoObserver)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let mut result = found.result;
-        let (frame, _) = ws.split();
-        // One detection has nothing to share: it runs here, without a hand-over.
-        let share = found.instances.len() > 1;
-        let mut submitted = 0usize;
-        let mut local = None;
-        let mut crop_error = None;
-        for (slot, inst) in found.instances.iter().enumerate() {
-            let mut job = pool.job();
-            job.slot = slot;
-            job.instance = *inst;
-            job.camera = k;
-            job.surfaces = Arc::clone(&self.surfaces);
-            job.timings = StageTimings::default();
-            match self.estimator.crop_instance(
-                &view,
-                &frame,
-                inst,
-                &mut job.buffers.workspace(&[]),
-                &mut self.clock,
-                &mut job.timings,
-            ) {
-                Ok(t) => {
-                    job.transform = t;
-                    if share {
-                        pool.submit(job);
-                        submitted += 1;
-                    } else {
-                        local = Some(job);
-                    }
-                }
-                Err(e) => {
-                    pool.recycle([job]);
-                    crop_error = Some(anyhow::anyhow!("{e}"));
-                    break;
-                }
-            }
-        }
-        // Every submitted job comes back before any error returns (their buffers are reused).
-        let (_, cc) = self.estimator.networks_mut();
-        let mut jobs = pool
-            .finish(submitted, cc, &self.config, &mut self.clock)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        if let Some(mut job) = local {
-            job.run(cc, &self.config, &mut self.clock);
-            jobs.push(job);
-        }
-        // The serial pipeline stops at the first failing instance: the first error in slot
-        // order (a crop error comes after every job that was submitted before it).
-        let mut first_error = None;
-        for job in &jobs {
-            for (a, b) in result.timings.ns.iter_mut().zip(job.timings.ns) {
-                *a = a.saturating_add(b);
-            }
-            match &job.outcome {
-                // Capacity: at most MAX_DETECTIONS instances.
-                Ok(d) => {
-                    let _ = result.detections.push(*d);
-                }
-                Err(e) => {
-                    if first_error.is_none() {
-                        first_error = Some(anyhow::anyhow!("{e}"));
-                    }
-                }
-            }
-        }
-        pool.recycle(jobs);
-        match first_error.or(crop_error) {
-            Some(e) => Err(e),
-            None => Ok(result),
-        }
+        self.run_frame_observed(rgb, camera, objects, &mut NoObserver)
     }
 
     /// The colour-code stage on given boxes (the diagnostics' ground-truth boxes): stages 1-4 of
@@ -540,7 +462,7 @@ impl<P: BackendProvider> Session<P> {
         if ids.is_empty() {
             return Ok(Vec::new());
         }
-        let (view, k) = self.frame_inputs(rgb, camera, Some(&ids))?;
+        let (view, k) = self.frame_inputs(rgb, camera)?;
         let tables = surface_tables(&self.surfaces);
         let mut ws = self
             .buffers

@@ -129,7 +129,7 @@ where
     for w in 0..a.workers {
         let mut session = Session::open(provider, &a.model)?;
         // Worker w's frame thread is placed as thread w * T, its helpers after it.
-        session.start_instance_threads_placed(
+        session.start_instance_threads(
             provider,
             a.instance_threads,
             &a.placement,
@@ -140,8 +140,11 @@ where
     crate::session::check_objects(sessions[0].package(), a.objects.as_deref())?;
     let rgb = imageio::load_rgb(&a.image)?;
     let objects = a.objects.as_deref();
-    let noop = &mut sccn_core::estimator::NoObserver;
-    let reference = sessions[0].run_core(&rgb, &camera, objects, noop)?;
+    // The reference on the frame's thread alone: an observer of the crops (the trait's
+    // default) keeps a frame's detections there.
+    struct OnOneThread;
+    impl sccn_core::estimator::StageObserver for OnOneThread {}
+    let reference = sessions[0].run_frame_observed(&rgb, &camera, objects, &mut OnOneThread)?;
     let next = AtomicUsize::new(0);
     // The instant frame 0 is released (the first worker past the barrier sets it).
     let released = std::sync::OnceLock::<Instant>::new();

@@ -300,7 +300,7 @@ pub fn stages<P: BackendProvider>(provider: &P, a: &StagesArgs) -> anyhow::Resul
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     let mut pics = StagePictures::default();
     let start = Instant::now();
-    let result = session.run_core(&rgb, &camera, a.objects.as_deref(), &mut pics)?;
+    let result = session.run_frame_observed(&rgb, &camera, a.objects.as_deref(), &mut pics)?;
     let report = session.report(
         &result,
         a.objects.as_deref(),

@@ -217,7 +217,11 @@ impl Engine {
         sccn_app::session::check_objects(session.package(), options.objects.as_deref())
             .map_err(|e| Error::from_anyhow(ErrorKind::Objects, &e))?;
         session
-            .start_instance_threads(&provider, options.instance_threads)
+            .start_placed(
+                &provider,
+                options.instance_threads,
+                &sccn_app::realtime::ThreadPlacement::default(),
+            )
             .map_err(|e| Error::from_anyhow(ErrorKind::Package, &e))?;
         Ok(Self {
             session,

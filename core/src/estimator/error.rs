@@ -1,6 +1,7 @@
 //! Why a frame or an estimator could not run ([`EstimatorError`]), and which net an error is
 //! about ([`NetKind`]).
 
+use core::convert::Infallible;
 use core::fmt;
 
 use super::{ConfigError, WorkspaceError};
@@ -75,6 +76,60 @@ pub enum EstimatorError<SE, CE> {
     Segmentation(SE),
     /// The colour-code net failed.
     ColorCodeNet(CE),
+    /// The threads of an [`InstanceRunner`](super::InstanceRunner) lost an instance.
+    InstanceThread(InstanceThreadFault),
+}
+
+/// How the threads of an [`InstanceRunner`](super::InstanceRunner) lost an instance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum InstanceThreadFault {
+    /// The thread that ran it panicked.
+    Panicked,
+    /// Every thread stopped before it came back.
+    Stopped,
+}
+
+impl<CE> EstimatorError<Infallible, CE> {
+    /// The same error as a frame's, whose segmentation net has error type `SE` (an
+    /// instance's stages never run the segmentation net).
+    pub fn into_frame_error<SE>(self) -> EstimatorError<SE, CE> {
+        match self {
+            Self::Config(e) => EstimatorError::Config(e),
+            Self::NetShape {
+                net,
+                which,
+                expected,
+                actual,
+            } => EstimatorError::NetShape {
+                net,
+                which,
+                expected,
+                actual,
+            },
+            Self::Workspace(e) => EstimatorError::Workspace(e),
+            Self::ImageSize { expected, actual } => EstimatorError::ImageSize { expected, actual },
+            Self::UnknownObject(id) => EstimatorError::UnknownObject(id),
+            Self::InstanceObject(i) => EstimatorError::InstanceObject(i),
+            Self::SurfaceTable {
+                obj_id,
+                expected_side,
+                side,
+            } => EstimatorError::SurfaceTable {
+                obj_id,
+                expected_side,
+                side,
+            },
+            Self::Contour(e) => EstimatorError::Contour(e),
+            Self::Mask(e) => EstimatorError::Mask(e),
+            Self::Crop(e) => EstimatorError::Crop(e),
+            Self::Sampling(e) => EstimatorError::Sampling(e),
+            Self::Image(e) => EstimatorError::Image(e),
+            Self::Segmentation(never) => match never {},
+            Self::ColorCodeNet(e) => EstimatorError::ColorCodeNet(e),
+            Self::InstanceThread(f) => EstimatorError::InstanceThread(f),
+        }
+    }
 }
 
 impl<SE: NetworkError, CE: NetworkError> EstimatorError<SE, CE> {
@@ -139,6 +194,12 @@ impl<SE: fmt::Display, CE: fmt::Display> fmt::Display for EstimatorError<SE, CE>
             Self::Image(e) => write!(f, "buffer: {e}"),
             Self::Segmentation(e) => write!(f, "segmentation net: {e}"),
             Self::ColorCodeNet(e) => write!(f, "colour-code net: {e}"),
+            Self::InstanceThread(InstanceThreadFault::Panicked) => {
+                write!(f, "an instance thread panicked")
+            }
+            Self::InstanceThread(InstanceThreadFault::Stopped) => {
+                write!(f, "the instance threads stopped")
+            }
         }
     }
 }

@@ -1,12 +1,13 @@
 //! The frame driver: [`Estimator`] runs the stages in order ([`Estimator::find_instances`], then
-//! per instance [`Estimator::crop_instance`] and [`estimate_instance`]) and returns a
-//! [`FrameResult`] of [`Detection`]s.
+//! per instance [`Estimator::crop_instance`] and [`estimate_instance`], the latter through an
+//! [`InstanceRunner`]) and returns a [`FrameResult`] of [`Detection`]s.
 
 use super::timing::Timer;
 use super::{
-    Clock, ConfigError, CropObservation, EstimatorConfig, EstimatorError, FrameBuffers,
-    InstanceWorkspace, MAX_DETECTIONS, MAX_INSTANCES, MAX_OBJECTS, NetKind, NoObserver, Stage,
-    StageObserver, StageTimings, Workspace, WorkspaceLayout,
+    Clock, ConfigError, CropObservation, CroppedInstance, EstimatorConfig, EstimatorError,
+    FrameBuffers, InstanceRunner, InstanceWorkspace, MAX_DETECTIONS, MAX_INSTANCES, MAX_OBJECTS,
+    NetKind, NoObserver, SerialInstances, Stage, StageObserver, StageTimings, Workspace,
+    WorkspaceLayout,
 };
 use crate::contour::contour_map;
 use crate::crop::{CropParams, CropSources, CropTransform, crop_for_colorcode};
@@ -133,8 +134,8 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
 
     /// [`Estimator::frame`] with an observer of the intermediate stages. The pipeline, in order:
     /// [`Estimator::find_instances`], then [`Estimator::crop_instance`] and [`estimate_instance`]
-    /// for each instance found (a caller with several cores can run the latter on other threads,
-    /// each with its own colour-code net and [`InstanceWorkspace`]: same bits).
+    /// for each instance found, serially ([`SerialInstances`] over the workspace's own instance
+    /// buffers).
     pub fn frame_observed<const N: usize, C: Clock, O: StageObserver>(
         &mut self,
         rgb: &Rgb8View<'_>,
@@ -145,26 +146,95 @@ impl<Seg: Network, Cc: Network> Estimator<Seg, Cc> {
         observer: &mut O,
     ) -> Result<FrameResult, EstimatorError<Seg::Error, Cc::Error>> {
         let found = self.find_instances(rgb, objects, ws, clock, observer)?;
-        let mut result = found.result;
         let (frame, mut iws) = ws.split();
-        for inst in found.instances.iter() {
-            let transform =
-                self.crop_instance(rgb, &frame, inst, &mut iws, clock, &mut result.timings)?;
-            let det = estimate_instance(
-                &mut self.cc,
-                &self.config,
-                inst,
-                &transform,
-                &mut iws,
-                camera,
-                clock,
-                observer,
-                &mut result.timings,
-            )?;
-            // Capacity: `instances` has at most MAX_DETECTIONS entries.
-            let _ = result.detections.push(det);
+        let mut serial = SerialInstances::new(&mut iws);
+        self.run_instances(rgb, camera, found, &frame, clock, observer, &mut serial)
+    }
+
+    /// [`Estimator::frame_observed`] with the per-instance stages (6-8) run by `runner`, e.g. on
+    /// several threads with colour-code nets of their own: the same stages in the same order,
+    /// the same result bit for bit. The instances are cropped into the runner's workspaces (the
+    /// workspace's own instance buffers are not used); `observer` sees stages 1-4, and the
+    /// instances the runner runs at once.
+    #[allow(clippy::too_many_arguments)]
+    pub fn frame_with<const N: usize, C: Clock, O: StageObserver, R: InstanceRunner<Cc, N>>(
+        &mut self,
+        rgb: &Rgb8View<'_>,
+        camera: &CameraIntrinsics,
+        objects: Option<&[u32]>,
+        ws: &mut Workspace<'_, N>,
+        clock: &mut C,
+        observer: &mut O,
+        runner: &mut R,
+    ) -> Result<FrameResult, EstimatorError<Seg::Error, Cc::Error>> {
+        let found = self.find_instances(rgb, objects, ws, clock, observer)?;
+        let (frame, _) = ws.split();
+        self.run_instances(rgb, camera, found, &frame, clock, observer, runner)
+    }
+
+    /// Stages 5-8 of the instances `find_instances` found: each cropped here (in frame order)
+    /// and handed to `runner`, then the detections in frame order. The frame's error is the
+    /// first in frame order (a failing crop stops the hand-over; instances handed over before it
+    /// still come back first).
+    #[allow(clippy::too_many_arguments)]
+    fn run_instances<const N: usize, C: Clock, O: StageObserver, R: InstanceRunner<Cc, N>>(
+        &mut self,
+        rgb: &Rgb8View<'_>,
+        camera: &CameraIntrinsics,
+        found: FrameInstances,
+        frame: &FrameBuffers<'_>,
+        clock: &mut C,
+        observer: &mut O,
+        runner: &mut R,
+    ) -> Result<FrameResult, EstimatorError<Seg::Error, Cc::Error>> {
+        let mut result = found.result;
+        runner.begin(found.instances.len());
+        let mut crop_error = None;
+        for (slot, inst) in found.instances.iter().enumerate() {
+            let mut timings = StageTimings::default();
+            let cropped = {
+                let mut iws = runner.workspace(slot);
+                self.crop_instance(rgb, frame, inst, &mut iws, clock, &mut timings)
+            };
+            let transform = match cropped {
+                Ok(t) => t,
+                Err(e) => {
+                    crop_error = Some(e);
+                    break;
+                }
+            };
+            let job = CroppedInstance {
+                slot,
+                instance: *inst,
+                transform,
+                camera: *camera,
+                timings,
+            };
+            if !runner.submit(&mut self.cc, &self.config, clock, observer, job) {
+                break;
+            }
         }
-        Ok(result)
+        let mut first_error = None;
+        runner.collect(&mut self.cc, &self.config, clock, |o| {
+            for (a, b) in result.timings.ns.iter_mut().zip(o.timings.ns) {
+                *a = a.saturating_add(b);
+            }
+            match o.result {
+                // Capacity: at most MAX_DETECTIONS instances.
+                Ok(d) => {
+                    let _ = result.detections.push(d);
+                }
+                Err(e) => {
+                    if first_error.is_none() {
+                        first_error = Some(e.into_frame_error());
+                    }
+                }
+            }
+        });
+        match first_error.or(crop_error) {
+            Some(e) => Err(e),
+            None => Ok(result),
+        }
     }
 
     /// Stages 1-4 of a frame (SPEC 1-3): contours, segmentation input and net, probabilities,

@@ -6,33 +6,37 @@
 //! sampling (SPEC 7) -> decode with every sign convention of the symmetric axes (SPEC 6) ->
 //! RANSAC-EPnP (SPEC 8).
 //!
-//! The same frame in parts, for a caller with several cores: [`Estimator::find_instances`]
-//! (stages 1-4, once per frame), then per instance [`Estimator::crop_instance`] and
-//! [`estimate_instance`] (a free function over any colour-code net and [`InstanceWorkspace`], so
-//! that other threads can run the instances of one frame; the result has the same bits).
+//! A caller with several cores runs a frame with [`Estimator::frame_with`] and an
+//! [`InstanceRunner`]: the core still runs the stages in their order and crops every instance,
+//! and hands each crop to the runner, which may run its stages 6-8 ([`estimate_instance`], a
+//! free function over any colour-code net and [`InstanceWorkspace`]) on other threads; the
+//! result has the same bits.
 //!
 //! No allocation: every buffer lives in a caller-owned [`Workspace`] (slices sized by
 //! [`WorkspaceLayout`], plus fixed arrays for the N correspondences), and time comes from a
 //! caller-passed [`Clock`].
 //!
 //! Files: `config` (what a package sets), `workspace` (the caller's buffers), `timing` (clock
-//! and per-stage times), `observer` (intermediate results), `error`, `frame` (the driver).
+//! and per-stage times), `observer` (intermediate results), `error`, `frame` (the driver), `runner` (where the
+//! per-instance stages run).
 
 mod config;
 mod error;
 mod frame;
 mod observer;
+mod runner;
 #[cfg(test)]
 mod tests;
 mod timing;
 mod workspace;
 
 pub use config::{ConfigError, EstimatorConfig, ObjectConfig};
-pub use error::{EstimatorError, NetKind};
+pub use error::{EstimatorError, InstanceThreadFault, NetKind};
 pub use frame::{
     Detection, Estimator, FoundInstance, FrameInstances, FrameResult, estimate_instance,
 };
 pub use observer::{CropObservation, NoObserver, StageObserver};
+pub use runner::{CroppedInstance, InstanceOutcome, InstanceRunner, SerialInstances};
 pub use timing::{Clock, NullClock, Stage, StageTimings};
 pub use workspace::{
     FrameBuffers, InstanceWorkspace, PointBuffers, Workspace, WorkspaceError, WorkspaceLayout,

@@ -32,10 +32,20 @@ pub trait StageObserver {
     fn mask(&mut self, _obj_id: u32, _grid: &CellGrid<'_>) {}
     /// After the colour-code net and the sampling of one detection.
     fn crop(&mut self, _crop: &CropObservation<'_>) {}
+    /// Whether [`StageObserver::crop`] does anything (default: yes). A caller that could run
+    /// the detections on other threads, where no observer sees them, keeps them on the frame's
+    /// thread for an observer that looks at the crops.
+    fn observes_crops(&self) -> bool {
+        true
+    }
 }
 
 /// An observer that looks at nothing.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct NoObserver;
 
-impl StageObserver for NoObserver {}
+impl StageObserver for NoObserver {
+    fn observes_crops(&self) -> bool {
+        false
+    }
+}

@@ -634,6 +634,28 @@ fn instance_limit_drops_the_smaller_region() {
     }
 }
 
+/// One instance's own buffers (cc input, crop contour, cc output, points).
+type Owned = (Vec<f32>, Vec<u8>, Vec<f32>, Box<PointBuffers<512>>);
+
+/// A colour-code stand-in for `cfg`'s crops.
+fn fake_cc(cfg: &EstimatorConfig) -> FakeCc {
+    FakeCc {
+        s: 64,
+        channels: cfg.cc_input_channels(),
+    }
+}
+
+/// Two objects (`config(2)`): the plane and a false second region of object 1 (two instances).
+fn plane_and_blob_estimator(cfg: &EstimatorConfig) -> Estimator<FakeSeg, FakeCc> {
+    let seg = FakeSeg {
+        k: 2,
+        fail: None,
+        calls: 0,
+        blob: true,
+    };
+    Estimator::new(seg, fake_cc(cfg), cfg.clone()).expect("valid")
+}
+
 /// The split API (what a caller with several threads runs): stages 1-4 once, every crop into
 /// its own buffers, then the instances in reverse order on a second net: the same
 /// detections, bit for bit and in the same order, as `frame`.
@@ -642,21 +664,8 @@ fn instances_run_apart_and_out_of_order_match_the_frame() {
     let img = image();
     let rgb = Rgb8View::packed(&img, W, H).unwrap();
     let cfg = config(2);
-    let seg = FakeSeg {
-        k: 2,
-        fail: None,
-        calls: 0,
-        blob: true,
-    };
-    let cc = FakeCc {
-        s: 64,
-        channels: cfg.cc_input_channels(),
-    };
-    let mut other_cc = FakeCc {
-        s: 64,
-        channels: cfg.cc_input_channels(),
-    };
-    let mut est = Estimator::new(seg, cc, cfg.clone()).expect("valid");
+    let mut other_cc = fake_cc(&cfg);
+    let mut est = plane_and_blob_estimator(&cfg);
     let mut bufs = Bufs::new(&est.layout());
     let whole = est
         .frame(&rgb, &CAM, None, &mut bufs.ws(), &mut NullClock)
@@ -671,7 +680,6 @@ fn instances_run_apart_and_out_of_order_match_the_frame() {
     assert!(found.result.detections.is_empty());
     assert_eq!(found.result.absent, whole.absent);
     let l = est.layout();
-    type Owned = (Vec<f32>, Vec<u8>, Vec<f32>, Box<PointBuffers<512>>);
     let mut own: Vec<Owned> = (0..2)
         .map(|_| {
             (
@@ -793,6 +801,178 @@ fn instances_run_apart_and_out_of_order_match_the_frame() {
                 buffer: "cc_output",
                 ..
             }))
+        ),
+        "{e:?}"
+    );
+}
+
+/// An [`InstanceRunner`] as a thread pool behaves: buffers of its own per slot, every instance
+/// run at `collect` (in reverse order, with a net of its own), outcomes reported in slot order;
+/// `lose` reports that slot as lost by its thread.
+struct DeferredRunner {
+    bufs: Vec<Owned>,
+    jobs: Vec<CroppedInstance>,
+    cc: FakeCc,
+    lose: Option<usize>,
+    began: Vec<usize>,
+}
+
+impl DeferredRunner {
+    fn new(l: &WorkspaceLayout, cfg: &EstimatorConfig, lose: Option<usize>) -> Self {
+        Self {
+            bufs: (0..MAX_DETECTIONS)
+                .map(|_| {
+                    (
+                        vec![0.0; l.cc_input],
+                        vec![0; l.crop_contour],
+                        vec![0.0; l.cc_output],
+                        Box::new(PointBuffers::new()),
+                    )
+                })
+                .collect(),
+            jobs: Vec::new(),
+            cc: fake_cc(cfg),
+            lose,
+            began: Vec::new(),
+        }
+    }
+}
+
+impl InstanceRunner<FakeCc, 512> for DeferredRunner {
+    fn begin(&mut self, count: usize) {
+        self.began.push(count);
+        self.jobs.clear();
+    }
+
+    fn workspace(&mut self, slot: usize) -> InstanceWorkspace<'_, 512> {
+        let b = &mut self.bufs[slot];
+        InstanceWorkspace {
+            cc_input: &mut b.0,
+            crop_contour: &mut b.1,
+            cc_output: &mut b.2,
+            points: &mut b.3,
+            surfaces: &[],
+        }
+    }
+
+    fn submit<C: Clock, O: StageObserver>(
+        &mut self,
+        _cc: &mut FakeCc,
+        _config: &EstimatorConfig,
+        _clock: &mut C,
+        _observer: &mut O,
+        job: CroppedInstance,
+    ) -> bool {
+        self.jobs.push(job);
+        true
+    }
+
+    fn collect<C: Clock, F: FnMut(InstanceOutcome<FakeError>)>(
+        &mut self,
+        _cc: &mut FakeCc,
+        config: &EstimatorConfig,
+        clock: &mut C,
+        mut out: F,
+    ) {
+        let mut outcomes: Vec<InstanceOutcome<FakeError>> = Vec::new();
+        for job in self.jobs.iter().rev() {
+            let b = &mut self.bufs[job.slot];
+            let mut iws = InstanceWorkspace {
+                cc_input: &mut b.0,
+                crop_contour: &mut b.1,
+                cc_output: &mut b.2,
+                points: &mut b.3,
+                surfaces: &[],
+            };
+            let mut timings = job.timings;
+            let result = if self.lose == Some(job.slot) {
+                Err(EstimatorError::InstanceThread(
+                    InstanceThreadFault::Panicked,
+                ))
+            } else {
+                estimate_instance::<core::convert::Infallible, _, 512, _, _>(
+                    &mut self.cc,
+                    config,
+                    &job.instance,
+                    &job.transform,
+                    &mut iws,
+                    &job.camera,
+                    clock,
+                    &mut NoObserver,
+                    &mut timings,
+                )
+            };
+            outcomes.push(InstanceOutcome {
+                slot: job.slot,
+                result,
+                timings,
+            });
+        }
+        outcomes.sort_by_key(|o| o.slot);
+        for o in outcomes {
+            out(o);
+        }
+    }
+}
+
+#[test]
+fn a_frame_through_a_deferring_runner_is_the_serial_frame() {
+    let img = image();
+    let rgb = Rgb8View::packed(&img, W, H).unwrap();
+    let cfg = config(2);
+    let mut est = plane_and_blob_estimator(&cfg);
+    let mut bufs = Bufs::new(&est.layout());
+    let serial = est
+        .frame(&rgb, &CAM, None, &mut bufs.ws(), &mut TickClock(0))
+        .expect("runs");
+    assert_eq!(serial.detections.len(), 2);
+    let mut runner = DeferredRunner::new(&est.layout(), &cfg, None);
+    let deferred = est
+        .frame_with(
+            &rgb,
+            &CAM,
+            None,
+            &mut bufs.ws(),
+            &mut TickClock(0),
+            &mut NoObserver,
+            &mut runner,
+        )
+        .expect("runs");
+    assert_eq!(runner.began, [2]);
+    // the same detections, bit for bit (PartialEq on f64 fields; the plane's pose compared by bits)
+    assert_eq!(deferred.detections, serial.detections);
+    assert_eq!(deferred.absent, serial.absent);
+    let bits = |r: &FrameResult| -> Vec<u64> {
+        r.detections
+            .iter()
+            .filter_map(|d| d.pose.ok())
+            .flat_map(|p| p.translation_mm.map(f64::to_bits))
+            .collect()
+    };
+    assert_eq!(bits(&deferred), bits(&serial));
+    assert_eq!(bits(&serial).len(), 3, "the plane has a pose");
+    // every instance stage timed once per detection, whichever runner ran it
+    for stage in [Stage::Crop, Stage::ColorCode, Stage::Sampling, Stage::Pose] {
+        assert!(deferred.timings.get(stage) > 0, "{stage:?}");
+    }
+
+    // An instance its thread lost is the frame's error, typed, with the runner's fault.
+    let mut losing = DeferredRunner::new(&est.layout(), &cfg, Some(1));
+    let e = est.frame_with(
+        &rgb,
+        &CAM,
+        None,
+        &mut bufs.ws(),
+        &mut NullClock,
+        &mut NoObserver,
+        &mut losing,
+    );
+    assert!(
+        matches!(
+            e,
+            Err(EstimatorError::InstanceThread(
+                InstanceThreadFault::Panicked
+            ))
         ),
         "{e:?}"
     );
