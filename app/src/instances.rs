@@ -1,12 +1,12 @@
 //! [`InstancePool`]: the per-instance stages of one frame (colour-code net, sampling, decoding,
 //! RANSAC-EPnP) on helper threads, so that a frame with several detections uses several cores.
 //!
-//! The pool plugs into the core's frame as an [`InstanceRunner`] ([`PoolInstances`], through
-//! [`sccn_core::estimator::Estimator::frame_with`]): the core runs stages 1-4 on the frame's thread and crops every
-//! instance there (cheap: the crops read the frame's buffers), then hands the crops to the
-//! pool, which puts them in a queue; each helper
-//! thread owns a loaded colour-code net and takes the next crop when it is free, the frame's
-//! thread takes crops too with the estimator's own net. A crop's result depends only on the crop
+//! The pool plugs into the core's frame as an [`InstanceRunner`] (`PoolInstances`, through
+//! [`sccn_core::estimator::Estimator::frame_with`]): the core runs stages 1-4 on the frame's
+//! thread and crops every instance there (cheap: the crops read the frame's buffers), then
+//! hands the crops to the pool, which puts them in a queue; each helper thread owns a loaded
+//! colour-code net and takes the next crop when it is free, the frame's thread takes crops too
+//! with the estimator's own net. A crop's result depends only on the crop
 //! ([`sccn_core::estimator::estimate_instance`]), so the detections have the same bits as the
 //! serial pipeline whichever thread ran them; they are put back in the serial order.
 //!
