@@ -6,7 +6,9 @@
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+mod common;
+use common::sccn;
 
 const W: usize = 640;
 const H: usize = 480;
@@ -14,21 +16,6 @@ const K: [f64; 9] = [
     572.4114, 0.0, 325.2611, 0.0, 573.57043, 242.04899, 0.0, 0.0, 1.0,
 ];
 const HALF: f64 = 30.0;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace root")
-        .to_path_buf()
-}
-
-fn sccn(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sccn"))
-        .args(args)
-        .current_dir(root())
-        .output()
-        .expect("runs")
-}
 
 fn rot(ax: f64, ay: f64, az: f64) -> [[f64; 3]; 3] {
     let (a, b, c) = (ax.to_radians(), ay.to_radians(), az.to_radians());

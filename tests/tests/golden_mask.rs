@@ -9,22 +9,6 @@ use sccn_core::mask::{
 };
 use sha2::{Digest, Sha256};
 
-fn run<const MAX: usize>(
-    scores: &ClassScores<'_>,
-    geo: &CellGeometry,
-    scratch: &mut Vec<u8>,
-) -> (ObjectMask, Vec<ObjectInstance>, usize, Vec<u8>) {
-    let (c, r) = geo.grid_size();
-    scratch.resize(mask_scratch_len(c, r), 0xAA);
-    let res = object_mask::<MAX>(scores, geo, &MaskParams::default(), scratch).expect("valid");
-    (
-        res.object,
-        res.instances.iter().copied().collect(),
-        res.dropped_instances,
-        res.grid.as_bytes().to_vec(),
-    )
-}
-
 /// Slow reference: cells as bool arrays, set algebra written out, components by repeated
 /// relabelling to the minimum raster index of an 8-neighbour (no stack, no shared code).
 #[allow(clippy::type_complexity)]
@@ -196,12 +180,11 @@ fn check_against_reference(w: usize, h: usize, ds: usize, iw: usize, ih: usize) 
     let prob = synthetic(w, h);
     let planes = PlanarF32View::packed(&prob, 1, w, h).expect("plane");
     let geo = CellGeometry::new(iw, ih, ds).expect("geometry");
-    let mut scratch = Vec::new();
-    let (object, inst, dropped, grid) = run::<8>(
-        &ClassScores::Probability { planes, channel: 0 },
-        &geo,
-        &mut scratch,
-    );
+    let mut scratch = vec![0xAA; mask_scratch_len(geo.grid_size().0, geo.grid_size().1)];
+    let scores = ClassScores::Probability { planes, channel: 0 };
+    let res = object_mask::<8>(&scores, &geo, &MaskParams::default(), &mut scratch).expect("valid");
+    let (object, dropped, grid) = (res.object, res.dropped_instances, res.grid.as_bytes());
+    let inst: Vec<ObjectInstance> = res.instances.iter().copied().collect();
     let (robj, rinst, rlayers) = reference(&prob, w, h, geo.cell_px, ds, iw, ih);
     assert_eq!(object.bbox(), robj);
     assert_eq!(dropped, 0);
@@ -228,7 +211,7 @@ fn check_against_reference(w: usize, h: usize, ds: usize, iw: usize, ih: usize) 
         assert_eq!(speck & (CELL_LOW | CELL_MID), CELL_LOW);
         assert_eq!(speck & (CELL_MASK | CELL_BOXED), 0);
     }
-    hash_result(&object, &inst, &grid)
+    hash_result(&object, &inst, grid)
 }
 
 #[test]
