@@ -1,5 +1,5 @@
-//! sccn's depthwise op on the geometries of the shipped nets (models/lmo): the
-//! colour-code net's 11 depthwise convs (64 x 64 input) and the segmentation net's 8 (160 x 120).
+//! sccn's depthwise op on the geometries of the shipped nets (models/lmo): the colour-code net's
+//! 15 depthwise convs (64 x 64 input) and the segmentation net's 15 (160 x 120).
 //! `cargo bench -p sccn-kernels --bench depthwise`; one criterion group per net, one bench per conv
 //! named channels x h x w, kernel, stride.
 
@@ -15,11 +15,11 @@ mod f32_depthwise;
 
 fn group(c: &mut Criterion, name: &str, convs: &[Geometry]) {
     let mut g = c.benchmark_group(name);
-    for &(ch, h, w, k, s) in convs {
+    for &(ch, h, w, k, s, pad) in convs {
         let op = DepthwiseConv2d {
             kernel: [k, k],
             stride: [s, s],
-            pad: [k / 2; 4],
+            pad,
         };
         f32_depthwise::bench_f32(&mut g, format!("{ch}x{h}x{w} k{k} s{s}"), &op, (ch, h, w));
     }

@@ -18,40 +18,9 @@ use std::time::Duration;
 mod f32_depthwise;
 use f32_depthwise::{bench_f32, f32s, xorshift};
 
-/// One depthwise conv of a shipped net: channels, input height and width, square kernel,
-/// stride, padding (top, left, bottom, right; the nets pad "same" as TensorFlow does, so a
-/// stride-2 conv pads less at the top and left).
-type Lite0Conv = (usize, usize, usize, usize, usize, [usize; 4]);
-
-/// The segmentation net's 11 depthwise convs (input 4 x 120 x 160), in graph order.
-const SEG: [Lite0Conv; 11] = [
-    (32, 60, 80, 3, 1, [1, 1, 1, 1]),
-    (96, 60, 80, 3, 2, [0, 0, 1, 1]),
-    (144, 30, 40, 3, 1, [1, 1, 1, 1]),
-    (144, 30, 40, 5, 2, [1, 1, 2, 2]),
-    (240, 15, 20, 5, 1, [2, 2, 2, 2]),
-    (240, 15, 20, 3, 2, [1, 0, 1, 1]),
-    (480, 8, 10, 3, 1, [1, 1, 1, 1]),
-    (480, 8, 10, 3, 1, [1, 1, 1, 1]),
-    (480, 8, 10, 5, 1, [2, 2, 2, 2]),
-    (672, 8, 10, 5, 1, [2, 2, 2, 2]),
-    (672, 8, 10, 5, 1, [2, 2, 2, 2]),
-];
-
-/// The colour-code net's 11 (input 13 x 64 x 64).
-const CC: [Lite0Conv; 11] = [
-    (32, 32, 32, 3, 1, [1, 1, 1, 1]),
-    (96, 32, 32, 3, 2, [0, 0, 1, 1]),
-    (144, 16, 16, 3, 1, [1, 1, 1, 1]),
-    (144, 16, 16, 5, 2, [1, 1, 2, 2]),
-    (240, 8, 8, 5, 1, [2, 2, 2, 2]),
-    (240, 8, 8, 3, 2, [0, 0, 1, 1]),
-    (480, 4, 4, 3, 1, [1, 1, 1, 1]),
-    (480, 4, 4, 3, 1, [1, 1, 1, 1]),
-    (480, 4, 4, 5, 1, [2, 2, 2, 2]),
-    (672, 4, 4, 5, 1, [2, 2, 2, 2]),
-    (672, 4, 4, 5, 1, [2, 2, 2, 2]),
-];
+#[path = "common/shipped_depthwise.rs"]
+mod shipped_depthwise;
+use shipped_depthwise::{CC, Geometry, SEG};
 
 fn i8s(n: usize, seed: u32) -> Vec<i8> {
     xorshift(n, seed).map(|s| (s >> 24) as u8 as i8).collect()
@@ -67,7 +36,7 @@ fn requants(n: usize) -> Vec<Requant> {
     ]
 }
 
-fn depthwise(c: &mut Criterion, name: &str, convs: &[Lite0Conv]) {
+fn depthwise(c: &mut Criterion, name: &str, convs: &[Geometry]) {
     let mut g = c.benchmark_group(name);
     g.warm_up_time(Duration::from_millis(300))
         .measurement_time(Duration::from_secs(1))

@@ -1,4 +1,4 @@
-//! Min-of-N timing of sccn's depthwise op on the shipped nets' 19 depthwise geometries
+//! Min-of-N timing of sccn's depthwise op on the shipped nets' 30 depthwise geometries
 //! (`benches/common/shipped_depthwise.rs`, shared with `benches/depthwise.rs`), one line per run:
 //! per-geometry minimum in us, then the sums per net. The minimum is steadier than criterion's
 //! mean on a VM whose speed drifts; run binaries of two versions alternately and compare their
@@ -19,11 +19,11 @@ fn main() {
         .and_then(|a| a.parse().ok())
         .unwrap_or(300);
     let mut sums = [0.0f64; 2];
-    for (i, &(ch, h, w, k, s)) in CC.iter().chain(&SEG).enumerate() {
+    for (i, &(ch, h, w, k, s, pad)) in CC.iter().chain(&SEG).enumerate() {
         let op = DepthwiseConv2d {
             kernel: [k, k],
             stride: [s, s],
-            pad: [k / 2; 4],
+            pad,
         };
         let Some([ho, wo]) = op.output_hw(h, w) else {
             continue;
