@@ -760,9 +760,9 @@ fn golden_pose_bits_with_generic_kernels() {
 }
 
 /// End-to-end golden on the shipped package: the committed sample frame, `models/lmo`, tract's
-/// generic kernels, fp32 -> pose bits. Checked by hand when blessed: 7 poses, the same
+/// generic kernels, fp32 -> pose bits. Checked by hand when blessed: 8 poses, the same
 /// detections, point and inlier counts as with the native kernels, every pose field within
-/// 0.003 of the native run. Retraining the package changes these bits: re-bless with the new package (what
+/// 0.002 of the native run. Retraining the package changes these bits: re-bless with the new package (what
 /// changed each time: benches/LOG.md, "Golden re-blessings").
 #[test]
 #[cfg_attr(
@@ -770,14 +770,14 @@ fn golden_pose_bits_with_generic_kernels() {
     ignore = "the golden bits are those of tract's generic kernels on x86_64"
 )]
 fn golden_pose_bits_of_the_shipped_package() {
-    // Pins the hash of the R and t bits of models/lmo's 7 poses (84 values).
+    // Pins the hash of the R and t bits of models/lmo's 8 poses (96 values).
     assert_eq!(
         golden_pose_bits(
             "golden-lmo",
             "models/lmo",
             &["--camera", "fixtures/lmo-sample/camera.json"]
         ),
-        (0x6ec2_0d80_4b34_761e, 84)
+        (0x85d2_a0c5_26d6_f691, 96)
     );
 }
 

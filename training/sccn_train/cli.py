@@ -113,6 +113,10 @@ def parse_args(argv=None):
     p.add_argument("--calib", type=int, default=32, help="calibration samples per net (default 32)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--card-command", default=None, help="command text for the model card (default: this command)")
+    p.add_argument("--bn-batches", type=int, default=0,
+                   help="at export: recompute each net's BatchNorm statistics as the mean over this many batches of "
+                        "training samples (the training's augmentation, --batch, seed --seed) before folding them "
+                        "(0: the checkpoint's running statistics)")
     return p.parse_args(argv)
 
 
@@ -260,6 +264,34 @@ def train_one(a, net: str):
                      pretrained=not a.no_pretrained, code_region=a.cc_code_loss)
 
 
+def bn_batches(a, ds, objs, net: str, model):
+    """The input batches of `--bn-batches`: training samples of `net` as the training draws them
+    (the Rust sampler with the training's augmentation, or data.py's), seed --seed."""
+    import torch
+
+    from .data import CCSamples, SegSamples
+    from .rust_sampler import RustSamples
+
+    hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
+    if net == "seg":
+        samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True) if a.sampler == "python" else \
+            RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws), **background_kw(a))
+    else:
+        samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale) \
+            if a.sampler == "python" else RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale,
+                                                      mode=a.cc_mode, **background_kw(a))
+    channels_last = next(model.parameters()).device.type == "cpu"
+    if hasattr(samples, "epoch_batches"):
+        for b in samples.epoch_batches(0, a.bn_batches, a.batch, a.seed * 1000003 + 17):
+            x = b[0]
+            yield x.contiguous(memory_format=torch.channels_last) if channels_last else x
+        return
+    rng = np.random.default_rng([a.seed, 17])
+    for _ in range(a.bn_batches):
+        xs = [samples.sample(int(rng.integers(len(samples))), rng)[0] for _ in range(a.batch)]
+        yield torch.from_numpy(np.ascontiguousarray(np.stack(xs)))
+
+
 def epochs_of(a, net: str) -> int:
     """--seg-epochs / --cc-epochs, else --epochs (0 is a value: with --init-from, the init net unchanged)."""
     v = getattr(a, f"{net}_epochs")
@@ -292,7 +324,7 @@ def export_package(a, command: str | None = None):
     from .export import export_onnx, ort_run, quantize_int8
     from .nets import count_params
     from .package import manifest, model_card, write_manifest
-    from .train import load_checkpoint, model_from_checkpoint
+    from .train import load_checkpoint, model_from_checkpoint, recalibrate_bn
 
     objs = obj_list(a)
     rd = runs_dir(a)
@@ -332,6 +364,10 @@ def export_package(a, command: str | None = None):
     for net, shape, xs in (("seg", seg_in, seg_x), ("cc", cc_in, cc_x)):
         ck = cks[net]
         m = model_from_checkpoint(ck)
+        bn_note = None
+        if a.bn_batches > 0:
+            nb = recalibrate_bn(m, bn_batches(a, ds, objs, net, m))
+            bn_note = f"BatchNorm statistics recomputed at export over {nb} batches of {a.batch} training samples"
         path = os.path.join(a.out, f"{net}.onnx")
         export_onnx(m, shape, path)
         with torch.no_grad():
@@ -342,7 +378,7 @@ def export_package(a, command: str | None = None):
              "train_size": ex.get("train_size"), "batch": ex.get("batch"), "lr": ex.get("lr"),
              "ort_diff": f"{diff:.2e}", "init_from": ex.get("init_from"), "arch": ck["config"].get("arch", "unet"),
              "pretrained": ex.get("pretrained", False), "optim": ex.get("optim"), "freeze_stages": ex.get("freeze_stages"),
-             "code_region": ex.get("code_region")}
+             "code_region": ex.get("code_region"), "bn_recalibration": bn_note}
         total_s += ck.get("train_seconds", 0.0)
         if not a.no_int8:
             qpath = os.path.join(a.out, f"{net}.int8.onnx")

@@ -123,6 +123,7 @@ def model_card(out_dir: str, m: dict, info: dict) -> str:
                  + f"trained at {t.get('train_size')} batch {t.get('batch')}, {opt_desc}; "
                  f"{_hist_lines(t.get('history'))}"
                  + (f" (warm-started from `{t['init_from']}`, whose own training is not counted here)" if t.get("init_from") else "")
+                 + (f"; {t['bn_recalibration']}" if t.get("bn_recalibration") else "")
                  + ". Export check: torch vs onnxruntime fp32 max abs diff "
                  f"{t.get('ort_diff', '?')}; int8 vs fp32 on calibration-like inputs: {t.get('int8_diff', '?')}.\n")
     L.append(f"- Training hardware: {info.get('hardware', '?')}; total training time {info.get('train_minutes', '?')} min.\n")

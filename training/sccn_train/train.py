@@ -92,6 +92,32 @@ def ckpt_path(run_dir: str, net: str) -> str:
     return os.path.join(run_dir, f"{net}_last.pt")
 
 
+def recalibrate_bn(model: torch.nn.Module, batches) -> int:
+    """Recomputes every BatchNorm layer's running statistics as the plain average over `batches`
+    (input tensors), no gradient, weights unchanged; returns the number of batches. Why: the
+    running statistics of training are an exponential average over the last few batches
+    (momentum 0.1, batch 16), so two checkpoints a few steps apart can fold different statistics
+    into the exported net; an average over many batches is the net's own, steadier ones."""
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    saved = [(m.momentum, m.training) for m in bns]
+    was_training = model.training
+    for m in bns:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative moving average: the mean over all batches seen
+    model.train()
+    n = 0
+    with torch.no_grad():
+        for x in batches:
+            model(x)
+            n += 1
+    for m, (mom, tr) in zip(bns, saved):
+        m.momentum = mom
+    model.train(was_training)
+    if not was_training:
+        model.eval()
+    return n
+
+
 def write_log(run_dir: str, net: str, history: list):
     """Rewrites `{net}_log.jsonl` from a checkpoint's history. The checkpoint is saved before its epoch's
     log line, so a run killed between the two would otherwise resume with that epoch missing from the log."""

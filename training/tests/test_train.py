@@ -193,3 +193,27 @@ def test_data_workers_do_not_change_the_training(tiny_bop, tmp_path):
                       seed=3, num_workers=workers, log=lambda m: None)
         runs.append([r["loss"] for r in h])
     assert runs[0] == runs[1]
+
+
+def test_bn_recalibration_is_the_mean_over_every_batch(tiny_bop):
+    import numpy as np
+    import torch
+
+    from sccn_train.train import recalibrate_bn
+
+    torch.manual_seed(0)
+    m = cc_net(2, base=8, depth=3)
+    bn = next(x for x in m.modules() if isinstance(x, torch.nn.modules.batchnorm._BatchNorm))
+    seen = []
+    hook = bn.register_forward_hook(lambda mod, inp, out: seen.append(inp[0].detach().mean(dim=(0, 2, 3))))
+    m.eval()
+    gen = torch.Generator().manual_seed(1)
+    batches = [torch.rand((4, 7, 32, 32), generator=gen) * (1 + i) for i in range(5)]
+    weights = [p.detach().clone() for p in m.parameters()]
+    assert recalibrate_bn(m, iter(batches)) == 5
+    hook.remove()
+    # the running mean is the plain mean over the five batches (not an exponential average of the last)
+    want = torch.stack(seen).mean(dim=0)
+    assert np.allclose(bn.running_mean.numpy(), want.numpy(), rtol=1e-5, atol=1e-6)
+    assert bn.momentum == 0.1 and not m.training
+    assert all(torch.equal(a, b) for a, b in zip(weights, m.parameters()))
