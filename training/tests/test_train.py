@@ -217,3 +217,21 @@ def test_bn_recalibration_is_the_mean_over_every_batch(tiny_bop):
     assert np.allclose(bn.running_mean.numpy(), want.numpy(), rtol=1e-5, atol=1e-6)
     assert bn.momentum == 0.1 and not m.training
     assert all(torch.equal(a, b) for a, b in zip(weights, m.parameters()))
+
+
+def test_export_with_bn_batches_folds_recomputed_statistics(tiny_bop, tmp_path):
+    from sccn_train.cli import main
+
+    base = ["--bop", tiny_bop, "--objects", "1,2", "--runs", str(tmp_path / "runs"), "--epochs", "1",
+            "--seg-size", "16x32", "--crop", "32", "--seg-base", "4", "--seg-depth", "3", "--cc-base", "4",
+            "--cc-depth", "3", "--batch", "4", "--calib", "2", "--sequential", "--no-int8"]
+    assert main(base + ["--out", str(tmp_path / "a")]) == 0
+    assert main(base + ["--out", str(tmp_path / "b"), "--export-only", "--bn-batches", "3"]) == 0
+    card = open(os.path.join(tmp_path / "b", "MODEL_CARD.md")).read()
+    assert card.count("BatchNorm statistics recomputed at export over 3 batches of 4 training samples") == 2
+    assert "BatchNorm statistics recomputed" not in open(os.path.join(tmp_path / "a", "MODEL_CARD.md")).read()
+    # the same weights, other folded statistics: other bytes
+    for net in ("seg", "cc"):
+        a = open(os.path.join(tmp_path / "a", f"{net}.onnx"), "rb").read()
+        b = open(os.path.join(tmp_path / "b", f"{net}.onnx"), "rb").read()
+        assert a != b, net
