@@ -222,10 +222,24 @@ def background_kw(a) -> dict:
             "background_noise": _range_flag(a, "background-noise", 0.0)}
 
 
-def train_one(a, net: str):
-    from .bop import BopDataset
+def training_samples(a, ds, objs, net: str):
+    """The augmented training samples of `net` ('seg' or 'cc'): data.py's or the Rust sampler's
+    (--sampler), with the training's sizes and background augmentation."""
     from .data import CCSamples, SegSamples
     from .rust_sampler import RustSamples
+
+    if net == "seg":
+        hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
+        if a.sampler == "python":
+            return SegSamples(ds, objs, (hs, ws), a.downscale, augment=True)
+        return RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws), **background_kw(a))
+    if a.sampler == "python":
+        return CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale)
+    return RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale, mode=a.cc_mode, **background_kw(a))
+
+
+def train_one(a, net: str):
+    from .bop import BopDataset
     from .train import train_net
 
     objs = obj_list(a)
@@ -238,9 +252,7 @@ def train_one(a, net: str):
              **{k: list(v) for k, v in background_kw(a).items()}}
     if net == "seg":
         check_seg_geometry(a, ds, hs, ws)
-        samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True) if a.sampler == "python" else \
-            RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws),
-                        **background_kw(a))
+        samples = training_samples(a, ds, objs, "seg")
         window = lr_window(a, len(samples))
         extra.update(train_size=[hs, ws], batch=a.batch, lr=a.seg_lr, downscale=a.downscale, lr_window=window,
                      optim=optim.to_json(), freeze_stages=a.freeze_stages)
@@ -249,9 +261,7 @@ def train_one(a, net: str):
                          extra=extra, init_onnx=init_path(a, "seg"), lr_window_samples=window, optim=optim,
                          freeze_stages=a.freeze_stages if seg_cfg.get("arch") == "lite0" else 0,
                          pretrained=not a.no_pretrained)
-    samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale) \
-        if a.sampler == "python" else RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale, mode=a.cc_mode,
-                                  **background_kw(a))
+    samples = training_samples(a, ds, objs, "cc")
     window = lr_window(a, len(samples))
     extra.update(train_size=[a.crop, a.crop], batch=a.batch, lr=a.cc_lr, n_instances=len(samples),
                  prob_downscale=a.downscale, lr_window=window,
@@ -266,20 +276,10 @@ def train_one(a, net: str):
 
 def bn_batches(a, ds, objs, net: str, model):
     """The input batches of `--bn-batches`: training samples of `net` as the training draws them
-    (the Rust sampler with the training's augmentation, or data.py's), seed --seed."""
+    (`training_samples`), seed --seed."""
     import torch
 
-    from .data import CCSamples, SegSamples
-    from .rust_sampler import RustSamples
-
-    hs, ws = (int(v) for v in a.seg_size.lower().split("x"))
-    if net == "seg":
-        samples = SegSamples(ds, objs, (hs, ws), a.downscale, augment=True) if a.sampler == "python" else \
-            RustSamples(ds, objs, "seg", downscale=a.downscale, seg_size=(hs, ws), **background_kw(a))
-    else:
-        samples = CCSamples(ds, objs, a.crop, augment=True, mode=a.cc_mode, prob_downscale=a.downscale) \
-            if a.sampler == "python" else RustSamples(ds, objs, "cc", crop=a.crop, downscale=a.downscale,
-                                                      mode=a.cc_mode, **background_kw(a))
+    samples = training_samples(a, ds, objs, net)
     channels_last = next(model.parameters()).device.type == "cpu"
     if hasattr(samples, "epoch_batches"):
         for b in samples.epoch_batches(0, a.bn_batches, a.batch, a.seed * 1000003 + 17):

@@ -99,7 +99,7 @@ def recalibrate_bn(model: torch.nn.Module, batches) -> int:
     (momentum 0.1, batch 16), so two checkpoints a few steps apart can fold different statistics
     into the exported net; an average over many batches is the net's own, steadier ones."""
     bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    saved = [(m.momentum, m.training) for m in bns]
+    saved = [m.momentum for m in bns]
     was_training = model.training
     for m in bns:
         m.reset_running_stats()
@@ -110,11 +110,9 @@ def recalibrate_bn(model: torch.nn.Module, batches) -> int:
         for x in batches:
             model(x)
             n += 1
-    for m, (mom, tr) in zip(bns, saved):
+    for m, mom in zip(bns, saved):
         m.momentum = mom
     model.train(was_training)
-    if not was_training:
-        model.eval()
     return n
 
 

@@ -637,6 +637,27 @@ fn instance_limit_drops_the_smaller_region() {
 /// One instance's own buffers (cc input, crop contour, cc output, points).
 type Owned = (Vec<f32>, Vec<u8>, Vec<f32>, Box<PointBuffers<512>>);
 
+/// Buffers of `l`'s lengths for one instance.
+fn owned(l: &WorkspaceLayout) -> Owned {
+    (
+        vec![0.0; l.cc_input],
+        vec![0; l.crop_contour],
+        vec![0.0; l.cc_output],
+        Box::new(PointBuffers::new()),
+    )
+}
+
+/// The core's view of an instance's own buffers (no surface tables).
+fn owned_workspace(b: &mut Owned) -> InstanceWorkspace<'_, 512> {
+    InstanceWorkspace {
+        cc_input: &mut b.0,
+        crop_contour: &mut b.1,
+        cc_output: &mut b.2,
+        points: &mut b.3,
+        surfaces: &[],
+    }
+}
+
 /// A colour-code stand-in for `cfg`'s crops.
 fn fake_cc(cfg: &EstimatorConfig) -> FakeCc {
     FakeCc {
@@ -680,27 +701,12 @@ fn instances_run_apart_and_out_of_order_match_the_frame() {
     assert!(found.result.detections.is_empty());
     assert_eq!(found.result.absent, whole.absent);
     let l = est.layout();
-    let mut own: Vec<Owned> = (0..2)
-        .map(|_| {
-            (
-                vec![0.0; l.cc_input],
-                vec![0; l.crop_contour],
-                vec![0.0; l.cc_output],
-                Box::new(PointBuffers::new()),
-            )
-        })
-        .collect();
+    let mut own: Vec<Owned> = (0..2).map(|_| owned(&l)).collect();
     let (frame, _) = ws.split();
     let mut transforms = Vec::new();
     let mut t = StageTimings::default();
     for (inst, b) in found.instances.iter().zip(own.iter_mut()) {
-        let mut iws = InstanceWorkspace {
-            cc_input: &mut b.0,
-            crop_contour: &mut b.1,
-            cc_output: &mut b.2,
-            points: &mut b.3,
-            surfaces: &[],
-        };
+        let mut iws = owned_workspace(b);
         transforms.push(
             est.crop_instance(&rgb, &frame, inst, &mut iws, &mut NullClock, &mut t)
                 .expect("crop"),
@@ -709,13 +715,7 @@ fn instances_run_apart_and_out_of_order_match_the_frame() {
     let mut dets = [None, None];
     for i in [1, 0] {
         let b = &mut own[i];
-        let mut iws = InstanceWorkspace {
-            cc_input: &mut b.0,
-            crop_contour: &mut b.1,
-            cc_output: &mut b.2,
-            points: &mut b.3,
-            surfaces: &[],
-        };
+        let mut iws = owned_workspace(b);
         dets[i] = Some(
             estimate_instance::<(), _, 512, _, _>(
                 &mut other_cc,
@@ -752,13 +752,7 @@ fn instances_run_apart_and_out_of_order_match_the_frame() {
     // An instance of an object the configuration lacks, or buffers of the wrong size: typed
     // errors, no panic.
     let b = &mut own[0];
-    let mut iws = InstanceWorkspace {
-        cc_input: &mut b.0,
-        crop_contour: &mut b.1,
-        cc_output: &mut b.2,
-        points: &mut b.3,
-        surfaces: &[],
-    };
+    let mut iws = owned_workspace(b);
     let mut bad = found.instances[0];
     bad.object = 7;
     let e = estimate_instance::<(), _, 512, _, _>(
@@ -820,16 +814,7 @@ struct DeferredRunner {
 impl DeferredRunner {
     fn new(l: &WorkspaceLayout, cfg: &EstimatorConfig, lose: Option<usize>) -> Self {
         Self {
-            bufs: (0..MAX_DETECTIONS)
-                .map(|_| {
-                    (
-                        vec![0.0; l.cc_input],
-                        vec![0; l.crop_contour],
-                        vec![0.0; l.cc_output],
-                        Box::new(PointBuffers::new()),
-                    )
-                })
-                .collect(),
+            bufs: (0..MAX_DETECTIONS).map(|_| owned(l)).collect(),
             jobs: Vec::new(),
             cc: fake_cc(cfg),
             lose,
@@ -845,14 +830,7 @@ impl InstanceRunner<FakeCc, 512> for DeferredRunner {
     }
 
     fn workspace(&mut self, slot: usize) -> InstanceWorkspace<'_, 512> {
-        let b = &mut self.bufs[slot];
-        InstanceWorkspace {
-            cc_input: &mut b.0,
-            crop_contour: &mut b.1,
-            cc_output: &mut b.2,
-            points: &mut b.3,
-            surfaces: &[],
-        }
+        owned_workspace(&mut self.bufs[slot])
     }
 
     fn submit<C: Clock, O: StageObserver>(
@@ -877,13 +855,7 @@ impl InstanceRunner<FakeCc, 512> for DeferredRunner {
         let mut outcomes: Vec<InstanceOutcome<FakeError>> = Vec::new();
         for job in self.jobs.iter().rev() {
             let b = &mut self.bufs[job.slot];
-            let mut iws = InstanceWorkspace {
-                cc_input: &mut b.0,
-                crop_contour: &mut b.1,
-                cc_output: &mut b.2,
-                points: &mut b.3,
-                surfaces: &[],
-            };
+            let mut iws = owned_workspace(b);
             let mut timings = job.timings;
             let result = if self.lose == Some(job.slot) {
                 Err(EstimatorError::InstanceThread(
